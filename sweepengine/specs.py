@@ -1,0 +1,167 @@
+"""Frozen, validated descriptions of work for the engine.
+
+``CollisionBatch`` describes S independent two-swarm collisions (physics notes §1–2): per-system
+parameters as arrays of shape [S] (batch axis first), the time grid shared by the batch. It is
+validated on construction: a bad value raises ``ValueError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+_DEVICE = re.compile(r"^(cpu|cuda|cuda:\d+)$")
+
+#: per-system array fields of a CollisionBatch, with their dtype and lower bound (inclusive flag)
+PER_SYSTEM_FIELDS: dict[str, tuple[type, float | None, bool]] = {
+    "n_a": (np.int64, 1, True),
+    "n_b": (np.int64, 1, True),
+    "alpha_a": (np.float64, 0.0, True),
+    "alpha_b": (np.float64, 0.0, True),
+    "lam_a": (np.float64, 0.0, True),
+    "lam_b": (np.float64, 0.0, True),
+    "beta": (np.float64, 0.0, False),
+    "C": (np.float64, 0.0, False),
+    "l": (np.float64, 0.0, False),
+    "theta": (np.float64, None, True),
+    "D": (np.float64, 0.0, False),
+    "seed": (np.uint64, 0, True),
+}
+
+
+def steps_of(duration: float, dt: float, name: str) -> int:
+    """duration / dt as an integer step count, or ValueError naming ``name``."""
+    k = duration / dt
+    if not math.isfinite(k) or abs(k - round(k)) > 1e-6 * max(1.0, abs(k)) or round(k) < 1:
+        raise ValueError(f"{name}={duration!r} is not a positive whole multiple of dt={dt!r}")
+    return int(round(k))
+
+
+def check_device(device: str) -> str:
+    """'cpu', 'cuda' or 'cuda:N' (whether it exists is checked where Warp is loaded)."""
+    if not isinstance(device, str) or not _DEVICE.match(device):
+        raise ValueError(f"device={device!r} is not one of 'cpu', 'cuda', 'cuda:N'")
+    return device
+
+
+@dataclass(frozen=True)
+class CollisionBatch:
+    """S two-swarm collisions sharing one time grid.
+
+    Per-system fields (scalars broadcast to [S]): n_a, n_b agents per swarm; alpha_a, alpha_b
+    self-propulsion and lam_a, lam_b coupling of each swarm's agents; beta friction; C, l Morse
+    repulsion strength and length (attraction length 1); theta collision angle (rad, 0 head-on);
+    D initial distance of the centres of mass; seed (flock shapes). Time: T total, dt step,
+    save_interval between feature records (all in model time units; T and save_interval whole
+    multiples of dt, T a whole multiple of save_interval).
+    """
+
+    n_a: np.ndarray
+    n_b: np.ndarray
+    alpha_a: np.ndarray
+    alpha_b: np.ndarray
+    lam_a: np.ndarray
+    lam_b: np.ndarray
+    beta: np.ndarray
+    C: np.ndarray
+    l: np.ndarray  # noqa: E741 - the paper's name for the repulsion length
+    theta: np.ndarray
+    D: np.ndarray
+    seed: np.ndarray
+    T: float
+    dt: float
+    save_interval: float
+    device: str = "cpu"
+    snapshot_systems: tuple[int, ...] = ()
+    snapshot_interval: float | None = None
+    relax_iterations: int = 3000
+    speed_limit_factor: float = 10.0
+
+    def __post_init__(self) -> None:
+        arrays = {}
+        for name, (dtype, low, inclusive) in PER_SYSTEM_FIELDS.items():
+            raw = getattr(self, name)
+            try:
+                a = np.asarray(raw, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"{name} must be numeric, got {raw!r}") from None
+            if a.ndim > 1:
+                raise ValueError(f"{name} must be a scalar or a 1-D array, got shape {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"{name} must be finite, got {raw!r}")
+            if low is not None and (np.any(a < low) if inclusive else np.any(a <= low)):
+                raise ValueError(f"{name} must be {'>=' if inclusive else '>'} {low}, got {a.min()!r}")
+            if dtype is not np.float64 and np.any(a != np.round(a)):
+                raise ValueError(f"{name} must be whole numbers, got {raw!r}")
+            arrays[name] = a
+        sizes = {a.size for a in arrays.values() if a.ndim == 1}
+        if len(sizes) > 1:
+            raise ValueError(f"per-system arrays disagree in length: {sorted(sizes)}")
+        S = sizes.pop() if sizes else 1
+        if S < 1:
+            raise ValueError("the batch is empty (per-system arrays of length 0)")
+        for name, a in arrays.items():
+            dtype = PER_SYSTEM_FIELDS[name][0]
+            object.__setattr__(self, name, np.broadcast_to(a, (S,)).astype(dtype))
+        for name in ("T", "dt", "save_interval", "speed_limit_factor"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        steps_of(self.T, self.dt, "T")
+        steps_of(self.save_interval, self.dt, "save_interval")
+        steps_of(self.T, self.save_interval, "T")
+        check_device(self.device)
+        if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:
+            raise ValueError(f"relax_iterations must be a non-negative integer, got {self.relax_iterations!r}")
+        snaps = tuple(int(k) for k in self.snapshot_systems)
+        if any(k < 0 or k >= S for k in snaps) or len(set(snaps)) != len(snaps):
+            raise ValueError(f"snapshot_systems must be distinct indices in [0, {S}), got {self.snapshot_systems!r}")
+        object.__setattr__(self, "snapshot_systems", snaps)
+        if self.snapshot_interval is not None:
+            steps_of(self.snapshot_interval, self.save_interval, "snapshot_interval")
+            steps_of(self.T, self.snapshot_interval, "T")
+
+    @property
+    def size(self) -> int:
+        """Number of systems S."""
+        return int(self.n_a.shape[0])
+
+    @property
+    def n_steps(self) -> int:
+        return steps_of(self.T, self.dt, "T")
+
+    @property
+    def save_every(self) -> int:
+        """Integrator steps between feature records."""
+        return steps_of(self.save_interval, self.dt, "save_interval")
+
+    @property
+    def n_saves(self) -> int:
+        """Feature records per system, t = 0 included."""
+        return self.n_steps // self.save_every + 1
+
+    @property
+    def snapshot_stride(self) -> int:
+        """Save points between snapshots (1 when snapshot_interval is unset)."""
+        if self.snapshot_interval is None:
+            return 1
+        return steps_of(self.snapshot_interval, self.save_interval, "snapshot_interval")
+
+    @property
+    def flock_speed_a(self) -> np.ndarray:
+        return np.sqrt(self.alpha_a / self.beta)
+
+    @property
+    def flock_speed_b(self) -> np.ndarray:
+        return np.sqrt(self.alpha_b / self.beta)
+
+    def subset(self, index: np.ndarray) -> CollisionBatch:
+        """The batch of systems ``index`` (snapshots dropped)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in PER_SYSTEM_FIELDS:
+            kw[name] = kw[name][index]
+        kw["snapshot_systems"] = ()
+        return CollisionBatch(**kw)
