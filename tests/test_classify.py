@@ -1,0 +1,150 @@
+"""The classifier on constructed states (exact feature records) and on short CPU simulations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.classify import (
+    FLAG_EARLY_BREAKUP,
+    FLAG_NO_COLLISION,
+    ClassifierThresholds,
+    Outcome,
+    classify,
+    flags,
+    outcome_fractions,
+)
+from sweepengine.features import feature_record, swarm_labels
+
+V = np.sqrt(1 / 5)
+TIMES = np.arange(0.0, 200.0 + 1e-9, 1.0)
+SWARM = swarm_labels(10, 10)
+
+
+def _disk(n: int, seed: int, radius: float = 1.0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    r = radius * np.sqrt(rng.random(n))
+    phi = 2 * np.pi * rng.random(n)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], -1)
+
+
+def translating_flock(t: np.ndarray) -> np.ndarray:
+    """Both swarms merged into one rigid flock moving at v along a direction."""
+    body = _disk(20, 1)
+    u = np.array([np.cos(0.3), np.sin(0.3)])
+    x = body[None] + V * t[:, None, None] * u
+    v = np.broadcast_to(V * u, x.shape)
+    return feature_record(x, v, SWARM)
+
+
+def rigid_mill(t: np.ndarray, omega: float = 0.3) -> np.ndarray:
+    """All agents on a ring rotating rigidly about the origin (swarms interleaved)."""
+    phi0 = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+    radius = V / omega
+    phi = phi0[None] + omega * t[:, None]
+    x = radius * np.stack([np.cos(phi), np.sin(phi)], -1)
+    v = V * np.stack([-np.sin(phi), np.cos(phi)], -1)
+    return feature_record(x, v, SWARM)
+
+
+def orbiting_disks(t: np.ndarray, d: float = 2.0) -> np.ndarray:
+    """Two rigid disks (each internally polarized) orbiting each other at separation d: a mill."""
+    omega = 2 * V / d
+    c = (d / 2) * np.stack([np.cos(omega * t), np.sin(omega * t)], -1)
+    vc = V * np.stack([-np.sin(omega * t), np.cos(omega * t)], -1)
+    body = _disk(10, 2, 0.3)
+    x = np.concatenate([c[:, None] + body[None], -c[:, None] + body[None]], axis=1)
+    v = np.concatenate([np.repeat(vc[:, None], 10, 1), np.repeat(-vc[:, None], 10, 1)], axis=1)
+    return feature_record(x, v, SWARM)
+
+
+def flying_apart(t: np.ndarray, theta: float = 0.0) -> np.ndarray:
+    """Two flocks approach head-on (theta = 0: P = 0 throughout!), pass and recede."""
+    body = _disk(10, 3)
+    u_a = np.array([1.0, 0.0])
+    u_b = -np.array([np.cos(theta), np.sin(theta)])
+    ca = np.array([-12.5, 0.0]) + V * t[:, None] * u_a
+    cb = -12.5 * u_b + V * t[:, None] * u_b
+    x = np.concatenate([ca[:, None] + body[None], cb[:, None] + body[None]], axis=1)
+    v = np.concatenate([np.broadcast_to(V * u_a, (len(t), 10, 2)), np.broadcast_to(V * u_b, (len(t), 10, 2))], 1)
+    return feature_record(x, v, SWARM)
+
+
+def test_constructed_states_are_classified():
+    flock = translating_flock(TIMES)
+    mill = rigid_mill(TIMES)
+    orbit = orbiting_disks(TIMES)
+    apart = flying_apart(TIMES)
+    nan_run = flock.copy()
+    nan_run[150:, :] = np.nan
+    nan_run[150:, -1] = 0.0  # the kernel's finite flag
+    series = np.stack([flock, mill, orbit, apart, nan_run])
+    codes = classify(series, TIMES)
+    assert codes.dtype == np.int8
+    assert list(codes) == [Outcome.FLOCK, Outcome.MILL, Outcome.MILL, Outcome.SCATTER, Outcome.DIVERGED]
+    # P alone cannot separate a head-on scatter from a mill: both are near 0
+    assert apart[-1, 8] < 0.01 and mill[-1, 8] < 0.01
+
+
+def test_diverged_is_never_classified_otherwise():
+    series = np.stack([translating_flock(TIMES), flying_apart(TIMES)])
+    series[:, 3, -1] = 0.0  # one early non-finite save point (later records look fine)
+    assert np.all(classify(series, TIMES) == Outcome.DIVERGED)
+    nan_only = translating_flock(TIMES)
+    nan_only[-1, 12] = np.nan  # NaN in the window without the flag
+    assert classify(nan_only, TIMES) == Outcome.DIVERGED
+
+
+def test_batch_shape_and_thresholds():
+    series = np.stack([np.stack([translating_flock(TIMES), rigid_mill(TIMES)])] * 3)  # [3, 2, K, F]
+    codes = classify(series, TIMES)
+    assert codes.shape == (3, 2)
+    assert np.all(codes[:, 0] == Outcome.FLOCK) and np.all(codes[:, 1] == Outcome.MILL)
+    frac = outcome_fractions(codes, axis=0)
+    np.testing.assert_allclose(frac[0], [0, 0, 1, 0])
+    np.testing.assert_allclose(frac[1], [0, 1, 0, 0])
+    # a flock threshold above 1 is rejected, a strict one turns the flock into a "mill"
+    with pytest.raises(ValueError, match="flock_polarization"):
+        ClassifierThresholds(flock_polarization=1.5)
+    assert classify(translating_flock(TIMES), TIMES, ClassifierThresholds(flock_polarization=1.0)) == Outcome.MILL
+    with pytest.raises(ValueError, match="times"):
+        classify(series, TIMES[:-1])
+
+
+def test_flags_early_breakup_and_no_collision():
+    apart = flying_apart(TIMES)
+    assert flags(apart, TIMES) == 0
+    broken = apart.copy()
+    broken[5:10, 9] = 0.2  # swarm A's polarization collapses during the approach
+    assert flags(broken, TIMES) & FLAG_EARLY_BREAKUP
+    passing = flying_apart(TIMES, theta=np.pi / 2)  # perpendicular paths, never close
+    far = passing.copy()
+    far[:, 12] += 10.0
+    assert flags(far, TIMES) & FLAG_NO_COLLISION
+
+
+def test_short_simulations_low_lam_scatters_high_lam_flocks():
+    """N = 10 per swarm: lam = 0.05 scatters (theory lam_min ~ 0.5); lam = 3 near head-on mills;
+    lam = 20 with nearly parallel paths (theta = 3.0) merges into one flock. At large lam a
+    near-head-on collision is often a mill for N = 10, so the flock case uses merging paths."""
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    lam = np.array([0.05, 0.05, 3.0, 3.0, 20.0, 20.0])
+    batch = CollisionBatch(
+        n_a=10, n_b=10, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75,
+        theta=np.array([0.1, 0.1, 0.1, 0.1, 3.0, 3.0]), D=25.0, seed=np.array([1, 2, 1, 2, 1, 2]),
+        T=150.0, dt=0.05, save_interval=1.0,
+    )  # fmt: skip
+    res = simulate(batch)
+    codes = classify(res.features, res.times)
+    expected = [Outcome.SCATTER] * 2 + [Outcome.MILL] * 2 + [Outcome.FLOCK] * 2
+    assert list(codes) == expected
+    # independent of the classifier's rules: the mills rotate, the flock is polarized, the scatter is far apart
+    final = res.features[:, -1]
+    assert (
+        np.all(np.abs(res.features[2:4, -40:, 11]).mean(-1) > 0.5)
+        and np.all(final[4:, 8] > 0.95)
+        and np.all(final[:2, 12] > 50)
+    )
+    assert np.all(flags(res.features, res.times) & FLAG_EARLY_BREAKUP == 0)
