@@ -1,0 +1,265 @@
+"""Campaign stores: the Zarr v3 layout of a sweep's results (the ONLY module that imports zarr).
+
+A campaign store ``OUT.zarr`` holds one labelled grid (``/work/shared/design/architecture.md``):
+
+- dims: the grid axes ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed`` (always all of the
+  symmetric ones, in this order), ``time`` (decimated save times, t = 0 included), ``feature``
+  (coordinate ``FEATURE_NAMES``), ``swarm`` (["A", "B"]), ``unit`` (work units = store chunks) and,
+  with snapshots, ``snap_time``, ``agent``, ``xy``.
+- data: ``final [grid..., feature] float32`` (feature record at t = T), ``series [grid..., time,
+  feature] float32``, ``diverged [grid...] bool``, ``relax_residual [grid..., swarm] float32``
+  (max |F| left in each relaxed flock, physics notes §2), ``cell_seed [grid...] uint64``, optional
+  ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
+  completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
+  ``unit_finished`` (Unix seconds).
+- attrs: ``campaign`` (canonical campaign text), ``campaign_hash``, ``geometry``, ``fixed``,
+  ``code_version``, ``warp_version``, ``device``, ``device_name``, ``created``, ``feature_names``,
+  plus ``grid_axes`` and ``unit_chunks`` (the chunk size of each grid axis).
+
+Write discipline: the store is created atomically (built beside the target, then renamed), all of
+its metadata is written once by the driver at creation, and afterwards only chunk data changes:
+a unit's data chunks first, then its ``unit_done`` flag. Zarr's local store writes every chunk to a
+temporary file and renames it, so a SIGKILL leaves either the old or the new chunk (plus, at
+worst, a stray ``*.partial`` file that ``CampaignWriter.clean_partials`` removes). Analysis results
+live in a separate group (``write_analysis``) and never touch the raw results.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import warnings
+from collections.abc import Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import zarr
+
+from sweepengine.features import FEATURE_NAMES
+
+#: every grid axis a store can have, in store order; N_B and alpha_B only when a campaign has them
+ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "seed")
+#: the axes every store has
+REQUIRED_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "seed")
+#: per-cell result variables a work unit writes (snapshots only when the store has them)
+UNIT_VARIABLES: tuple[str, ...] = ("final", "series", "diverged", "relax_residual", "snapshot_x", "snapshot_v")
+
+
+class StoreError(ValueError):
+    """A store that is missing, not a campaign store, or not the one asked for."""
+
+
+@contextmanager
+def _quiet():
+    """Silence zarr's notes on consolidated metadata and fixed-length string dtypes in Zarr v3."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
+        warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+        yield
+
+
+def _grid_axes(coords: Mapping[str, np.ndarray]) -> tuple[str, ...]:
+    missing = [a for a in REQUIRED_GRID_AXES if a not in coords]
+    unknown = [a for a in coords if a not in ALL_GRID_AXES]
+    if missing or unknown:
+        raise ValueError(f"grid coords: missing {missing}, unknown {unknown}")
+    return tuple(a for a in ALL_GRID_AXES if a in coords)
+
+
+def create_campaign(
+    path: str | os.PathLike,
+    *,
+    grid: Mapping[str, np.ndarray],
+    unit_chunks: Mapping[str, int],
+    times: np.ndarray,
+    cell_seed: np.ndarray,
+    attrs: Mapping[str, object],
+    snap_times: np.ndarray | None = None,
+    n_agents: int | None = None,
+) -> None:
+    """Create an empty campaign store at ``path`` atomically (fails if ``path`` exists).
+
+    grid: axis name -> coordinate values (store order is imposed); unit_chunks: axis name -> chunk
+    length (a work unit is one chunk of the grid); times [K] model time units; cell_seed [grid...]
+    uint64; attrs: JSON-serialisable metadata; snap_times [K_snap] and n_agents (largest padded
+    agent count) when snapshots are stored.
+    """
+    path = Path(path)
+    if path.exists():
+        raise StoreError(f"{path}: already exists")
+    axes = _grid_axes(grid)
+    shape = tuple(len(grid[a]) for a in axes)
+    chunks = tuple(int(unit_chunks[a]) for a in axes)
+    cell_seed = np.asarray(cell_seed, dtype=np.uint64)
+    if cell_seed.shape != shape:
+        raise ValueError(f"cell_seed has shape {cell_seed.shape}, grid is {shape}")
+    n_chunks = tuple(-(-s // c) for s, c in zip(shape, chunks, strict=True))
+    n_units = int(np.prod(n_chunks))
+    K, F = len(times), len(FEATURE_NAMES)
+
+    import dask.array as da
+
+    def empty(extra_shape: tuple[int, ...], dtype, fill) -> da.Array:
+        return da.full(shape + extra_shape, fill, dtype=dtype, chunks=chunks + extra_shape)
+
+    data = {
+        "final": (axes + ("feature",), empty((F,), np.float32, np.nan)),
+        "series": (axes + ("time", "feature"), empty((K, F), np.float32, np.nan)),
+        "diverged": (axes, empty((), bool, False)),
+        "relax_residual": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
+        "cell_seed": (axes, cell_seed),
+        "unit_done": (("unit",), da.zeros(n_units, dtype=bool, chunks=min(n_units, 4096))),
+        "unit_cells": (("unit",), _unit_cells(shape, chunks).astype(np.int64)),
+        "unit_started": (("unit",), da.full(n_units, np.nan, chunks=min(n_units, 4096))),
+        "unit_finished": (("unit",), da.full(n_units, np.nan, chunks=min(n_units, 4096))),
+    }
+    coords: dict[str, object] = {a: np.asarray(grid[a]) for a in axes}
+    coords |= {"time": np.asarray(times, dtype=np.float64), "feature": list(FEATURE_NAMES), "swarm": ["A", "B"]}
+    if snap_times is not None:
+        if n_agents is None:
+            raise ValueError("n_agents is needed with snap_times")
+        snap_shape = (len(snap_times), int(n_agents), 2)
+        for name in ("snapshot_x", "snapshot_v"):
+            data[name] = (axes + ("snap_time", "agent", "xy"), empty(snap_shape, np.float32, np.nan))
+        coords |= {"snap_time": np.asarray(snap_times, dtype=np.float64), "xy": ["x", "y"]}
+    ds = xr.Dataset(
+        data,
+        coords=coords,
+        attrs=dict(attrs) | {"grid_axes": list(axes), "unit_chunks": dict(zip(axes, chunks, strict=True))},
+    )
+    encoding = {
+        name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
+    }
+    encoding["cell_seed"] = {"chunks": chunks}
+    encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
+    staging = path.with_name(f".{path.name}.creating")
+    shutil.rmtree(staging, ignore_errors=True)
+    with _quiet():
+        ds.to_zarr(staging, compute=False, zarr_format=3, consolidated=True, encoding=encoding)
+    os.rename(staging, path)
+
+
+def _unit_cells(shape: tuple[int, ...], chunks: tuple[int, ...]) -> np.ndarray:
+    """Cells in each chunk [n_units], chunks enumerated in C order."""
+    per_axis = [np.minimum(c, s - np.arange(0, s, c)) for s, c in zip(shape, chunks, strict=True)]
+    counts = per_axis[0]
+    for p in per_axis[1:]:
+        counts = np.multiply.outer(counts, p)
+    return np.asarray(counts).reshape(-1)
+
+
+def is_campaign(path: str | os.PathLike) -> bool:
+    """Whether ``path`` holds a campaign store (a Zarr group with a ``campaign_hash`` attribute)."""
+    try:
+        return "campaign_hash" in read_attrs(path)
+    except StoreError:
+        return False
+
+
+def read_attrs(path: str | os.PathLike) -> dict:
+    """The root attributes of the store at ``path`` (StoreError if it is no Zarr group)."""
+    path = Path(path)
+    if not path.exists():
+        raise StoreError(f"{path}: no such store")
+    try:
+        with _quiet():
+            return dict(zarr.open_group(path, mode="r").attrs)
+    except Exception as exc:  # zarr raises several types for "not a group"
+        raise StoreError(f"{path}: not a Zarr store ({type(exc).__name__})") from None
+
+
+def open_campaign(path: str | os.PathLike) -> xr.Dataset:
+    """The campaign store at ``path`` as a lazy, dask-backed Dataset (layout in the module doc)."""
+    if not is_campaign(path):
+        raise StoreError(f"{path}: not a sweepengine campaign store")
+    with _quiet():
+        return xr.open_zarr(path, consolidated=True)
+
+
+def write_analysis(path: str | os.PathLike, dataset: xr.Dataset, group: str = "analysis") -> None:
+    """Write ``dataset`` to the group ``group`` of the store at ``path``, replacing that group only.
+
+    The raw results (the root group) are never changed: ``group`` must be a non-empty name that is
+    not one of the root's variables.
+    """
+    group = group.strip("/")
+    if not group:
+        raise ValueError("group must name a sub-group, not the root (the raw results are read-only)")
+    if not is_campaign(path):
+        raise StoreError(f"{path}: not a sweepengine campaign store")
+    with _quiet():
+        root = zarr.open_group(path, mode="r")
+        if group.split("/")[0] in root.array_keys():
+            raise ValueError(f"group={group!r} is a variable of the raw results")
+        dataset.to_zarr(path, group=group, mode="w", zarr_format=3, consolidated=False)
+
+
+def open_analysis(path: str | os.PathLike, group: str = "analysis") -> xr.Dataset:
+    """The analysis group ``group`` of the store at ``path`` (StoreError if absent)."""
+    try:
+        with _quiet():
+            return xr.open_zarr(path, group=group.strip("/"), consolidated=False)
+    except (FileNotFoundError, KeyError, zarr.errors.GroupNotFoundError) as exc:
+        raise StoreError(f"{path}: no analysis group {group!r}") from exc
+
+
+class CampaignWriter:
+    """The driver's handle on an existing store: reads the completion record, writes units.
+
+    Only the driver (one process) holds a writer; workers return arrays to it.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        if not is_campaign(self.path):
+            raise StoreError(f"{self.path}: not a sweepengine campaign store")
+        with _quiet():
+            self._group = zarr.open_group(self.path, mode="r+")
+        self.attrs = dict(self._group.attrs)
+        self.grid_axes: tuple[str, ...] = tuple(self.attrs["grid_axes"])
+        self.has_snapshots = "snapshot_x" in self._group.array_keys()
+
+    def array(self, name: str):
+        with _quiet():
+            return self._group[name]
+
+    def done(self) -> np.ndarray:
+        """Completion record [n_units] bool."""
+        return np.asarray(self.array("unit_done")[:], dtype=bool)
+
+    def clean_partials(self) -> int:
+        """Remove temporary chunk files a killed writer left behind; returns how many."""
+        stray = list(self.path.rglob("*.partial"))
+        for p in stray:
+            p.unlink(missing_ok=True)
+        return len(stray)
+
+    def write_unit(
+        self,
+        unit: int,
+        region: Sequence[slice],
+        arrays: Mapping[str, np.ndarray],
+        *,
+        started: float,
+        finished: float,
+    ) -> None:
+        """Write one unit's cells (``arrays``: name -> [region..., extra...]), then mark it done.
+
+        ``region`` is the unit's slice of every grid axis, exactly one store chunk, so no two
+        units ever write the same chunk.
+        """
+        region = tuple(region)
+        for name in UNIT_VARIABLES:
+            if name.startswith("snapshot") and not self.has_snapshots:
+                continue
+            target = self.array(name)
+            value = np.asarray(arrays[name], dtype=target.dtype)
+            if name.startswith("snapshot") and value.shape[-2] < target.shape[-2]:
+                pad = target.shape[-2] - value.shape[-2]
+                value = np.pad(value, [(0, 0)] * (value.ndim - 2) + [(0, pad), (0, 0)], constant_values=np.nan)
+            target[region] = value
+        self.array("unit_started")[unit] = started
+        self.array("unit_finished")[unit] = finished
+        self.array("unit_done")[unit] = True
