@@ -140,7 +140,7 @@ def test_short_simulations_low_lam_scatters_high_lam_flocks():
     codes = classify(res.features, res.times)
     expected = [Outcome.SCATTER] * 2 + [Outcome.MILL] * 2 + [Outcome.FLOCK] * 2
     assert list(codes) == expected
-    # independent of the classifier's rules: the mills rotate, the flock is polarized, the scatter is far apart
+    # independent of the classifier's rules: the mills stay bound and unpolarized, the flock is polarized, the scatter is far apart
     final = res.features[:, -1]
     assert (
         np.all(np.abs(res.features[2:4, -40:, 11]).mean(-1) > 0.5)
