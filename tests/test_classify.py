@@ -125,15 +125,16 @@ def test_flags_early_breakup_and_no_collision():
 
 def test_short_simulations_low_lam_scatters_high_lam_flocks():
     """N = 10 per swarm: lam = 0.05 scatters (theory lam_min ~ 0.5); lam = 3 near head-on mills;
-    lam = 20 with nearly parallel paths (theta = 3.0) merges into one flock. At large lam a
-    near-head-on collision is often a mill for N = 10, so the flock case uses merging paths."""
+    lam = 20 at theta = 2.0 merges into one flock. At large lam the outcome of an N = 10 collision
+    depends on the seed (mills are common too, see physics notes §3): the flock cases are seeds
+    whose runs end polarized, which the last assertions check independently of the classifier."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
     lam = np.array([0.05, 0.05, 3.0, 3.0, 20.0, 20.0])
     batch = CollisionBatch(
         n_a=10, n_b=10, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75,
-        theta=np.array([0.1, 0.1, 0.1, 0.1, 3.0, 3.0]), D=25.0, seed=np.array([1, 2, 1, 2, 1, 2]),
+        theta=np.array([0.1, 0.1, 0.1, 0.1, 2.0, 2.0]), D=25.0, seed=np.array([1, 2, 1, 2, 1, 3]),
         T=150.0, dt=0.05, save_interval=1.0,
     )  # fmt: skip
     res = simulate(batch)
