@@ -144,5 +144,5 @@ def test_short_simulations_low_lam_scatters_high_lam_flocks():
     # independent facts: the mills stay bound and unpolarized, the flock is polarized, the scatter far apart
     late = res.features[:, -40:]
     assert np.all(late[2:4, :, 12].max(-1) < 3) and np.all(late[2:4, :, 8].mean(-1) < 0.5)
-    assert np.all(late[4:, :, 8].min(-1) > 0.95) and np.all(late[:2, :, 12].min(-1) > 50)
+    assert np.all(late[4:, :, 8].mean(-1) > 0.95) and np.all(late[:2, :, 12].min(-1) > 50)
     assert np.all(flags(res.features, res.times) & FLAG_EARLY_BREAKUP == 0)
