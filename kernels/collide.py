@@ -77,8 +77,7 @@ def self_propulsion(v: wp.vec2, alpha: float, beta: float):
     return (alpha - beta * wp.dot(v, v)) * v
 
 
-@wp.kernel
-def integrate_collisions(
+def _integrate_collisions(
     x0: wp.array2d(dtype=wp.vec2),
     v0: wp.array2d(dtype=wp.vec2),
     alpha: wp.array2d(dtype=float),
@@ -94,37 +93,62 @@ def integrate_collisions(
     save_every: int,
     snapshot_slot: wp.array(dtype=int),
     snapshot_stride: int,
+    n_systems: int,
+    slot_size: int,
+    systems_per_block: int,
     features: wp.array3d(dtype=float),
     snap_x: wp.array3d(dtype=wp.vec2),
     snap_v: wp.array3d(dtype=wp.vec2),
     x_out: wp.array2d(dtype=wp.vec2),
     v_out: wp.array2d(dtype=wp.vec2),
 ):
-    """Advance each system (one per block) n_saves-1 save intervals, recording features at each."""
-    s, i = wp.tid()
-    na = n_a[s]
-    n = na + n_b[s]
-    Cs = C[s]
-    ls = l[s]
-    bs = beta[s]
+    """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
+
+    Lane ``lane`` of block ``b`` is agent i = lane % slot_size of system
+    s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count). Lanes
+    of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
+    in the block-wide tile gathers but compute and write nothing.
+    """
+    b, lane = wp.tid()
+    g = lane / slot_size
+    i = lane - g * slot_size
+    base = g * slot_size
+    s = b * systems_per_block + g
+    valid = g < systems_per_block and s < n_systems
+    sr = wp.where(valid, s, 0)
+    na = int(0)
+    n = int(0)
+    if valid:
+        na = n_a[sr]
+        n = na + n_b[sr]
+    Cl = C[sr] / l[sr]
+    inv_l = 1.0 / l[sr]
+    bs = beta[sr]
     h = dt
     x = wp.vec2(0.0, 0.0)
     v = wp.vec2(0.0, 0.0)
     a_i = float(0.0)
     lam_i = float(0.0)
     if i < n:
-        x = x0[s, i]
-        v = v0[s, i]
-        a_i = alpha[s, i]
-        lam_i = lam[s, i]
-    slot = snapshot_slot[s]
+        x = x0[sr, i]
+        v = v0[sr, i]
+        a_i = alpha[sr, i]
+        lam_i = lam[sr, i]
+    slot = int(-1)
+    if valid:
+        slot = snapshot_slot[sr]
     alive = int(1)
     for k in range(n_saves):
-        if k > 0 and alive == 1:
+        # With one system per block ``alive`` is uniform over the block and a diverged system
+        # stops early; with several, every lane keeps joining the gathers and only the update
+        # is masked (a barrier must be reached by the whole block).
+        if k > 0 and (alive == 1 or systems_per_block > 1):
             for _step in range(save_every):
-                # classical RK4; stage positions gathered into a block-wide tile at each stage.
-                # (The pair loop is written inline: passing a tile to a @wp.func copies it and is
-                # ~8x slower on CPU, measured.)
+                # classical RK4; stage positions gathered into a block-wide tile at each stage
+                # (one barrier-synchronised gather per stage, nothing else leaves registers).
+                # The pair loop is inline: passing a tile to a @wp.func copies it (~8x slower on
+                # CPU, measured). Self-pairs need no branch: d = 0 exactly, so they add 0; the
+                # 1e-30 keeps r > 0 and changes no force above |d| ~ 1e-12.
                 xk = x
                 vk = v
                 sum_kx = wp.vec2(0.0, 0.0)
@@ -133,9 +157,9 @@ def integrate_collisions(
                     xt = wp.tile(xk, preserve_type=True)
                     f = wp.vec2(0.0, 0.0)
                     for j in range(n):
-                        xj = xt[j]
-                        if j != i:
-                            f += morse_force(xj - xk, Cs, ls)
+                        d = xt[base + j] - xk
+                        r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
+                        f += d * ((wp.exp(-r) - Cl * wp.exp(-r * inv_l)) / r)
                     kv = self_propulsion(vk, a_i, bs) + lam_i * f
                     kx = vk
                     weight = 1.0
@@ -148,77 +172,73 @@ def integrate_collisions(
                     sum_kv += weight * kv
                     xk = x + (c * h) * kx
                     vk = v + (c * h) * kv
-                if i < n:
+                if i < n and alive == 1:
                     x = x + (h / 6.0) * sum_kx
                     v = v + (h / 6.0) * sum_kv
 
         # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
-        wa = float(0.0)
-        wb = float(0.0)
-        if i < na:
-            wa = 1.0
-        elif i < n:
-            wb = 1.0
-        speed = wp.length(v)
-        bad = float(0.0)
-        if i < n:
-            if not (wp.isfinite(x[0]) and wp.isfinite(x[1]) and wp.isfinite(v[0]) and wp.isfinite(v[1])):
-                bad = 1.0
-        m = moment_vec()
-        m[0] = wa * x[0]
-        m[1] = wa * x[1]
-        m[2] = wb * x[0]
-        m[3] = wb * x[1]
-        m[4] = wa * v[0]
-        m[5] = wa * v[1]
-        m[6] = wb * v[0]
-        m[7] = wb * v[1]
-        m[8] = wa * speed
-        m[9] = wb * speed
-        m[10] = bad
-        sums = wp.tile_sum(wp.tile(m, preserve_type=True))[0]
-        vmax = wp.tile_max(wp.tile((wa + wb) * speed))[0]
+        # Every lane of a system reduces its system's agents from the gathered tiles (so all of
+        # them learn ``finite`` without another barrier); lane i = 0 writes the record.
+        xt = wp.tile(x, preserve_type=True)
+        vt = wp.tile(v, preserve_type=True)
+        sxa = wp.vec2(0.0, 0.0)
+        sxb = wp.vec2(0.0, 0.0)
+        sva = wp.vec2(0.0, 0.0)
+        svb = wp.vec2(0.0, 0.0)
+        sa = float(0.0)
+        sb = float(0.0)
+        vmax = float(0.0)
+        bad = int(0)
+        for j in range(n):
+            xj = xt[base + j]
+            vj = vt[base + j]
+            sp = wp.length(vj)
+            if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
+                bad = 1
+            vmax = wp.max(vmax, sp)
+            if j < na:
+                sxa += xj
+                sva += vj
+                sa += sp
+            else:
+                sxb += xj
+                svb += vj
+                sb += sp
         fa = float(na)
         fb = float(n - na)
-        fn = float(n)
-        com = wp.vec2((sums[0] + sums[2]) / fn, (sums[1] + sums[3]) / fn)
-        rel = x - com
-        lm = wp.vec2(0.0, 0.0)
-        if i < n:
-            lm = wp.vec2(rel[0] * v[1] - rel[1] * v[0], wp.length(rel) * speed)
-        lsum = wp.tile_sum(wp.tile(lm, preserve_type=True))[0]
+        fn = float(wp.max(n, 1))
+        com = (sxa + sxb) / fn
+        lz = float(0.0)
+        lr = float(0.0)
+        for j in range(n):
+            rel = xt[base + j] - com
+            vj = vt[base + j]
+            lz += rel[0] * vj[1] - rel[1] * vj[0]
+            lr += wp.length(rel) * wp.length(vj)
         finite = 1.0
-        if sums[10] > 0.0 or not wp.isfinite(sums[8] + sums[9] + lsum[0] + lsum[1]):
+        if bad == 1 or not wp.isfinite(sa + sb + lz + lr):
             finite = 0.0
-        if vmax > speed_limit[s]:
-            finite = 0.0
-        if i == 0:
-            cax = sums[0] / fa
-            cay = sums[1] / fa
-            cbx = sums[2] / fb
-            cby = sums[3] / fb
-            vax = sums[4] / fa
-            vay = sums[5] / fa
-            vbx = sums[6] / fb
-            vby = sums[7] / fb
-            sa = sums[8]
-            sb = sums[9]
-            vtx = sums[4] + sums[6]
-            vty = sums[5] + sums[7]
-            features[s, k, 0] = cax
-            features[s, k, 1] = cay
-            features[s, k, 2] = cbx
-            features[s, k, 3] = cby
-            features[s, k, 4] = vax
-            features[s, k, 5] = vay
-            features[s, k, 6] = vbx
-            features[s, k, 7] = vby
-            features[s, k, 8] = wp.sqrt(vtx * vtx + vty * vty) / wp.max(sa + sb, 1.0e-30)
-            features[s, k, 9] = wp.sqrt(sums[4] * sums[4] + sums[5] * sums[5]) / wp.max(sa, 1.0e-30)
-            features[s, k, 10] = wp.sqrt(sums[6] * sums[6] + sums[7] * sums[7]) / wp.max(sb, 1.0e-30)
-            features[s, k, 11] = lsum[0] / wp.max(lsum[1], 1.0e-30)
-            features[s, k, 12] = wp.sqrt((cax - cbx) * (cax - cbx) + (cay - cby) * (cay - cby))
-            features[s, k, 13] = wp.sqrt(vtx * vtx + vty * vty) / fn
+        if valid:
+            if vmax > speed_limit[sr]:
+                finite = 0.0
+        if valid and i == 0:
+            ca = sxa / fa
+            cb = sxb / fb
+            vt_ = sva + svb
+            features[s, k, 0] = ca[0]
+            features[s, k, 1] = ca[1]
+            features[s, k, 2] = cb[0]
+            features[s, k, 3] = cb[1]
+            features[s, k, 4] = sva[0] / fa
+            features[s, k, 5] = sva[1] / fa
+            features[s, k, 6] = svb[0] / fb
+            features[s, k, 7] = svb[1] / fb
+            features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
+            features[s, k, 9] = wp.length(sva) / wp.max(sa, 1.0e-30)
+            features[s, k, 10] = wp.length(svb) / wp.max(sb, 1.0e-30)
+            features[s, k, 11] = lz / wp.max(lr, 1.0e-30)
+            features[s, k, 12] = wp.length(ca - cb)
+            features[s, k, 13] = wp.length(vt_) / fn
             features[s, k, 14] = (sa + sb) / fn
             features[s, k, 15] = vmax
             features[s, k, 16] = finite
@@ -231,6 +251,20 @@ def integrate_collisions(
     if i < n:
         x_out[s, i] = x
         v_out[s, i] = v
+
+
+# The same source compiled twice: accurate (default) and with CUDA --use_fast_math (approximate
+# exp/sqrt/division; no effect on CPU). launch_bounds caps the block at MAX_BLOCK threads so that
+# nvcc budgets registers for it (<= 128 per thread).
+MAX_BLOCK = 512
+integrate_collisions = wp.kernel(_integrate_collisions, enable_backward=False, launch_bounds=MAX_BLOCK)
+integrate_collisions_fast = wp.kernel(
+    _integrate_collisions,
+    enable_backward=False,
+    launch_bounds=MAX_BLOCK,
+    module="unique",
+    module_options={"fast_math": True},
+)
 
 
 @wp.kernel
@@ -286,10 +320,54 @@ def relax_flocks(
 
 
 def block_size(n_agents: int, device: str) -> int:
-    """Threads per block for systems of up to n_agents agents: a warp multiple on CUDA."""
+    """Threads per block for one system of up to n_agents agents: a warp multiple on CUDA."""
     if wp.get_device(device).is_cuda:
         return max(32, -(-n_agents // 32) * 32)
     return max(2, n_agents)
+
+
+def launch_shape(
+    M: int, device: str, systems_per_block: int | None = None, block_dim: int | None = None
+) -> tuple[int, int]:
+    """(systems per block, threads per block) for systems of M padded agents.
+
+    CPU: one system per block of M fibers (more systems per block buys nothing on one core).
+    CUDA: the block holding the most whole systems per thread, i.e. the fewest idle lanes
+    (systems_per_block * M / block_dim largest), among warp multiples up to 256 (512 when a
+    system needs more), ties going to the smaller block; e.g. M = 20 -> 8 systems in 160 threads,
+    M = 40 -> 4 in 160, M = 200 -> 1 in 224, M = 400 -> 1 in 416. Either value can be forced.
+    """
+    if M > MAX_BLOCK:
+        raise ValueError(f"M={M} agents per system exceeds the kernel's block limit {MAX_BLOCK}")
+    cuda = wp.get_device(device).is_cuda
+    if systems_per_block is None and block_dim is None:
+        if not cuda:
+            return 1, max(2, M)
+        limit = 256 if M <= 256 else MAX_BLOCK
+        best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
+        B = -best[1]
+        return B // M, B
+    if systems_per_block is None:
+        systems_per_block = block_dim // M
+    if block_dim is None:
+        block_dim = systems_per_block * M
+        if cuda:
+            block_dim = -(-block_dim // 32) * 32
+        block_dim = max(2, block_dim)
+    if systems_per_block < 1 or systems_per_block * M > block_dim or block_dim > MAX_BLOCK:
+        raise ValueError(
+            f"systems_per_block={systems_per_block} x M={M} does not fit block_dim={block_dim} (max {MAX_BLOCK})"
+        )
+    return int(systems_per_block), int(block_dim)
+
+
+def bytes_per_system(M: int, n_saves: int) -> int:
+    """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
+
+    x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; seven per-system scalars;
+    features [S, n_saves, N_FEATURES] float32. Nothing scales with M^2 (pairs live in registers).
+    """
+    return 4 * (M * (4 * 2 + 2) + 7 + n_saves * N_FEATURES)
 
 
 def integrate(
@@ -310,16 +388,25 @@ def integrate(
     snapshot_slot: np.ndarray,
     snapshot_stride: int,
     device: str = "cpu",
+    fast_math: bool = False,
+    systems_per_block: int | None = None,
+    block_dim: int | None = None,
+    arrays: bool = False,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
     Shapes: x0, v0 [S, M, 2]; alpha, lam [S, M]; n_a, n_b, beta, C, l, speed_limit,
     snapshot_slot [S] (slot -1: no snapshots). Returns ``features`` [S, n_saves, N_FEATURES],
     ``snap_x``/``snap_v`` [n_slots, n_snap_times, M, 2], ``x``/``v`` [S, M, 2] (final state).
+    ``fast_math`` uses the --use_fast_math build on CUDA (same as the accurate one on CPU);
+    ``systems_per_block`` / ``block_dim`` override ``launch_shape``; ``arrays=True`` returns the
+    Warp device arrays instead of NumPy copies, without synchronising (for benchmarks).
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
     n_snap_t = (n_saves - 1) // snapshot_stride + 1
+    spb, B = launch_shape(M, device, systems_per_block, block_dim)
+    kernel = integrate_collisions_fast if fast_math else integrate_collisions
     with wp.ScopedDevice(device):
         f32 = np.float32
         arr2 = lambda a: wp.array(np.ascontiguousarray(a, dtype=f32), dtype=wp.vec2)  # noqa: E731
@@ -330,8 +417,8 @@ def integrate(
         x_out = wp.zeros((S, M), dtype=wp.vec2)
         v_out = wp.zeros((S, M), dtype=wp.vec2)
         wp.launch_tiled(
-            integrate_collisions,
-            dim=[S],
+            kernel,
+            dim=[-(-S // spb)],
             inputs=[
                 arr2(x0),
                 arr2(v0),
@@ -348,10 +435,15 @@ def integrate(
                 int(save_every),
                 arr(snapshot_slot, np.int32),
                 int(snapshot_stride),
+                int(S),
+                int(M),
+                int(spb),
             ],
             outputs=[features, snap_x, snap_v, x_out, v_out],
-            block_dim=block_size(M, device),
+            block_dim=B,
         )
+        if arrays:
+            return {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
         return {
             "features": features.numpy(),
             "snap_x": snap_x.numpy(),
