@@ -1,0 +1,422 @@
+"""Run a campaign into its store: create or resume, batch pending units, write results.
+
+Data flow (architecture.md): CampaignSpec -> grid cells -> work units (= store chunks) -> tasks
+(pending units of one padded agent count M, up to ``systems_per_batch`` cells) -> ``CollisionBatch``
+-> ``engine.simulate`` on a worker -> arrays back to the driver -> one chunk write per unit, then
+its ``unit_done`` flag. The engine is deterministic per system whatever the batch, so on CPU a
+resumed or parallel run gives the same store values as an uninterrupted in-process one.
+"""
+
+from __future__ import annotations
+
+import datetime
+import importlib.metadata
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sweepengine.campaign import CampaignSpec
+from sweepengine.features import FEATURE_NAMES
+from sweepengine.geometry import GEOMETRY_CONVENTION
+from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
+from sweepengine.scheduling import InProcess
+from sweepengine.specs import CollisionBatch
+from sweepengine.store import CampaignWriter, StoreError, create_campaign, is_campaign, read_attrs
+
+#: assumed CPU throughput for --dry-run estimates: directed pair-force evaluations per second per
+#: process (RK4: 4 evaluations per step; relaxation: 1 per iteration); measured: the quickstart, 1.1e9
+#: evaluations, in 33 s on one core of the project's CPU machine
+CPU_PAIR_RATE = 3.5e7
+
+
+@dataclass(frozen=True)
+class Task:
+    """Units run as one engine batch: ``kwargs`` for CollisionBatch over their cells, in order."""
+
+    units: tuple[int, ...]
+    counts: tuple[int, ...]
+    region_shapes: tuple[tuple[int, ...], ...]
+    kwargs: dict
+
+
+@dataclass(frozen=True)
+class RunReport:
+    """What a run did: units and cells written now, cells done in the store, wall seconds."""
+
+    units_written: int
+    cells_written: int
+    cells_done: int
+    cells_total: int
+    seconds: float
+    already_complete: bool
+
+
+def compute_task(task: Task) -> dict[str, np.ndarray | float]:
+    """Simulate one task (runs on a worker; imports the engine here, never at module import)."""
+    from sweepengine.engine import simulate
+
+    started = time.time()
+    batch = CollisionBatch(**task.kwargs)
+    result = simulate(batch)
+    out = {
+        "final": result.final,
+        "series": result.features,
+        "diverged": result.diverged,
+        "relax_residual": result.relax_residual,
+        "started": started,
+        "finished": time.time(),
+    }
+    if batch.snapshot_systems:
+        out["snapshot_x"] = result.snapshot_x
+        out["snapshot_v"] = result.snapshot_v
+    return out
+
+
+def store_attrs(spec: CampaignSpec, device: str, device_name: str) -> dict:
+    """The metadata a new store gets (store contract)."""
+    return {
+        "campaign": spec.canonical,
+        "campaign_hash": spec.campaign_hash,
+        "campaign_name": spec.name,
+        "campaign_source": spec.source,
+        "geometry": GEOMETRY_CONVENTION,
+        "fixed": spec.fixed,
+        "code_version": code_version(),
+        "sweepengine_version": _version("sweepengine"),
+        "warp_version": _version("warp-lang"),
+        "device": device,
+        "device_name": device_name,
+        "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "feature_names": list(FEATURE_NAMES),
+    }
+
+
+def code_version() -> str:
+    """git sha of the checkout holding this package ('+dirty' with local changes), or 'unknown'."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")
+
+
+def _version(dist: str) -> str:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _device_kind(device: str) -> str:
+    return "cpu" if device == "cpu" else "cuda"
+
+
+def check_store(spec: CampaignSpec, path: str | Path) -> dict | None:
+    """Attributes of the existing store at ``path`` if it may take ``spec``'s results, None if absent.
+
+    Raises StoreError for a path that is not a campaign store, a store of another campaign, or a
+    store made on another kind of device (CPU and GPU results are never mixed). Changes nothing.
+    """
+    path = Path(path)
+    if not path.exists():
+        return None
+    if not is_campaign(path):
+        raise StoreError(f"{path}: exists and is not a sweepengine campaign store; refusing to touch it")
+    attrs = read_attrs(path)
+    if attrs["campaign_hash"] != spec.campaign_hash:
+        raise StoreError(
+            f"{path}: made from a different campaign (store {attrs['campaign_hash'][:12]}, "
+            f"this campaign {spec.campaign_hash[:12]}); refusing to mix results - use another --store"
+        )
+    if _device_kind(attrs["device"]) != _device_kind(spec.device):
+        raise StoreError(
+            f"{path}: made on device {attrs['device']}, this run asks for {spec.device}; refusing to mix results"
+        )
+    return attrs
+
+
+def open_or_create(spec: CampaignSpec, path: str | Path, device: str, device_name: str) -> tuple[CampaignWriter, Grid]:
+    """The writer of the store at ``path`` for ``spec``: created if absent, else checked (``check_store``)."""
+    path = Path(path)
+    attrs = check_store(spec.with_device(device), path)
+    if attrs is not None:
+        grid = make_grid(spec, chunks=attrs["unit_chunks"])
+    else:
+        grid = make_grid(spec)
+        n_saves = spec.T / spec.save_interval
+        times = np.arange(round(n_saves) + 1) * spec.save_interval
+        snap_times, n_agents = None, None
+        if spec.snapshot_interval is not None:
+            n_snap = round(spec.T / spec.snapshot_interval) + 1
+            snap_times = np.arange(n_snap) * spec.snapshot_interval
+            n_agents = max(spec.axes["N"]) + max(spec.axes.get("N_B", spec.axes["N"]))
+        create_campaign(
+            path,
+            grid=spec.coords(),
+            unit_chunks=dict(zip(grid.axes, grid.chunks, strict=True)),
+            times=times,
+            cell_seed=cell_seeds(spec),
+            attrs=store_attrs(spec, device, device_name),
+            snap_times=snap_times,
+            n_agents=n_agents,
+        )
+    return CampaignWriter(path), grid
+
+
+def make_tasks(spec: CampaignSpec, grid: Grid, units: list[int], seeds: np.ndarray) -> list[Task]:
+    """Group ``units`` into tasks of one (N, N_B) each, up to systems_per_batch cells per task."""
+    axis = {a: k for k, a in enumerate(grid.axes)}
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for u in units:
+        region = grid.unit_region(u)
+        key = tuple(region[axis[a]].start for a in ("N", "N_B") if a in axis)
+        groups.setdefault(key, []).append(u)
+    flat_seeds = seeds.reshape(-1)
+    fast_math = spec.fast_math is not None and "fast_math" in CollisionBatch.__dataclass_fields__
+    tasks = []
+    for members in groups.values():
+        batch: list[int] = []
+        size = 0
+        for u in members + [None]:
+            n = 0 if u is None else int(np.prod([r.stop - r.start for r in grid.unit_region(u)]))
+            if batch and (u is None or size + n > spec.systems_per_batch):
+                cells = [grid.unit_cells(v) for v in batch]
+                flat = np.concatenate(cells)
+                kwargs = batch_kwargs(spec, flat, flat_seeds[flat])
+                if spec.snapshot_interval is not None:
+                    kwargs["snapshot_systems"] = tuple(range(len(flat)))
+                if fast_math:
+                    kwargs["fast_math"] = spec.fast_math
+                shapes = tuple(tuple(r.stop - r.start for r in grid.unit_region(v)) for v in batch)
+                tasks.append(Task(tuple(batch), tuple(len(c) for c in cells), shapes, kwargs))
+                batch, size = [], 0
+            if u is not None:
+                batch.append(u)
+                size += n
+    return tasks
+
+
+def split_result(task: Task, result: dict) -> list[tuple[int, dict[str, np.ndarray]]]:
+    """Per-unit arrays shaped [region..., extra...] from a task's result."""
+    out = []
+    start = 0
+    for unit, count, shape in zip(task.units, task.counts, task.region_shapes, strict=True):
+        part = {}
+        for name, value in result.items():
+            if isinstance(value, np.ndarray):
+                chunk = value[start : start + count]
+                part[name] = chunk.reshape(shape + chunk.shape[1:])
+        out.append((unit, part))
+        start += count
+    return out
+
+
+def run_campaign(
+    spec: CampaignSpec,
+    store: str | Path,
+    *,
+    scheduler=None,
+    progress: bool = True,
+    max_units: int | None = None,
+    log: Callable[[str], None] = print,
+) -> RunReport:
+    """Run (or resume) ``spec`` into ``store``; see the module docstring.
+
+    scheduler: an ``InProcess`` (default) or ``DaskScheduler``; max_units: stop after writing that
+    many units (the rest stay pending for a later run); log: where one-line messages go.
+    """
+    from sweepengine.engine import device_name, resolve_device
+
+    t0 = time.time()
+    device = resolve_device(spec.device)
+    spec = spec.with_device(device)
+    writer, grid = open_or_create(spec, store, device, device_name(device))
+    writer.clean_partials()
+    done = writer.done()
+    unit_cells = np.asarray(writer.array("unit_cells")[:])
+    cells_done = int(unit_cells[done].sum())
+    pending = [int(u) for u in np.flatnonzero(~done)]
+    if not pending:
+        log(f"{store}: campaign already complete ({grid.n_cells} cells); nothing to do")
+        return RunReport(0, 0, cells_done, grid.n_cells, time.time() - t0, True)
+    if max_units is not None:
+        pending = pending[:max_units]
+    seeds = np.asarray(writer.array("cell_seed")[:])
+    tasks = make_tasks(spec, grid, pending, seeds)
+    scheduler = scheduler or InProcess()
+    log(
+        f"{store}: {len(pending)} of {grid.n_units} units pending ({grid.n_cells - cells_done} of {grid.n_cells} "
+        f"cells) on {device}, {scheduler.description}"
+    )
+    from tqdm import tqdm
+
+    bar = tqdm(total=grid.n_cells, initial=cells_done, unit="cell", disable=not progress, file=sys.stderr)
+    units_written = cells_written = 0
+    try:
+        for task, result in scheduler.map_unordered(compute_task, tasks):
+            for unit, arrays in split_result(task, result):
+                writer.write_unit(
+                    unit, grid.unit_region(unit), arrays, started=result["started"], finished=result["finished"]
+                )
+                units_written += 1
+                cells_written += int(unit_cells[unit])
+            bar.update(sum(task.counts))
+    finally:
+        bar.close()
+    cells_done += cells_written
+    seconds = time.time() - t0
+    state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
+    log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
+    return RunReport(units_written, cells_written, cells_done, grid.n_cells, seconds, False)
+
+
+def estimate(spec: CampaignSpec) -> dict[str, float]:
+    """Grid size, memory and a CPU time estimate of ``spec`` (for --dry-run).
+
+    Time assumes ``CPU_PAIR_RATE`` directed pair-force evaluations per second per process: RK4
+    costs 4 M(M-1) per step per system (M = N + N_B), relaxation one n(n-1) per iteration per swarm.
+    """
+    coords = spec.coords()
+    n_a = coords["N"].astype(float)
+    n_b = coords.get("N_B", coords["N"]).astype(float)
+    # cells per (N, N_B) pair: the other axes multiply
+    per_pair = spec.n_cells / (len(n_a) * len(n_b) if "N_B" in coords else len(n_a))
+    na, nb = np.meshgrid(n_a, n_b, indexing="ij") if "N_B" in coords else (n_a, n_a)
+    M = na + nb
+    n_steps = round(spec.T / spec.dt)
+    K = round(spec.T / spec.save_interval) + 1
+    F = len(FEATURE_NAMES)
+    pair_evals = per_pair * float(
+        np.sum(4 * n_steps * M * (M - 1) + spec.relax_iterations * (na * (na - 1) + nb * (nb - 1)))
+    )
+    cell_bytes = 4 * F * (K + 1) + 1 + 2 * 4 + 8
+    if spec.snapshot_interval is not None:
+        cell_bytes += 2 * (round(spec.T / spec.snapshot_interval) + 1) * int(M.max()) * 2 * 4
+    batch = min(spec.systems_per_batch, spec.n_cells)
+    grid = make_grid(spec)
+    return {
+        "cells": spec.n_cells,
+        "units": grid.n_units,
+        "store_bytes": spec.n_cells * cell_bytes,
+        "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6),
+        "pair_evals": pair_evals,
+        "cpu_seconds": pair_evals / CPU_PAIR_RATE,
+    }
+
+
+def format_estimate(spec: CampaignSpec, workers: int = 1) -> str:
+    """Human-readable ``estimate`` (the --dry-run output)."""
+    e = estimate(spec)
+    shape = " x ".join(f"{a}={n}" for a, n in zip(spec.grid_axes, spec.shape, strict=True))
+    return "\n".join(
+        [
+            f"campaign {spec.name or '(unnamed)'}  hash {spec.campaign_hash[:12]}",
+            f"grid: {shape} = {e['cells']} cells in {e['units']} units",
+            f"time steps per system: {round(spec.T / spec.dt)} (dt={spec.dt:g}, T={spec.T:g}); "
+            f"saves: {round(spec.T / spec.save_interval) + 1}",
+            f"store size: {_bytes(e['store_bytes'])} uncompressed; engine batch of {spec.systems_per_batch}: "
+            f"about {_bytes(e['batch_bytes'])}",
+            f"work: {e['pair_evals']:.3g} directed pair-force evaluations; at an assumed "
+            f"{CPU_PAIR_RATE:.0e}/s per CPU process: about {_duration(e['cpu_seconds'] / max(1, workers))}"
+            f" on {max(1, workers)} CPU process(es) (GPU: measure with a short run)",
+        ]
+    )
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if n < 1024 or unit == "TiB":
+            return f"{n:.1f} {unit}" if unit != "B" else f"{int(n)} B"
+        n /= 1024
+    return f"{n:.1f} TiB"
+
+
+def _duration(s: float) -> str:
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
+def status(path: str | Path) -> dict[str, float]:
+    """Progress of the store at ``path``: cells done/total, active seconds, throughput, ETA.
+
+    Active seconds are the union of the units' [started, finished] intervals (parallel units count
+    once, idle time between runs not at all); throughput = cells done / active seconds.
+    """
+    writer = CampaignWriter(path)
+    done = writer.done()
+    cells = np.asarray(writer.array("unit_cells")[:])
+    started = np.asarray(writer.array("unit_started")[:])[done]
+    finished = np.asarray(writer.array("unit_finished")[:])[done]
+    active = _union_length(started, finished)
+    n_done = int(cells[done].sum())
+    total = int(cells.sum())
+    rate = n_done / active if active > 0 else float("nan")
+    diverged = int(np.asarray(writer.array("diverged")[:]).sum())
+    return {
+        "cells_done": n_done,
+        "cells_total": total,
+        "units_done": int(done.sum()),
+        "units_total": int(done.size),
+        "active_seconds": active,
+        "cells_per_second": rate,
+        "eta_seconds": (total - n_done) / rate if rate > 0 else float("nan"),
+        "diverged": diverged,
+        "last_write": float(finished.max()) if finished.size else float("nan"),
+    }
+
+
+def format_status(path: str | Path) -> str:
+    """Human-readable ``status`` (the ``sweepengine status`` output)."""
+    s = status(path)
+    attrs = read_attrs(path)
+    pct = 100.0 * s["cells_done"] / max(1, s["cells_total"])
+    eta = (
+        "done"
+        if s["cells_done"] == s["cells_total"]
+        else (_duration(s["eta_seconds"]) if np.isfinite(s["eta_seconds"]) else "unknown (nothing done yet)")
+    )
+    last = "never"
+    if np.isfinite(s["last_write"]):
+        last = datetime.datetime.fromtimestamp(s["last_write"], datetime.UTC).isoformat(timespec="seconds")
+    return "\n".join(
+        [
+            f"store {path}: campaign {attrs.get('campaign_name') or '(unnamed)'} hash {attrs['campaign_hash'][:12]}",
+            f"device {attrs['device']} ({attrs['device_name']}), created {attrs['created']}, "
+            f"code {attrs['code_version']}",
+            f"cells done: {s['cells_done']} / {s['cells_total']} ({pct:.1f} %), units {s['units_done']} / "
+            f"{s['units_total']}, diverged {s['diverged']}",
+            f"elapsed (active): {_duration(s['active_seconds'])}, throughput: {s['cells_per_second']:.3g} cells/s, "
+            f"ETA: {eta}, last write {last}",
+        ]
+    )
+
+
+def _union_length(start: np.ndarray, end: np.ndarray) -> float:
+    """Total length of the union of intervals [start, end]."""
+    if start.size == 0:
+        return 0.0
+    order = np.argsort(start)
+    s, e = start[order], end[order]
+    reach = np.maximum.accumulate(e)
+    # a new segment starts where an interval begins after everything before it ended
+    new = np.concatenate([[True], s[1:] > reach[:-1]])
+    seg_start = s[new]
+    seg_end = np.maximum.reduceat(e, np.flatnonzero(new))
+    return float(np.sum(seg_end - seg_start))

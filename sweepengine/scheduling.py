@@ -1,0 +1,111 @@
+"""Where work units run: in this process, on a Dask LocalCluster, or on an existing Dask cluster.
+
+A scheduler maps a picklable task function over tasks and yields ``(task, result)`` pairs as
+they finish (any order). Results go back to the driver, the store's only writer. Workers import
+the engine (and so Warp) inside the task, never at module import. See docs/scaling.md for
+starting a cluster with one worker per GPU (``CUDA_VISIBLE_DEVICES``) and on SLURM.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+
+class InProcess:
+    """Run tasks one after another in this process (the default; no server)."""
+
+    description = "in-process"
+
+    def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
+        for task in tasks:
+            yield task, fn(task)
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> InProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class DaskScheduler:
+    """Run tasks on a Dask distributed cluster, at most ``in_flight`` per worker at a time.
+
+    ``DaskScheduler.local(n)`` starts a LocalCluster of n single-threaded worker processes;
+    ``DaskScheduler.connect(address)`` joins an existing scheduler (e.g. ``tcp://host:8786``).
+    """
+
+    def __init__(self, client, cluster=None, description: str = "dask", in_flight: int = 2) -> None:
+        self.client = client
+        self.cluster = cluster
+        self.description = description
+        self.in_flight = in_flight
+
+    @classmethod
+    def local(cls, n_workers: int) -> DaskScheduler:
+        from dask.distributed import Client, LocalCluster
+
+        if n_workers < 1:
+            raise ValueError(f"workers must be >= 1, got {n_workers}")
+        cluster = LocalCluster(
+            n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+        )
+        return cls(Client(cluster), cluster, f"Dask LocalCluster, {n_workers} worker processes")
+
+    @classmethod
+    def connect(cls, address: str) -> DaskScheduler:
+        from dask.distributed import Client
+
+        client = Client(address, timeout=30)
+        n = len(client.scheduler_info().get("workers", {}))
+        return cls(client, None, f"Dask scheduler {address} ({n} workers)")
+
+    def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
+        from dask.distributed import as_completed
+
+        tasks = iter(tasks)
+        n_workers = max(1, len(self.client.scheduler_info().get("workers", {})))
+        limit = self.in_flight * n_workers
+        futures = {}
+        pending = as_completed()
+        for task in tasks:
+            future = self.client.submit(fn, task, pure=False)
+            futures[future.key] = task
+            pending.add(future)
+            if len(futures) >= limit:
+                break
+        for future in pending:
+            task = futures.pop(future.key)
+            result = future.result()
+            future.release()
+            nxt = next(tasks, None)
+            if nxt is not None:
+                f2 = self.client.submit(fn, nxt, pure=False)
+                futures[f2.key] = nxt
+                pending.add(f2)
+            yield task, result
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+    def __enter__(self) -> DaskScheduler:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def make_scheduler(workers: int | None = None, scheduler: str | None = None) -> InProcess | DaskScheduler:
+    """InProcess by default; a LocalCluster with ``workers``; or a connection to ``scheduler``."""
+    if workers is not None and scheduler is not None:
+        raise ValueError("give --workers or --scheduler, not both")
+    if scheduler is not None:
+        return DaskScheduler.connect(scheduler)
+    if workers is not None:
+        return DaskScheduler.local(workers)
+    return InProcess()
