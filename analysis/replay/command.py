@@ -1,0 +1,223 @@
+"""``sweepengine replay LOG --meta META.toml [--grid OUT.zarr] [--out DIR]``: replay one recording.
+
+Pipeline (physics notes §3, §5, §6): sidecar -> reader -> ``kinematics.build_trajectory`` (model
+units via ``sweepengine.units``) -> ``sweepengine.features.feature_record`` (the same observables
+as simulations) -> ``analysis.classify.classify`` (the same classifier) and the mixing metric
+gamma(r) with its log-log slope -> optionally ``compare.compare_with_grid``. Prints a short text
+report; with ``--out`` also writes ``report.json``, ``report.txt`` and the figures. A malformed
+log or sidecar prints one line ``sweepengine replay: error: ...`` on stderr and returns 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from analysis.classify import FLAG_NAMES, Outcome, classify, flags, window_statistics
+from analysis.replay.kinematics import Trajectory, build_trajectory, estimate_theta
+from analysis.replay.readers import read_log
+from analysis.replay.sidecar import ReplayError, Sidecar, load_sidecar
+from sweepengine.features import INDEX, feature_record
+from sweepengine.units import invariants, to_dimensionless
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A replayed recording: trajectory, feature series [K, F] (float64), outcome and report."""
+
+    trajectory: Trajectory
+    series: np.ndarray
+    outcome: int
+    report: dict
+
+
+def gamma_slope(traj: Trajectory, late_fraction: float = 0.25, n_r: int = 40) -> dict:
+    """Mixing metric gamma(r) = sum_{i in A, j in B} 1[|a_i - b_j| < r] (physics notes §5), averaged
+    over the late window, and its log-log slope over the inertial range, chosen automatically as
+    the radii where gamma lies between 5 % and 50 % of its saturation n_A n_B; the uncertainty is
+    the spread of slopes fitted to each quarter of the window."""
+    k0 = int((1 - late_fraction) * len(traj.times))
+    x, sw = traj.x[k0:], traj.swarm[k0:]
+    d = np.linalg.norm(x[:, :, None, :] - x[:, None, :, :], axis=-1)
+    pair = (sw[:, :, None] == 0) & (sw[:, None, :] == 1)
+    dists = np.where(pair, d, np.inf)
+    finite = dists[np.isfinite(dists)]
+    if finite.size == 0:
+        return {"slope": None, "slope_error": None, "r": [], "gamma": []}
+    r = np.geomspace(max(finite.min(), 1e-3), finite.max(), n_r)
+    per_frame = (dists[..., None] < r).sum(axis=(1, 2)).astype(np.float64)  # [K, n_r]
+    saturation = pair.sum(axis=(1, 2)).mean()
+
+    def fit(g: np.ndarray) -> float | None:
+        sel = (g > 0.05 * saturation) & (g < 0.5 * saturation)
+        if sel.sum() < 3:
+            return None
+        return float(np.polyfit(np.log(r[sel]), np.log(g[sel]), 1)[0])
+
+    g = per_frame.mean(axis=0)
+    parts = [fit(p.mean(axis=0)) for p in np.array_split(per_frame, 4) if len(p)]
+    parts = [p for p in parts if p is not None]
+    return {
+        "slope": fit(g),
+        "slope_error": float(np.std(parts)) if len(parts) > 1 else None,
+        "r": r.tolist(),
+        "gamma": g.tolist(),
+    }
+
+
+def _tau(sidecar: Sidecar, ds) -> float | None:
+    """The time scale: the sidecar's replay.tau, else alpha matched to a grid with one alpha."""
+    if sidecar.tau is not None:
+        return sidecar.tau
+    if ds is not None and ds.sizes.get("alpha") == 1 and sidecar.params.alpha > 0:
+        return float(ds["alpha"].values[0]) / sidecar.params.alpha
+    return None
+
+
+def replay(log: str | Path, meta: str | Path, grid=None) -> Replay:
+    """Replay LOG with its sidecar META; ``grid`` an open campaign Dataset (or None)."""
+    sidecar = load_sidecar(meta)
+    raw = read_log(log, sidecar)
+    q, scales = to_dimensionless(sidecar.params, _tau(sidecar, grid))
+    traj = build_trajectory(
+        raw,
+        scales,
+        sample_interval=sidecar.sample_interval,
+        max_gap=sidecar.max_gap,
+        smoothing_window=sidecar.smoothing_window,
+    )
+    series = feature_record(traj.x, traj.v, traj.swarm)
+    outcome = int(classify(series, traj.times))
+    flag = int(flags(series, traj.times))
+    stats = {k: float(v) for k, v in window_statistics(series, traj.times).items()}
+    theta = sidecar.theta if sidecar.theta is not None else estimate_theta(traj, series)
+    n_a, n_b = traj.n_per_swarm
+    report = {
+        "log": str(log),
+        "format": raw.format,
+        "agents": {"A": n_a, "B": n_b, "real": int(traj.real.sum()), "virtual": int((~traj.real).sum())},
+        "scales": asdict(scales),
+        "dimensional": asdict(sidecar.params),
+        "dimensionless": asdict(q),
+        "invariants": invariants(q),
+        "theta": theta,
+        "theta_source": "sidecar" if sidecar.theta is not None else "estimated from the initial headings",
+        "initial_separation": float(series[0, INDEX["separation"]]),
+        "outcome": Outcome(outcome).name.lower(),
+        "flags": [name for bit, name in FLAG_NAMES.items() if flag & bit],
+        "window": stats,
+        "gamma": gamma_slope(traj),
+        "kinematics": traj.report,
+        "warnings": [],
+    }
+    if q.lam_b != q.lam or q.alpha_b != q.alpha:
+        report["warnings"].append("swarms differ in lam or alpha; the grid is matched on swarm A's values")
+    if grid is not None:
+        from analysis.replay.compare import compare_with_grid
+
+        point = {"theta": theta, "lam": q.lam, "C": q.C, "l": q.l, "alpha": q.alpha, "N": n_a, "N_B": n_b}
+        point["alpha_B"] = q.alpha_b
+        report["grid"] = compare_with_grid(grid, point, outcome)
+        beta = report["grid"]["grid_fixed"].get("beta")
+        if beta is not None and abs(float(beta) - q.beta) > 0.05 * float(beta):
+            report["warnings"].append(f"experiment beta = {q.beta:.4g} but the grid's beta = {float(beta):.4g}")
+        if "N_B" not in grid.dims and n_a != n_b:
+            report["warnings"].append(f"swarms have {n_a} and {n_b} agents; the grid has N_A = N_B")
+    return Replay(traj, series, outcome, report)
+
+
+def text_report(r: dict) -> str:
+    """A short human-readable summary of a replay report."""
+    q = r["dimensionless"]
+    lines = [
+        f"replay of {r['log']} ({r['format']}): {r['agents']['A']} + {r['agents']['B']} agents "
+        f"({r['agents']['real']} real, {r['agents']['virtual']} virtual), {r['kinematics']['grid_points']} frames",
+        f"model parameters: C={q['C']:.4g} l={q['l']:.4g} alpha={q['alpha']:.4g} beta={q['beta']:.4g} "
+        f"lam={q['lam']:.4g}; theta={r['theta']:.3g} rad ({r['theta_source']})",
+        f"observed outcome: {r['outcome']}" + (f" (flags: {', '.join(r['flags'])})" if r["flags"] else ""),
+        "late window: P={polarization:.3f} |L|={angular_momentum:.3f} separation={separation:.3g} "
+        "trend={separation_trend:.3g}".format(**r["window"]),
+    ]
+    g = r["gamma"]
+    if g["slope"] is not None:
+        err = f" +- {g['slope_error']:.2f}" if g["slope_error"] is not None else ""
+        lines.append(f"gamma(r) log-log slope: {g['slope']:.2f}{err}")
+    gaps = r["kinematics"]["agents"]
+    lost = {a: v for a, v in gaps.items() if v["lost_samples"] or v["masked_points"] or v["interpolated_points"]}
+    for a, v in lost.items():
+        lines.append(
+            f"  {a}: {v['lost_samples']} lost samples, {v['interpolated_points']} interpolated, "
+            f"{v['masked_points']} masked grid points (longest gap {v['longest_gap_s']:.2f} s)"
+        )
+    if "grid" in r:
+        gr = r["grid"]
+        fr = ", ".join(f"{k} {v:.2f}" for k, v in gr["pooled_fractions"].items() if v > 0)
+        lines.append(
+            f"grid: {len(gr['cells'])} nearest cell(s) predict {gr['predicted']} ({fr}); observed {gr['observed']}: "
+            + ("agrees" if gr["agrees"] else "DISAGREES")
+        )
+        for c in gr["cells"]:
+            coords = " ".join(f"{k}={v:.4g}" for k, v in c["coords"].items())
+            lines.append(f"  cell {coords}: {c['predicted']} over {c['seeds']} seeds")
+    lines += [f"warning: {w}" for w in r["warnings"]]
+    return "\n".join(lines)
+
+
+def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``sweepengine replay``."""
+    parser.add_argument("log", help="recorded log: long CSV, Vicon CSV, or ROS 2 bag (folder, .mcap or .db3)")
+    parser.add_argument("--meta", required=True, help="sidecar TOML (agents, units, parameters; docs/replay.md)")
+    parser.add_argument("--grid", help="campaign store OUT.zarr to compare with")
+    parser.add_argument("--out", help="folder for report.json, report.txt and figures")
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Run ``sweepengine replay``; 0 on success, 2 on a malformed log, sidecar or grid."""
+    try:
+        ds = None
+        if args.grid:
+            from sweepengine.store import StoreError, open_campaign
+
+            try:
+                ds = open_campaign(args.grid)
+            except StoreError as exc:
+                raise ReplayError(f"--grid: {exc}") from None
+        result = replay(args.log, args.meta, ds)
+    except ReplayError as exc:
+        print(f"sweepengine replay: error: {exc}", file=sys.stderr)
+        return 2
+    text = text_report(result.report)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.json").write_text(json.dumps(result.report, indent=2, default=float) + "\n")
+        (out / "report.txt").write_text(text + "\n")
+        _figures(result, ds, out)
+    return 0
+
+
+def _figures(result: Replay, ds, out: Path) -> None:
+    try:
+        from analysis.plots import replay_com_figure
+    except ImportError:  # the plotting module is optional for the report itself
+        print("note: analysis.plots.replay_com_figure not available; no figures written", file=sys.stderr)
+        return
+    sim = None
+    if ds is not None and result.report["grid"]["cells"]:
+        from analysis.replay.compare import align_tracks
+
+        cell = result.report["grid"]["cells"][0]["index"]
+        series = ds["series"].isel(cell).transpose("seed", "time", "feature").values
+        sim = align_tracks(result.trajectory.times, result.series, ds["time"].values, series)
+        title = "experiment vs nearest grid cell " + ", ".join(
+            f"{k}={v:.3g}" for k, v in result.report["grid"]["cells"][0]["coords"].items()
+        )
+    else:
+        title = f"experiment: {result.report['outcome']}"
+    replay_com_figure(result.trajectory.times, result.series, out / "com_tracks.png", aligned=sim, title=title)
