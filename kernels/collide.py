@@ -257,6 +257,7 @@ def _integrate_collisions(
 # exp/sqrt/division; no effect on CPU). launch_bounds caps the block at MAX_BLOCK threads so that
 # nvcc budgets registers for it (<= 128 per thread).
 MAX_BLOCK = 512
+SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
 integrate_collisions = wp.kernel(_integrate_collisions, enable_backward=False, launch_bounds=MAX_BLOCK)
 integrate_collisions_fast = wp.kernel(
     _integrate_collisions,
@@ -341,12 +342,7 @@ def launch_shape(
         raise ValueError(f"M={M} agents per system exceeds the kernel's block limit {MAX_BLOCK}")
     cuda = wp.get_device(device).is_cuda
     if systems_per_block is None and block_dim is None:
-        if not cuda:
-            return 1, max(2, M)
-        limit = 256 if M <= 256 else MAX_BLOCK
-        best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
-        B = -best[1]
-        return B // M, B
+        return cuda_launch_shape(M) if cuda else (1, max(2, M))
     if systems_per_block is None:
         systems_per_block = block_dim // M
     if block_dim is None:
@@ -359,6 +355,14 @@ def launch_shape(
             f"systems_per_block={systems_per_block} x M={M} does not fit block_dim={block_dim} (max {MAX_BLOCK})"
         )
     return int(systems_per_block), int(block_dim)
+
+
+def cuda_launch_shape(M: int) -> tuple[int, int]:
+    """Default CUDA (systems per block, block_dim) for M agents per system (see launch_shape)."""
+    limit = 256 if M <= 256 else MAX_BLOCK
+    best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
+    B = -best[1]
+    return B // M, B
 
 
 def bytes_per_system(M: int, n_saves: int) -> int:
@@ -400,7 +404,9 @@ def integrate(
     ``snap_x``/``snap_v`` [n_slots, n_snap_times, M, 2], ``x``/``v`` [S, M, 2] (final state).
     ``fast_math`` uses the --use_fast_math build on CUDA (same as the accurate one on CPU);
     ``systems_per_block`` / ``block_dim`` override ``launch_shape``; ``arrays=True`` returns the
-    Warp device arrays instead of NumPy copies, without synchronising (for benchmarks).
+    Warp device arrays instead of NumPy copies, without synchronising, and under ``"launch"`` the
+    ``wp.launch_tiled`` keyword arguments, to launch again on the resident inputs (benchmarks;
+    ``launch["inputs"][SAVE_EVERY_ARG]`` is save_every).
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
@@ -416,8 +422,8 @@ def integrate(
         snap_v = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
         x_out = wp.zeros((S, M), dtype=wp.vec2)
         v_out = wp.zeros((S, M), dtype=wp.vec2)
-        wp.launch_tiled(
-            kernel,
+        launch = dict(
+            kernel=kernel,
             dim=[-(-S // spb)],
             inputs=[
                 arr2(x0),
@@ -442,8 +448,10 @@ def integrate(
             outputs=[features, snap_x, snap_v, x_out, v_out],
             block_dim=B,
         )
+        wp.launch_tiled(**launch)
         if arrays:
-            return {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
+            out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
+            return {**out, "launch": launch}
         return {
             "features": features.numpy(),
             "snap_x": snap_x.numpy(),
