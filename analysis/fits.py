@@ -1,0 +1,127 @@
+"""lam_min from outcome fractions and the scaling collapse N lam_min / v^2 against C/l - 1.
+
+Physics notes §3-§4 (Hindes et al., Phys. Rev. E 103, 062602 (2021)): lam_min is the smallest
+coupling at which a collision ends in a mill. Measured on a grid, it is where the mill fraction
+over replicas first reaches 1/2 as lam grows, linearly interpolated between the bracketing grid
+points; its uncertainty combines the grid spacing (the crossing is anywhere in the bracket:
+spacing / sqrt(12)) and the replicas (binomial error sqrt(1/4n) of a fraction near 1/2, turned
+into a lam error by the fraction's slope across the bracket), capped at the bracket width. The
+theory says N lam_min / v^2 (v^2 = alpha/beta) depends on (C, l) only: ``collapse`` forms those
+points, ``collapse_spread`` measures how well they collapse and ``fit_power_law`` fits
+y = a x^b with x = C/l - 1 (weighted least squares in log-log). Pure NumPy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def lam_min_from_fractions(
+    lam: np.ndarray, mill_fraction: np.ndarray, n_replicas: int, level: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """lam_min [...] and its uncertainty [...] from mill fractions [..., L] over a sorted lam grid [L].
+
+    NaN where the fraction never reaches ``level`` (no mill on the grid) or already does at the
+    first grid point (lam_min below the grid).
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    f = np.asarray(mill_fraction, dtype=np.float64)
+    if lam.ndim != 1 or f.shape[-1] != lam.shape[0]:
+        raise ValueError(f"mill_fraction must be [..., {lam.shape[0]}] over lam, got {f.shape}")
+    if np.any(np.diff(lam) <= 0):
+        raise ValueError("lam must be strictly increasing")
+    above = np.nan_to_num(f, nan=-1.0) >= level
+    any_above = above.any(-1)
+    k = np.argmax(above, axis=-1)  # first grid point at or above the level
+    valid = any_above & (k > 0)
+    k1 = np.where(valid, k, 1)
+    k0 = k1 - 1
+    f0 = np.take_along_axis(f, k0[..., None], -1)[..., 0]
+    f1 = np.take_along_axis(f, k1[..., None], -1)[..., 0]
+    l0, l1 = lam[k0], lam[k1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (level - f0) / (f1 - f0)
+        value = l0 + t * (l1 - l0)
+        spacing = l1 - l0
+        slope = (f1 - f0) / spacing
+        replica = np.sqrt(0.25 / max(int(n_replicas), 1)) / slope
+        err = np.minimum(np.hypot(spacing / np.sqrt(12.0), replica), spacing)
+    return np.where(valid, value, np.nan), np.where(valid, err, np.nan)
+
+
+def minimise_over(values: np.ndarray, errors: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum over ``axis`` ignoring NaN (e.g. lam_min over small theta), its error and its index."""
+    v = np.asarray(values, dtype=np.float64)
+    filled = np.where(np.isnan(v), np.inf, v)
+    idx = np.argmin(filled, axis=axis)
+    best = np.take_along_axis(filled, np.expand_dims(idx, axis), axis).squeeze(axis)
+    err = np.take_along_axis(np.asarray(errors, dtype=np.float64), np.expand_dims(idx, axis), axis).squeeze(axis)
+    best = np.where(np.isinf(best), np.nan, best)
+    return best, np.where(np.isnan(best), np.nan, err), idx
+
+
+def collapse(
+    lam_min: np.ndarray, N: np.ndarray, alpha: np.ndarray, beta: float, C: np.ndarray, l: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Collapse coordinates (broadcast): x = C/l - 1 (repulsion at contact), y = N lam_min / v^2, v^2 = alpha/beta."""
+    x = np.asarray(C, dtype=np.float64) / np.asarray(l, dtype=np.float64) - 1.0
+    y = np.asarray(N, dtype=np.float64) * np.asarray(lam_min, dtype=np.float64) * beta / np.asarray(alpha, float)
+    return np.broadcast_arrays(x, y)
+
+
+def collapse_spread(x: np.ndarray, y: np.ndarray) -> float:
+    """Mean relative spread (std / mean) of y among points sharing the same x (NaN ignored).
+
+    0 for a perfect collapse; NaN when no x has two finite points.
+    """
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    spreads = []
+    for xv in np.unique(np.round(x, 12)):
+        ys = y[np.isclose(x, xv, rtol=1e-9, atol=1e-12)]
+        if len(ys) >= 2:
+            spreads.append(np.std(ys) / abs(np.mean(ys)))
+    return float(np.mean(spreads)) if spreads else float("nan")
+
+
+@dataclass(frozen=True)
+class PowerLawFit:
+    """y = a x^b: amplitude a, exponent b, their standard errors, points used, rms of log residuals."""
+
+    a: float
+    b: float
+    a_err: float
+    b_err: float
+    n_points: int
+    rms_log_residual: float
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.a * np.asarray(x, dtype=np.float64) ** self.b
+
+
+def fit_power_law(x: np.ndarray, y: np.ndarray, y_err: np.ndarray | None = None) -> PowerLawFit:
+    """Weighted least squares of log y = log a + b log x over finite positive points (>= 2 distinct x)."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    y = np.asarray(y, dtype=np.float64).ravel()
+    e = np.ones_like(y) if y_err is None else np.broadcast_to(np.asarray(y_err, dtype=np.float64), y.shape).ravel()
+    ok = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0) & np.isfinite(e)
+    if len(np.unique(x[ok])) < 2:
+        raise ValueError("a power-law fit needs finite positive points at two or more distinct x")
+    lx, ly = np.log(x[ok]), np.log(y[ok])
+    sig = np.where(e[ok] > 0, e[ok] / y[ok], 1.0) if y_err is not None else np.ones_like(ly)
+    w = 1.0 / sig**2
+    A = np.stack([np.ones_like(lx), lx], -1)
+    cov = np.linalg.inv(A.T @ (A * w[:, None]))
+    coef = cov @ (A.T @ (w * ly))
+    resid = ly - A @ coef
+    dof = max(len(ly) - 2, 1)
+    scale = float(np.sum(w * resid**2) / dof) if y_err is None else 1.0
+    err = np.sqrt(np.diag(cov) * scale)
+    a = float(np.exp(coef[0]))
+    return PowerLawFit(
+        a, float(coef[1]), a * float(err[0]), float(err[1]), int(len(ly)), float(np.sqrt(np.mean(resid**2)))
+    )

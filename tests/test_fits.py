@@ -1,0 +1,59 @@
+"""lam_min interpolation and the scaling collapse on synthetic data with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.fits import collapse, collapse_spread, fit_power_law, lam_min_from_fractions, minimise_over
+
+
+def test_lam_min_interpolates_the_half_crossing():
+    lam = np.array([0.2, 0.4, 0.6, 0.8, 1.0])
+    frac = np.array(
+        [
+            [0.0, 0.0, 0.25, 0.75, 1.0],  # crossing midway between 0.6 and 0.8
+            [0.0, 0.0, 0.0, 0.0, 0.0],  # never a mill
+            [1.0, 1.0, 1.0, 1.0, 1.0],  # a mill already at the first point: below the grid
+            [0.0, 0.5, 1.0, 0.0, 0.0],  # exactly 1/2 on a grid point; the later drop (flocks) is ignored
+        ]
+    )
+    value, err = lam_min_from_fractions(lam, frac, n_replicas=4)
+    assert value[0] == pytest.approx(0.7)
+    assert np.isnan(value[1]) and np.isnan(value[2])
+    assert value[3] == pytest.approx(0.4)
+    # spacing and replica terms: sqrt((0.2/sqrt 12)^2 + (sqrt(1/16) / 2.5)^2), capped at the spacing
+    assert err[0] == pytest.approx(min(np.hypot(0.2 / np.sqrt(12), 0.25 / 2.5), 0.2))
+    more = lam_min_from_fractions(lam, frac, n_replicas=400)[1]
+    assert more[0] < err[0]
+    with pytest.raises(ValueError, match="increasing"):
+        lam_min_from_fractions(lam[::-1], frac, 4)
+
+
+def test_minimum_over_theta_ignores_missing():
+    v = np.array([[0.9, np.nan, 0.7], [np.nan, np.nan, np.nan]])
+    e = np.array([[0.1, 0.2, 0.05], [1, 1, 1]])
+    best, err, idx = minimise_over(v, e, axis=1)
+    assert best[0] == 0.7 and err[0] == 0.05 and idx[0] == 2
+    assert np.isnan(best[1]) and np.isnan(err[1])
+
+
+def test_collapse_recovers_a_known_scaling_exactly():
+    # synthetic truth: N lam_min / v^2 = a (C/l - 1)^b for every N and alpha
+    a, b, beta = 3.7, 0.62, 5.0
+    N = np.array([10, 20, 40, 100])[:, None, None, None]
+    alpha = np.array([1.0, 2.0])[None, :, None, None]
+    C = np.array([1.0, 1.2, 1.5, 2.0])[None, None, :, None]
+    l = np.array([0.5, 0.75])[None, None, None, :]
+    lam_min = a * (C / l - 1) ** b * (alpha / beta) / N
+    x, y = collapse(lam_min, N, alpha, beta, C, l)
+    assert x.shape == (4, 2, 4, 2)
+    assert collapse_spread(x, y) == pytest.approx(0.0, abs=1e-12)
+    fit = fit_power_law(x, y)
+    assert fit.a == pytest.approx(a, rel=1e-10) and fit.b == pytest.approx(b, rel=1e-10)
+    assert fit.rms_log_residual < 1e-10
+    # a broken collapse (an N-dependent factor) shows as spread
+    y_bad = y * (1 + 0.1 * np.log(N / 10.0))
+    assert collapse_spread(x, y_bad) > 0.05
+    with pytest.raises(ValueError, match="two or more"):
+        fit_power_law(np.ones(3), np.ones(3))
