@@ -134,6 +134,7 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         snapshot_systems=batch.snapshot_systems,
         snapshot_stride=batch.snapshot_stride,
         device=batch.device,
+        fast_math=batch.fast_math,
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual})
 
@@ -156,11 +157,13 @@ def integrate(
     snapshot_systems: tuple[int, ...] = (),
     snapshot_stride: int = 1,
     device: str = "cpu",
+    fast_math: bool = False,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
+    fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -209,6 +212,7 @@ def integrate(
         snapshot_slot=slot,
         snapshot_stride=snapshot_stride,
         device=resolve_device(device),
+        fast_math=bool(fast_math),
     )
     features = out["features"]
     n_snap = len(snapshot_systems)

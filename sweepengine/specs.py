@@ -56,7 +56,9 @@ class CollisionBatch:
     repulsion strength and length (attraction length 1); theta collision angle (rad, 0 head-on);
     D initial distance of the centres of mass; seed (flock shapes). Time: T total, dt step,
     save_interval between feature records (all in model time units; T and save_interval whole
-    multiples of dt, T a whole multiple of save_interval).
+    multiples of dt, T a whole multiple of save_interval). fast_math: integrate with the
+    kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
+    accuracy against the NumPy reference is in bench/README.md).
     """
 
     n_a: np.ndarray
@@ -79,6 +81,7 @@ class CollisionBatch:
     snapshot_interval: float | None = None
     relax_iterations: int = 3000
     speed_limit_factor: float = 10.0
+    fast_math: bool = False
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -114,6 +117,8 @@ class CollisionBatch:
         steps_of(self.save_interval, self.dt, "save_interval")
         steps_of(self.T, self.save_interval, "T")
         check_device(self.device)
+        if not isinstance(self.fast_math, bool):
+            raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:
             raise ValueError(f"relax_iterations must be a non-negative integer, got {self.relax_iterations!r}")
         snaps = tuple(int(k) for k in self.snapshot_systems)

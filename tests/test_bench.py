@@ -218,3 +218,23 @@ def test_64k_systems_of_200_agents_run(device):
         *args, st["n_a"][pick], st["n_b"][pick], st["beta"][pick], st["C"][pick], st["l"][pick], dt=0.02, n_steps=2
     )
     assert np.abs(out["x"][pick] - xr).max() < 1e-4
+
+
+@pytest.mark.parametrize("device", device_params())
+def test_fast_math_switch_reaches_the_kernel(device):
+    """CollisionBatch(fast_math=...) is validated and selects the fast build: identical to the
+    accurate one on CPU (no fast-math there), within float32-level error on CUDA."""
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    kw = dict(n_a=5, n_b=5, alpha_a=1.0, alpha_b=1.0, lam_a=1.0, lam_b=1.0, beta=5.0, C=10 / 9, l=0.75)
+    kw.update(theta=[0.1, 0.3], D=6.0, seed=[1, 2], T=2.0, dt=0.02, save_interval=1.0, device=device)
+    with pytest.raises(ValueError, match="fast_math"):
+        CollisionBatch(**kw, fast_math="yes")
+    acc = simulate(CollisionBatch(**kw, relax_iterations=50))
+    fast = simulate(CollisionBatch(**kw, relax_iterations=50, fast_math=True))
+    if device == "cpu":
+        np.testing.assert_array_equal(fast.x, acc.x)
+    else:
+        assert np.abs(fast.x - acc.x).max() < 1e-3
+    assert not fast.diverged.any()
