@@ -87,6 +87,7 @@ def read_log(path: str | Path, sidecar: Sidecar) -> RawLog:
                 raise ReplayError(f"{vpath.name}: agent {name!r} is also in {path.name}")
             tracks[name] = tr
     _check_agents(path.name, tracks, sidecar)
+    _check_span(path.name, tracks, sidecar)
     return RawLog(source=str(path), format=fmt, tracks=tracks)
 
 
@@ -99,6 +100,21 @@ def _check_agents(name: str, tracks: dict[str, AgentTrack], sidecar: Sidecar) ->
     swarms = {tr.swarm for tr in tracks.values()}
     if swarms != {0, 1}:
         raise ReplayError(f"{name}: the log must hold agents of both swarms A and B, found only {sorted(swarms)}")
+
+
+#: largest plausible extent of a flight arena (m): a log spanning more was written in other units
+MAX_SPAN_M = 500.0
+
+
+def _check_span(name: str, tracks: dict[str, AgentTrack], sidecar: Sidecar) -> None:
+    pts = np.concatenate([tr.xyz for tr in tracks.values()])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    span = float(np.max(pts.max(axis=0) - pts.min(axis=0))) if len(pts) else 0.0
+    if span > MAX_SPAN_M:
+        raise ReplayError(
+            f"{name}: wrong units? positions span {span:.4g} m (> {MAX_SPAN_M:g} m) with "
+            f"log.length_unit = {sidecar.length_unit!r}"
+        )
 
 
 def check_time_order(where: str, t: np.ndarray, lines: np.ndarray | None = None) -> None:
@@ -137,10 +153,10 @@ def read_long_csv(path: Path, sidecar: Sidecar) -> dict[str, AgentTrack]:
         rows = [(k + 1, row) for k, row in enumerate(csv.reader(fh)) if row and not row[0].lstrip().startswith("#")]
     if not rows:
         raise ReplayError(f"{file}: empty log (no header line)")
-    hline, header = rows[0]
-    header = [h.strip().lower() for h in header]
+    hline, raw_header = rows[0]
+    header = [h.strip().lower() for h in raw_header]
     if any(not h or h[0].isdigit() or h[0] in "+-." for h in header):
-        raise ReplayError(f"{file} line {hline}: bad header {','.join(header)!r}: expected column names")
+        raise ReplayError(f"{file} line {hline}: bad header {','.join(raw_header)!r}: expected column names")
     unknown = [h for h in header if h not in LONG_COLUMNS]
     if unknown or len(set(header)) != len(header):
         what = f"unknown column(s) {', '.join(unknown)}" if unknown else "duplicate column names"
