@@ -1,0 +1,243 @@
+"""Lazy Dask analysis of a campaign store: outcomes, fractions, lam_min, theory, collapse, gamma(r).
+
+Physics notes §3-§5. Input: the campaign Dataset of ``sweepengine.store.open_campaign`` (dims
+``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed, time, feature``; dask-backed). Per cell, the
+classifier (``analysis.classify.classify``, the same function replay uses) maps over the stored
+``series`` chunk by chunk (``xarray.apply_ufunc(..., dask="parallelized")``): nothing is loaded
+whole. Reductions over seeds give outcome fractions; only those small arrays are computed to
+find lam_min (``analysis.fits``), which is set beside the constant-density theory
+(``analysis.theory``) and the collapse N lam_min / v^2 against C/l - 1. With snapshots, gamma(r)
+slopes (``analysis.mixing``) are computed per cell over its late snapshots. ``write`` stores the
+result through ``sweepengine.store.write_analysis`` into a separate group: the raw results are
+never touched.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import xarray as xr
+
+from analysis import fits, theory
+from analysis.classify import DEFAULT_THRESHOLDS, ClassifierThresholds, Outcome, classify, flags, window_statistics
+from analysis.mixing import slope_over_time
+from sweepengine.features import INDEX
+
+OUTCOME_NAMES = [o.name.lower() for o in Outcome]
+#: collision angles up to this (rad) count as "small theta" for lam_min
+SMALL_THETA = 0.5
+
+
+def _grid_dims(ds: xr.Dataset) -> list[str]:
+    return [d for d in ds["diverged"].dims]
+
+
+def _param_dims(ds: xr.Dataset) -> list[str]:
+    """Grid dims that are model parameters besides theta, lam and seed (C, l, alpha, N, ...)."""
+    return [d for d in _grid_dims(ds) if d not in ("theta", "lam", "seed")]
+
+
+def _cell_stats(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds) -> np.ndarray:
+    s = window_statistics(series, times, thresholds)
+    mask = np.zeros(len(times), bool)
+    mask[-max(2, int(round(thresholds.late_fraction * len(times)))) :] = True
+    excursion = 0.5 * np.max(np.asarray(series[..., mask, INDEX["separation"]], dtype=np.float64), axis=-1)
+    return np.stack([s["polarization"], s["angular_momentum"], excursion], -1).astype(np.float32)
+
+
+def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> xr.Dataset:
+    """Lazy per-cell results [grid...]: outcome (int8 ``Outcome``), flags (uint8 ``FLAG_*``),
+    polarization_late, angular_momentum_late (mean |L|), excursion (max late separation / 2,
+    length), and per-parameter-cell fractions over seeds ``outcome_fraction [grid - seed, kind]``
+    (kind = scatter, mill, flock, diverged).
+    """
+    times = np.asarray(ds["time"].values, dtype=np.float64)
+    series = ds["series"]
+    if series.chunks is not None:
+        series = series.chunk({"time": -1, "feature": -1})
+    core = [["time", "feature"]]
+    outcome = xr.apply_ufunc(
+        classify, series, input_core_dims=core, kwargs={"times": times, "thresholds": thresholds},
+        dask="parallelized", output_dtypes=[np.int8],
+    )  # fmt: skip
+    flag = xr.apply_ufunc(
+        flags, series, input_core_dims=core, kwargs={"times": times, "thresholds": thresholds},
+        dask="parallelized", output_dtypes=[np.uint8],
+    )  # fmt: skip
+    stats = xr.apply_ufunc(
+        _cell_stats, series, input_core_dims=core, output_core_dims=[["stat"]],
+        kwargs={"times": times, "thresholds": thresholds}, dask="parallelized", output_dtypes=[np.float32],
+        dask_gufunc_kwargs={"output_sizes": {"stat": 3}},
+    )  # fmt: skip
+    fractions = xr.concat([(outcome == k).mean("seed") for k in Outcome], dim="kind").transpose(..., "kind")
+    out = xr.Dataset(
+        {
+            "outcome": outcome,
+            "flags": flag,
+            "polarization_late": stats.isel(stat=0),
+            "angular_momentum_late": stats.isel(stat=1),
+            "excursion": stats.isel(stat=2),
+            "outcome_fraction": fractions.astype(np.float32),
+        }
+    )
+    out = out.assign_coords(kind=OUTCOME_NAMES)
+    out.attrs["thresholds"] = json.dumps(thresholds.__dict__)
+    out.attrs["outcome_codes"] = json.dumps({o.name.lower(): int(o) for o in Outcome})
+    return out
+
+
+def _flock_radius(ds: xr.Dataset, sel: dict) -> tuple[float, str]:
+    """Equivalent disk radius of swarm A's relaxed flock from the t = 0 snapshot, else the nominal R."""
+    n = int(sel.get("N", 10))
+    if "snapshot_x" in ds:
+        first = {d: 0 for d in ("theta", "lam", "seed") if d in ds["snapshot_x"].dims}
+        x0 = np.asarray(ds["snapshot_x"].sel(sel).isel(first).isel(snap_time=0).values)[:n]
+        if np.all(np.isfinite(x0)):
+            return theory.equivalent_radius(x0), "equivalent disk of the stored relaxed flock (t = 0 snapshot)"
+    return float(theory.nominal_radius(n)), "nominal R_max of physics notes §2 (no snapshots stored)"
+
+
+def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
+    """Constant-density predictions per parameter cell: lam_min_theory, orbit_radius_theory, radius."""
+    dims = _param_dims(ds)
+    shape = tuple(ds.sizes[d] for d in dims)
+    beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
+    lam_t = np.full(shape, np.nan)
+    orbit = np.full(shape, np.nan)
+    radius = np.full(shape, np.nan)
+    how = ""
+    for idx in np.ndindex(*shape):
+        sel = {d: ds[d].values[i] for d, i in zip(dims, idx, strict=True)}
+        R, how = _flock_radius(ds, sel)
+        N1 = int(sel["N"])
+        N2 = int(sel.get("N_B", N1))
+        a1 = float(sel["alpha"])
+        a2 = float(sel.get("alpha_B", a1))
+        try:
+            if N1 == N2 and a1 == a2:
+                t = theory.symmetric_threshold(N1, a1, beta, float(sel["C"]), float(sel["l"]), R=R)
+            else:
+                t = theory.asymmetric_threshold(
+                    N1, N2, a1, a2, beta, float(sel["C"]), float(sel["l"]), R1=R, R2=None, require_rotation=False
+                )
+        except (ValueError, RuntimeError):
+            continue
+        lam_t[idx], orbit[idx], radius[idx] = t.lam_min, t.orbit_radius, R
+    coords = {d: ds[d].values for d in dims}
+    out = xr.Dataset(
+        {
+            "lam_min_theory": (dims, lam_t),
+            "orbit_radius_theory": (dims, orbit),
+            "flock_radius": (dims, radius),
+        },
+        coords=coords,
+    )
+    out.attrs["theory_radius"] = how
+    return out
+
+
+def lam_min_dataset(cells: xr.Dataset, ds: xr.Dataset, max_theta: float = SMALL_THETA) -> xr.Dataset:
+    """lam_min [theta, params...] from the (computed) mill fractions, and its minimum over small theta."""
+    frac = cells["outcome_fraction"].sel(kind="mill").transpose(..., "lam").compute()
+    lam = np.asarray(frac["lam"].values, dtype=np.float64)
+    value, err = fits.lam_min_from_fractions(lam, frac.values, n_replicas=ds.sizes["seed"])
+    dims = [d for d in frac.dims if d != "lam"]
+    coords = {d: frac[d].values for d in dims}
+    lm = xr.DataArray(value, dims=dims, coords=coords)
+    le = xr.DataArray(err, dims=dims, coords=coords)
+    small = lm["theta"].values <= max_theta
+    out = xr.Dataset({"lam_min": lm, "lam_min_err": le})
+    if small.any():
+        sub, sub_err = lm.isel(theta=np.flatnonzero(small)), le.isel(theta=np.flatnonzero(small))
+        axis = sub.dims.index("theta")
+        best, best_err, k = fits.minimise_over(sub.values, sub_err.values, axis=axis)
+        rest = [d for d in sub.dims if d != "theta"]
+        out["lam_min_best"] = (rest, best)
+        out["lam_min_best_err"] = (rest, best_err)
+        out["lam_min_best_theta"] = (rest, np.where(np.isnan(best), np.nan, sub["theta"].values[k]))
+    out.attrs["small_theta_max"] = max_theta
+    return out
+
+
+def analyze(
+    ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS, max_theta: float = SMALL_THETA
+) -> xr.Dataset:
+    """The full analysis Dataset (per-cell variables stay lazy; lam_min and theory are small)."""
+    cells = classify_dataset(ds, thresholds)
+    lm = lam_min_dataset(cells, ds, max_theta)
+    th = theory_dataset(ds)
+    out = xr.merge([cells, lm, th], combine_attrs="override")
+    out.attrs.update(cells.attrs)
+    out.attrs["theory_radius"] = th.attrs["theory_radius"]
+    out.attrs["small_theta_max"] = max_theta
+    beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
+    if "lam_min_best" in out:
+        x, y = fits.collapse(out["lam_min_best"], out["N"], out["alpha"], beta, out["C"], out["l"])
+        dims = out["lam_min_best"].dims
+        xb = xr.DataArray(np.broadcast_to(x, out["lam_min_best"].shape), dims=dims)
+        yb = xr.DataArray(np.broadcast_to(y, out["lam_min_best"].shape), dims=dims)
+        out["collapse_x"] = xb
+        out["collapse_y"] = yb
+        out["collapse_y_err"] = out["lam_min_best_err"] * out["N"] * beta / out["alpha"]
+        yt = out["lam_min_theory"] * out["N"] * beta / out["alpha"]
+        out["collapse_y_theory"] = yt
+        out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
+        try:
+            fit = fits.fit_power_law(xb.values, yb.values)
+            out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
+        except ValueError:
+            out.attrs["collapse_fit"] = json.dumps(None)
+    if "snapshot_x" in ds:
+        out["gamma_slope"], out["gamma_slope_err"] = _gamma_slopes(ds)
+    return out
+
+
+def _gamma_cell(x: np.ndarray, n_a: np.ndarray, n_b: np.ndarray) -> np.ndarray:
+    """[..., 2] (mean slope, std over the late snapshots) for snapshots x [..., snap, agent, 2]."""
+    flat = x.reshape((-1,) + x.shape[-3:])
+    na = np.broadcast_to(n_a, x.shape[:-3]).reshape(-1)
+    nb = np.broadcast_to(n_b, x.shape[:-3]).reshape(-1)
+    out = np.full((flat.shape[0], 2), np.nan, dtype=np.float32)
+    late = slice(flat.shape[1] - max(2, flat.shape[1] // 4), None)
+    for i in range(flat.shape[0]):
+        labels = np.full(flat.shape[2], -1)
+        labels[: na[i]] = 0
+        labels[na[i] : na[i] + nb[i]] = 1
+        mu, err, _ = slope_over_time(flat[i, late], labels)
+        out[i] = mu, err
+    return out.reshape(x.shape[:-3] + (2,))
+
+
+def _gamma_slopes(ds: xr.Dataset) -> tuple[xr.DataArray, xr.DataArray]:
+    """Late-window gamma(r) slope mu and its spread over snapshots, per cell (lazy)."""
+    snap = ds["snapshot_x"]
+    if snap.chunks is not None:
+        snap = snap.chunk({"snap_time": -1, "agent": -1, "xy": -1})
+    n_b = ds["N_B"] if "N_B" in ds.dims else ds["N"]
+    res = xr.apply_ufunc(
+        _gamma_cell, snap, ds["N"], n_b, input_core_dims=[["snap_time", "agent", "xy"], [], []],
+        output_core_dims=[["stat"]], dask="parallelized", output_dtypes=[np.float32],
+        dask_gufunc_kwargs={"output_sizes": {"stat": 2}},
+    )  # fmt: skip
+    return res.isel(stat=0), res.isel(stat=1)
+
+
+def write(path: str | os.PathLike, result: xr.Dataset, group: str = "analysis") -> None:
+    """Store ``result`` in the analysis group of the campaign store at ``path`` (raw data untouched)."""
+    from sweepengine.store import write_analysis
+
+    clean = result.copy()
+    for name in clean.variables:
+        clean[name].encoding = {}
+    write_analysis(path, clean, group=group)
+
+
+def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS, group: str = "analysis"):
+    """Open the store, analyse it lazily, write the analysis group, and return the analysis Dataset."""
+    from sweepengine.store import open_analysis, open_campaign
+
+    ds = open_campaign(path)
+    write(path, analyze(ds, thresholds), group=group)
+    return open_analysis(path, group=group)
