@@ -36,35 +36,30 @@ class Replay:
     report: dict
 
 
-def gamma_slope(traj: Trajectory, late_fraction: float = 0.25, n_r: int = 40) -> dict:
-    """Mixing metric gamma(r) = sum_{i in A, j in B} 1[|a_i - b_j| < r] (physics notes §5), averaged
-    over the late window, and its log-log slope over the inertial range, chosen automatically as
-    the radii where gamma lies between 5 % and 50 % of its saturation n_A n_B; the uncertainty is
-    the spread of slopes fitted to each quarter of the window."""
+def gamma_slope(traj: Trajectory, late_fraction: float = 0.25, n_frames: int = 25, n_r: int = 40) -> dict:
+    """Mixing metric gamma(r) and its log-log slope mu (physics notes §5) over the late window.
+
+    Uses ``analysis.mixing`` (the same definition as for simulations): mu is the mean of
+    ``fit_slope`` over up to ``n_frames`` late frames (their spread is the uncertainty); gamma is
+    averaged over the same frames on a common log-spaced r grid.
+    """
+    from analysis.mixing import cross_distances, fit_slope, gamma
+
     k0 = int((1 - late_fraction) * len(traj.times))
-    x, sw = traj.x[k0:], traj.swarm[k0:]
-    d = np.linalg.norm(x[:, :, None, :] - x[:, None, :, :], axis=-1)
-    pair = (sw[:, :, None] == 0) & (sw[:, None, :] == 1)
-    dists = np.where(pair, d, np.inf)
-    finite = dists[np.isfinite(dists)]
-    if finite.size == 0:
-        return {"slope": None, "slope_error": None, "r": [], "gamma": []}
-    r = np.geomspace(max(finite.min(), 1e-3), finite.max(), n_r)
-    per_frame = (dists[..., None] < r).sum(axis=(1, 2)).astype(np.float64)  # [K, n_r]
-    saturation = pair.sum(axis=(1, 2)).mean()
-
-    def fit(g: np.ndarray) -> float | None:
-        sel = (g > 0.05 * saturation) & (g < 0.5 * saturation)
-        if sel.sum() < 3:
-            return None
-        return float(np.polyfit(np.log(r[sel]), np.log(g[sel]), 1)[0])
-
-    g = per_frame.mean(axis=0)
-    parts = [fit(p.mean(axis=0)) for p in np.array_split(per_frame, 4) if len(p)]
-    parts = [p for p in parts if p is not None]
+    frames = np.unique(np.linspace(k0, len(traj.times) - 1, n_frames).astype(int))
+    fits = [fit_slope(traj.x[k], traj.swarm[k]) for k in frames]
+    mus = np.array([f.mu for f in fits])
+    mus = mus[np.isfinite(mus)]
+    d = np.concatenate([cross_distances(traj.x[k], traj.swarm[k]) for k in frames])
+    d = d[d > 0]
+    if d.size == 0:
+        return {"slope": None, "slope_error": None, "frames": 0, "r": [], "gamma": []}
+    r = np.geomspace(d.min(), d.max(), n_r)
+    g = np.mean([gamma(r, traj.x[k], traj.swarm[k]) for k in frames], axis=0)
     return {
-        "slope": fit(g),
-        "slope_error": float(np.std(parts)) if len(parts) > 1 else None,
+        "slope": float(mus.mean()) if mus.size else None,
+        "slope_error": float(mus.std(ddof=1)) if mus.size > 1 else None,
+        "frames": int(mus.size),
         "r": r.tolist(),
         "gamma": g.tolist(),
     }
