@@ -121,8 +121,8 @@ def _integrate_collisions(
     if valid:
         na = n_a[sr]
         n = na + n_b[sr]
-    Cl = C[sr] / l[sr]
-    inv_l = 1.0 / l[sr]
+    ls = l[sr]
+    Cl = C[sr] / ls
     bs = beta[sr]
     h = dt
     x = wp.vec2(0.0, 0.0)
@@ -159,7 +159,7 @@ def _integrate_collisions(
                     for j in range(n):
                         d = xt[base + j] - xk
                         r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-                        f += d * ((wp.exp(-r) - Cl * wp.exp(-r * inv_l)) / r)
+                        f += d * ((-Cl * wp.exp(-r / ls) + wp.exp(-r)) / r)
                     kv = self_propulsion(vk, a_i, bs) + lam_i * f
                     kx = vk
                     weight = 1.0
