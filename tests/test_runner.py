@@ -1,0 +1,98 @@
+"""The runner's independence from how it runs: workers, batching and unit layout.
+
+``--workers 2`` (a real Dask LocalCluster of two processes) gives the same store as the
+in-process run; so do other ``systems_per_batch`` / ``cells_per_unit`` choices (a different unit
+layout, same cells and seeds), because the engine is deterministic per system on CPU.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sweepengine.campaign import load_campaign, parse_campaign
+from sweepengine.cli import VERBS, build_parser, main
+from sweepengine.grid import make_grid
+from sweepengine.runner import estimate, make_tasks, run_campaign
+
+DATA = Path(__file__).parent / "data" / "campaigns"
+TINY = DATA / "tiny.toml"
+RESULTS = ("final", "series", "diverged", "relax_residual", "cell_seed")
+
+
+def assert_same_cells(a: Path, b: Path) -> None:
+    x, y = xr.open_zarr(a), xr.open_zarr(b)
+    for name in RESULTS:
+        u, v = x[name].values, y[name].values
+        assert np.array_equal(u, v, equal_nan=u.dtype.kind == "f"), f"{name}: {np.sum(u != v)} values differ"
+    for name in x.coords:
+        assert np.array_equal(x[name].values, y[name].values), name
+
+
+@pytest.fixture(scope="module")
+def in_process(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("inproc") / "a.zarr"
+    assert main(["run", str(TINY), "--store", str(path), "--no-progress"]) == 0
+    return path
+
+
+def test_two_dask_workers_give_the_same_store(in_process, tmp_path, capsys):
+    path = tmp_path / "dask.zarr"
+    assert main(["run", str(TINY), "--store", str(path), "--workers", "2", "--no-progress"]) == 0
+    assert "LocalCluster, 2 worker processes" in capsys.readouterr().out
+    assert_same_cells(path, in_process)
+    x, y = xr.open_zarr(path), xr.open_zarr(in_process)
+    assert bool(x.unit_done.all()) and x.unit_done.size == y.unit_done.size
+    assert {k: v for k, v in x.attrs.items() if k != "created"} == {k: v for k, v in y.attrs.items() if k != "created"}
+
+
+@pytest.mark.parametrize("layout", ["systems_per_batch = 1", "systems_per_batch = 12\ncells_per_unit = 12"])
+def test_batching_and_unit_layout_do_not_change_cells(in_process, tmp_path, layout):
+    text = TINY.read_text().replace("systems_per_batch = 4\ncells_per_unit = 2", layout)
+    spec = parse_campaign(text)
+    assert spec.campaign_hash == load_campaign(TINY).campaign_hash
+    path = tmp_path / "other.zarr"
+    run_campaign(spec, path, progress=False, log=lambda s: None)
+    assert_same_cells(path, in_process)
+
+
+def test_tasks_hold_one_agent_count_and_respect_the_batch_size():
+    text = TINY.read_text().replace("N = 5", "N = [5, 6]").replace("systems_per_batch = 4", "systems_per_batch = 5")
+    spec = parse_campaign(text)
+    grid = make_grid(spec)
+    seeds = np.zeros(spec.shape, dtype=np.uint64)
+    tasks = make_tasks(spec, grid, list(range(grid.n_units)), seeds)
+    assert sorted(u for t in tasks for u in t.units) == list(range(grid.n_units))
+    for t in tasks:
+        assert sum(t.counts) <= 5 and len(set(t.kwargs["n_a"])) == 1
+
+
+def test_resume_keeps_the_store_layout_of_its_creation(tmp_path):
+    spec = load_campaign(TINY)
+    path = tmp_path / "s.zarr"
+    run_campaign(spec, path, progress=False, max_units=1, log=lambda s: None)
+    relaid = parse_campaign(TINY.read_text().replace("cells_per_unit = 2", "cells_per_unit = 12"))
+    run_campaign(relaid, path, progress=False, log=lambda s: None)
+    ds = xr.open_zarr(path)
+    assert ds.unit_done.size == 6 and bool(ds.unit_done.all()) and ds.attrs["unit_chunks"]["lam"] == 1
+
+
+def test_estimate_counts_the_work():
+    spec = load_campaign(TINY)
+    e = estimate(spec)
+    n_steps, M = 400, 10
+    expected = 12 * (4 * n_steps * M * (M - 1) + 500 * 2 * 5 * 4)
+    assert e["cells"] == 12 and e["units"] == 6 and e["pair_evals"] == pytest.approx(expected)
+    assert e["store_bytes"] >= 12 * 21 * 17 * 4
+
+
+def test_verbs_table_is_extensible():
+    assert [v.name for v in VERBS][:2] == ["run", "status"]
+    args = build_parser().parse_args(["run", "--store", "x.zarr", "--workers", "3"])
+    assert args.workers == 3 and args.campaign is None
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["run", "--store", "x.zarr", "--workers", "2", "--scheduler", "tcp://h:1"])
+    assert exc.value.code == 2

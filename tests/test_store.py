@@ -1,0 +1,137 @@
+"""A small campaign end to end: the store's layout in xarray, and its values against the engine.
+
+The store is opened with plain ``xarray.open_zarr`` (and ``open_campaign``); its dims, coords and
+attrs follow the store contract, and the cells equal a direct ``engine.simulate`` of the same
+cells (same parameters, the stored cell seeds) bit for bit on CPU.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from sweepengine import store as st
+from sweepengine.campaign import load_campaign, parse_campaign
+from sweepengine.engine import simulate
+from sweepengine.features import FEATURE_NAMES
+from sweepengine.geometry import GEOMETRY_CONVENTION
+from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.runner import run_campaign
+from sweepengine.specs import CollisionBatch
+
+DATA = Path(__file__).parent / "data" / "campaigns"
+TINY = DATA / "tiny.toml"
+GRID = ("theta", "lam", "C", "l", "alpha", "N", "seed")
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    spec = load_campaign(TINY)
+    path = tmp_path_factory.mktemp("e2e") / "tiny.zarr"
+    report = run_campaign(spec, path, progress=False, log=lambda s: None)
+    assert report.cells_done == report.cells_total == 12
+    return spec, path
+
+
+def test_layout_in_plain_xarray(tiny):
+    spec, path = tiny
+    ds = xr.open_zarr(path)
+    assert tuple(ds.final.dims) == GRID + ("feature",)
+    assert tuple(ds.series.dims) == GRID + ("time", "feature")
+    assert tuple(ds.diverged.dims) == GRID and ds.diverged.dtype == bool
+    assert tuple(ds.relax_residual.dims) == GRID + ("swarm",)
+    assert ds.cell_seed.dtype == np.uint64 and ds.unit_done.dims == ("unit",)
+    assert ds.final.dtype == np.float32 and ds.series.dtype == np.float32
+    np.testing.assert_array_equal(ds.theta, [0.0, 0.2])
+    np.testing.assert_array_equal(ds.lam, [0.3, 2.0, 6.0])
+    np.testing.assert_array_equal(ds.N, [5])
+    assert ds.N.dtype == np.int64
+    np.testing.assert_array_equal(ds.seed, [0, 1])
+    np.testing.assert_allclose(ds.time, np.arange(21.0))
+    assert tuple(ds.feature.values) == FEATURE_NAMES and list(ds.swarm.values) == ["A", "B"]
+    assert bool(ds.unit_done.all()) and ds.unit_done.size == 6
+    a = ds.attrs
+    assert (
+        a["campaign_hash"] == spec.campaign_hash and parse_campaign(a["campaign"]).campaign_hash == spec.campaign_hash
+    )
+    assert a["geometry"] == GEOMETRY_CONVENTION and a["fixed"]["beta"] == 5.0 and a["fixed"]["D"] == 12.0
+    assert a["device"] == "cpu" and a["device_name"] and a["warp_version"].startswith("1.")
+    assert a["code_version"] and a["created"] and a["feature_names"] == list(FEATURE_NAMES)
+    # the final record is the series' last save point
+    np.testing.assert_array_equal(ds.final.values, ds.series.values[..., -1, :])
+    # open_campaign gives the same, lazily
+    lazy = st.open_campaign(path)
+    assert lazy.identical(ds) and lazy.final.chunks is not None
+
+
+def test_values_equal_a_direct_engine_call(tiny):
+    spec, path = tiny
+    ds = xr.open_zarr(path)
+    # three cells picked across the grid, run as one direct engine batch in another order
+    picks = [(1, 2, 0, 0, 0, 0, 1), (0, 0, 0, 0, 0, 0, 0), (1, 1, 0, 0, 0, 0, 0)]
+    flat = np.array([np.ravel_multi_index(p, spec.shape) for p in picks])
+    seeds = ds.cell_seed.values.reshape(-1)[flat]
+    np.testing.assert_array_equal(seeds, cell_seeds(spec).reshape(-1)[flat])
+    kw = batch_kwargs(spec, flat, seeds)
+    assert list(kw["theta"]) == [0.2, 0.0, 0.2] and list(kw["lam_a"]) == [6.0, 0.3, 2.0]
+    direct = simulate(CollisionBatch(**kw))
+    for k, p in enumerate(picks):
+        np.testing.assert_array_equal(ds.series.values[p], direct.features[k])
+        np.testing.assert_array_equal(ds.final.values[p], direct.final[k])
+        assert ds.diverged.values[p] == direct.diverged[k]
+        np.testing.assert_array_equal(ds.relax_residual.values[p], direct.relax_residual[k])
+    # and the run did something physical: the low-coupling head-on swarms pass through each other
+    sep = ds.final.sel(feature="separation").values
+    assert sep[0, 0].min() > 5.0
+
+
+def test_analysis_group_never_touches_raw_results(tiny, tmp_path):
+    _, path = tiny
+    raw = xr.open_zarr(path).load()
+    result = xr.Dataset({"fraction": (("lam",), np.array([0.0, 0.5, 1.0]))}, coords={"lam": raw.lam.values})
+    st.write_analysis(path, result)
+    back = st.open_analysis(path)
+    np.testing.assert_array_equal(back.fraction, [0.0, 0.5, 1.0])
+    st.write_analysis(path, result * 2)  # replaces the group only
+    np.testing.assert_array_equal(st.open_analysis(path).fraction, [0.0, 1.0, 2.0])
+    assert st.open_campaign(path).load().identical(raw)
+    with pytest.raises(ValueError, match="root"):
+        st.write_analysis(path, result, group="")
+    with pytest.raises(ValueError, match="variable of the raw results"):
+        st.write_analysis(path, result, group="final")
+    with pytest.raises(st.StoreError, match="no analysis group"):
+        st.open_analysis(path, group="nothing")
+
+
+def test_open_campaign_refuses_non_stores(tmp_path):
+    with pytest.raises(st.StoreError, match="not a sweepengine campaign store"):
+        st.open_campaign(tmp_path)
+    with pytest.raises(st.StoreError):
+        st.open_campaign(tmp_path / "missing.zarr")
+
+
+def test_snapshots_and_asymmetric_axes(tmp_path):
+    text = (
+        TINY.read_text()
+        .replace("N = 5", "N = 4\nN_B = [3, 6]")
+        .replace("lam = [0.3, 2.0, 6.0]", "lam = [2.0]")
+        .replace("theta = [0.0, 0.2]", "theta = [0.1]")
+        .replace("relax_iterations = 500", "relax_iterations = 500\nsnapshot_interval = 5.0")
+    )
+    spec = parse_campaign(text)
+    path = tmp_path / "snap.zarr"
+    run_campaign(spec, path, progress=False, log=lambda s: None)
+    ds = xr.open_zarr(path)
+    assert tuple(ds.snapshot_x.dims) == GRID[:-1] + ("N_B", "seed", "snap_time", "agent", "xy")
+    assert ds.agent.size == 10 and list(ds.snap_time.values) == [0.0, 5.0, 10.0, 15.0, 20.0]
+    x = ds.snapshot_x.values[0, 0, 0, 0, 0, 0]  # [N_B, seed, snap, agent, xy]
+    assert np.isfinite(x[0, :, :, :7]).all() and np.isnan(x[0, :, :, 7:]).all()  # 4 + 3 agents, rest padding
+    assert np.isfinite(x[1]).all()  # 4 + 6 agents
+    # the snapshot at T is the state whose features are the final record
+    from sweepengine.features import feature_record, swarm_labels
+
+    rec = feature_record(x[1, :, -1], ds.snapshot_v.values[0, 0, 0, 0, 0, 0, 1, :, -1], swarm_labels(4, 6))
+    np.testing.assert_allclose(rec[:, :12], ds.final.values[0, 0, 0, 0, 0, 0, 1][:, :12], rtol=1e-4, atol=1e-4)
