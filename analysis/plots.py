@@ -1,0 +1,352 @@
+"""The paper's diagrams from a campaign store and its analysis group (the ONLY matplotlib importer).
+
+Physics notes §3-§5 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Schwartz, Edwards, Hindes,
+"Interacting Swarm Sensing and Stabilization"): polarization over (theta, lam); the outcome map at
+small theta (scatter blue, mill red, flock green, fractions over replicas mixed as RGB); snapshots
+of the approach to a mill; the two centres of mass with the theory's limit cycle (radius d*/2);
+the largest excursion of a centre of mass at lam_min against C with the theory's d*/2; the
+collapse N lam_min / v^2 against C/l - 1 with theory and fit; gamma(r) with its fitted slope.
+Theory is drawn wherever it predicts. Lengths are in units of the attraction length l_a, times in
+model time units; lam and theta (rad) as in the campaign. Each figure is written as PNG and PDF.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import xarray as xr  # noqa: E402
+from matplotlib.patches import Circle, Patch  # noqa: E402
+from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
+
+from analysis.classify import Outcome  # noqa: E402
+from analysis.mixing import fit_slope, gamma  # noqa: E402
+from sweepengine.features import INDEX  # noqa: E402
+
+COLOURS = {o: o.colour for o in Outcome}
+RGB = {Outcome.SCATTER: (0.12, 0.47, 0.71), Outcome.MILL: (0.84, 0.15, 0.16), Outcome.FLOCK: (0.17, 0.63, 0.17)}
+LENGTH = "(units of $l_a$)"
+
+
+def default_selection(an: xr.Dataset) -> dict:
+    """One value of each parameter axis for the single-cell figures: the paper's C = 10/9 and
+    l = 0.75 where present (else the first), the first alpha (and alpha_B, N_B), the largest N."""
+    sel = {}
+    for d in ("C", "l", "alpha", "N_B", "alpha_B"):
+        if d in an.dims:
+            vals = an[d].values
+            target = {"C": 10 / 9, "l": 0.75}.get(d)
+            sel[d] = vals[int(np.argmin(np.abs(vals - target)))] if target is not None else vals[0]
+    if "N" in an.dims:
+        sel["N"] = an["N"].values.max()
+    return sel
+
+
+def _save(fig, out_dir: Path, name: str) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / f"{name}.png", out_dir / f"{name}.pdf"]
+    fig.savefig(paths[0], dpi=130, bbox_inches="tight")
+    fig.savefig(paths[1], bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+def _title(sel: dict) -> str:
+    return ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
+
+
+def _theory_vline(ax, an: xr.Dataset, sel: dict, orientation: str = "v") -> None:
+    if "lam_min_theory" not in an:
+        return
+    lt = float(an["lam_min_theory"].sel(sel).values)
+    if np.isfinite(lt):
+        ax.axvline(lt, color="k", ls="--", lw=1.2, label=rf"theory $\lambda_{{min}}$ = {lt:.3g}")
+
+
+def _edges(v: np.ndarray, log: bool = False) -> np.ndarray:
+    v = np.log(v) if log else np.asarray(v, dtype=float)
+    if len(v) == 1:
+        e = np.array([v[0] - 0.5, v[0] + 0.5]) if not log else np.array([v[0] - 0.1, v[0] + 0.1])
+    else:
+        mid = 0.5 * (v[1:] + v[:-1])
+        e = np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+    return np.exp(e) if log else e
+
+
+def _is_log(lam: np.ndarray) -> bool:
+    return bool(np.all(lam > 0) and len(lam) > 2 and lam[-1] / lam[0] > 8)
+
+
+def _log_lam_axis(ax, lam: np.ndarray) -> None:
+    ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xticks(lam if len(lam) <= 8 else lam[:: int(np.ceil(len(lam) / 8))])
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+
+
+def polarization(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """Late-window polarization P (mean over replicas) over (theta, lam)."""
+    sel = default_selection(an)
+    p = an["polarization_late"].sel(sel).mean("seed").transpose("theta", "lam").values
+    lam, theta = an["lam"].values, an["theta"].values
+    log = _is_log(lam)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    mesh = ax.pcolormesh(_edges(lam, log), _edges(theta), p, vmin=0, vmax=1, cmap="viridis", shading="flat")
+    fig.colorbar(mesh, ax=ax, label="polarization P (late window, mean over replicas)")
+    if log:
+        _log_lam_axis(ax, lam)
+    _theory_vline(ax, an, sel)
+    ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
+    ax.set_ylabel(r"collision angle $\theta$ (rad)")
+    ax.set_title(f"Polarization after the collision\n{_title(sel)}", fontsize=9)
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, out_dir, "polarization")
+
+
+def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """Outcome fractions at small theta as RGB (scatter blue, mill red, flock green), measured and theory lam_min."""
+    sel = default_selection(an)
+    small = an["theta"].values <= float(an.attrs.get("small_theta_max", 0.5))
+    if not small.any():
+        small[:] = True
+    fr = an["outcome_fraction"].sel(sel).isel(theta=np.flatnonzero(small)).transpose("theta", "lam", "kind").values
+    img = np.zeros(fr.shape[:2] + (3,))
+    for o, rgb in RGB.items():
+        img += fr[..., int(o), None] * np.array(rgb)
+    img += fr[..., int(Outcome.DIVERGED), None] * 0.5
+    lam, theta = an["lam"].values, an["theta"].values[small]
+    log = _is_log(lam)
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.pcolormesh(_edges(lam, log), _edges(theta), img, shading="flat")
+    if log:
+        _log_lam_axis(ax, lam)
+    if "lam_min" in an:
+        lm = an["lam_min"].sel(sel).isel(theta=np.flatnonzero(small)).values
+        ax.plot(lm, theta, "wo", mec="k", ms=7, label=r"measured $\lambda_{min}$ (mill fraction 1/2)")
+    _theory_vline(ax, an, sel)
+    handles = [Patch(color=RGB[o], label=o.name.lower()) for o in RGB]
+    h, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=handles + h, fontsize=7, loc="upper left", framealpha=0.9)
+    ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
+    ax.set_ylabel(r"collision angle $\theta$ (rad)")
+    ax.set_title(f"Outcome at small angles (fractions over replicas)\n{_title(sel)}", fontsize=9)
+    return _save(fig, out_dir, "outcome_map")
+
+
+def _mill_cell(an: xr.Dataset) -> dict | None:
+    """Index of a mill cell at the default parameters: the smallest lam that mills, smallest theta."""
+    sel = default_selection(an)
+    oc = an["outcome"].sel(sel)
+    dims = list(oc.dims)
+    values = oc.transpose("lam", "theta", "seed", ...).values.reshape(oc.sizes["lam"], oc.sizes["theta"], -1)
+    hits = np.argwhere(values == int(Outcome.MILL))
+    if len(hits) == 0:
+        return None
+    k_lam, k_theta, k_seed = hits[0]
+    del dims
+    return sel | {"lam": an["lam"].values[k_lam], "theta": an["theta"].values[k_theta], "seed": int(k_seed)}
+
+
+def _swarm_of(n_agents: int, N: int, N_B: int) -> np.ndarray:
+    labels = np.full(n_agents, -1)
+    labels[:N] = 0
+    labels[N : N + N_B] = 1
+    return labels
+
+
+def snapshots(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """Positions of both swarms at successive snapshot times of a collision that ends in a mill."""
+    if "snapshot_x" not in ds:
+        raise ValueError("the store has no snapshots (set [fixed].snapshot_interval in the campaign)")
+    cell = _mill_cell(an)
+    if cell is None:
+        raise ValueError("no mill cell at the default parameters to show")
+    x = np.asarray(ds["snapshot_x"].sel({k: v for k, v in cell.items() if k != "seed"}).isel(seed=cell["seed"]))
+    t = ds["snap_time"].values
+    labels = _swarm_of(x.shape[1], int(cell["N"]), int(cell.get("N_B", cell["N"])))
+    sep = ds["series"].sel({k: v for k, v in cell.items() if k != "seed"}).isel(seed=cell["seed"])
+    sep = np.asarray(sep.isel(feature=INDEX["separation"]).values)
+    contact = ds["time"].values[int(np.argmin(sep > 0.5 * sep[0]))]
+    picks = np.unique(
+        np.searchsorted(t, np.r_[0.0, np.linspace(0.7 * contact, 1.6 * contact, 3), t[-1]]).clip(0, len(t) - 1)
+    )
+    fig, axes = plt.subplots(1, len(picks), figsize=(2.6 * len(picks), 2.8))
+    axes = np.atleast_1d(axes)
+    for ax, k in zip(axes, picks, strict=True):
+        for s, colour, name in ((0, "tab:purple", "A"), (1, "tab:orange", "B")):
+            pts = x[k][labels == s]
+            ax.plot(pts[:, 0], pts[:, 1], "o", ms=3, color=colour, label=f"swarm {name}")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"t = {t[k]:.0f}", fontsize=9)
+        ax.set_xlabel(f"x {LENGTH}", fontsize=8)
+    axes[0].set_ylabel(f"y {LENGTH}", fontsize=8)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"Approach to a mill: {_title(cell)}", fontsize=9)
+    return _save(fig, out_dir, "snapshots")
+
+
+def trajectories(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """Centre-of-mass paths of the two swarms in a mill (from contact on, relative to the combined centre
+    of mass), with the theory's limit cycle (radius d*/2)."""
+    cell = _mill_cell(an)
+    if cell is None:
+        raise ValueError("no mill cell at the default parameters to show")
+    rec = ds["series"].sel({k: v for k, v in cell.items() if k != "seed"}).isel(seed=cell["seed"]).values
+    n_a, n_b = int(cell["N"]), int(cell.get("N_B", cell["N"]))
+    ca = rec[:, [INDEX["com_a_x"], INDEX["com_a_y"]]].astype(float)
+    cb = rec[:, [INDEX["com_b_x"], INDEX["com_b_y"]]].astype(float)
+    com = (n_a * ca + n_b * cb) / (n_a + n_b)
+    sep = rec[:, INDEX["separation"]]
+    after = sep < 0.5 * sep[0]
+    start = int(np.argmax(after)) if after.any() else 0
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(*(ca - com)[start:].T, color="tab:purple", lw=1, label="swarm A centre of mass")
+    ax.plot(*(cb - com)[start:].T, color="tab:orange", lw=1, label="swarm B centre of mass")
+    radius = float(an["orbit_radius_theory"].sel({k: cell[k] for k in default_selection(an)}).values)
+    if np.isfinite(radius):
+        ax.add_patch(
+            Circle((0, 0), radius, fill=False, ls="--", color="k", lw=1.5, label=f"theory cycle, d*/2 = {radius:.2f}")
+        )
+    lim = 1.5 * max(radius if np.isfinite(radius) else 1.0, float(np.nanmax(np.abs((ca - com)[start:]))))
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_title(
+        f"Centres of mass in a mill (frame of the combined centre of mass), "
+        f"t >= {ds['time'].values[start]:.0f}\n{_title(cell)}",
+        fontsize=8,
+    )
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x {LENGTH}")
+    ax.set_ylabel(f"y {LENGTH}")
+    ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, out_dir, "trajectories")
+
+
+def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """Largest excursion of a swarm's centre of mass (half the separation) in the mills at the first
+    lam at or above lam_min, against C, with the theory's orbit radius d*/2."""
+    sel = {k: v for k, v in default_selection(an).items() if k != "C"}
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    C = an["C"].values
+    meas, err = np.full(len(C), np.nan), np.full(len(C), np.nan)
+    for i, c in enumerate(C):
+        s = sel | {"C": c}
+        lm = float(an["lam_min_best"].sel(s).values) if "lam_min_best" in an else np.nan
+        if not np.isfinite(lm):
+            continue
+        k = int(np.searchsorted(an["lam"].values, lm - 1e-12))
+        if k >= an.sizes["lam"]:
+            continue
+        cells = an.sel(s).isel(lam=k)
+        small = cells["theta"].values <= float(an.attrs.get("small_theta_max", 0.5))
+        mills = (cells["outcome"].values == int(Outcome.MILL)) & small[:, None]
+        vals = cells["excursion"].values[mills]
+        if len(vals):
+            meas[i], err[i] = vals.mean(), vals.std()
+    ax.errorbar(
+        C,
+        meas,
+        yerr=err,
+        fmt="o",
+        color=COLOURS[Outcome.MILL],
+        label=r"simulated, mills at $\lambda \geq \lambda_{min}$",
+    )
+    theory = an["orbit_radius_theory"].sel(sel).values
+    ax.plot(C, theory, "k--", label=r"theory $d^*/2$")
+    ax.set_xlabel("repulsion strength C (units of the attraction strength)")
+    ax.set_ylabel(f"max centre-of-mass excursion {LENGTH}")
+    ax.set_title(f"Orbit size at the mill threshold\n{_title(sel)}", fontsize=9)
+    ax.legend(fontsize=8)
+    return _save(fig, out_dir, "excursion")
+
+
+def collapse(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """N lam_min / v^2 against C/l - 1 for every N and alpha, with theory points and the power-law fit."""
+    if "collapse_x" not in an:
+        raise ValueError("no lam_min at small theta in this store: nothing to collapse")
+    x = an["collapse_x"].values
+    y = an["collapse_y"].values
+    e = an["collapse_y_err"].values
+    yt = an["collapse_y_theory"].values
+    dims = an["collapse_x"].dims
+    N = np.broadcast_to(an["N"].values.reshape([-1 if d == "N" else 1 for d in dims]), x.shape)
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    markers = "osD^v<>p"
+    for j, n in enumerate(np.unique(N)):
+        m = N == n
+        ax.errorbar(x[m], y[m], yerr=e[m], fmt=markers[j % len(markers)], ms=5, capsize=2, label=f"simulated, N = {n}")
+        ax.plot(x[m], yt[m], markers[j % len(markers)], mfc="none", mec="k", ms=8)
+    order = np.argsort(x.ravel())
+    ax.plot(x.ravel()[order], yt.ravel()[order], "k--", lw=1, label="constant-density theory (open)")
+    fit = json.loads(an.attrs.get("collapse_fit", "null"))
+    if fit:
+        xs = np.linspace(np.nanmin(x), np.nanmax(x), 50)
+        ax.plot(xs, fit["a"] * xs ** fit["b"], color="0.4", lw=1, label=f"fit {fit['a']:.3g} x^{fit['b']:.2f}")
+    spread = an.attrs.get("collapse_spread", float("nan"))
+    ax.set_xlabel(r"repulsion at contact $C/l - 1$")
+    ax.set_ylabel(r"$N \lambda_{min} / v^2$")
+    ax.set_title(f"Scaling collapse (mean relative spread {spread:.2g})", fontsize=9)
+    ax.legend(fontsize=7)
+    return _save(fig, out_dir, "collapse")
+
+
+def gamma_figure(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """gamma(r) on log-log axes for a mill's last snapshot, with the automatic inertial range and slope."""
+    if "snapshot_x" not in ds:
+        raise ValueError("the store has no snapshots (set [fixed].snapshot_interval in the campaign)")
+    cell = _mill_cell(an)
+    if cell is None:
+        raise ValueError("no mill cell at the default parameters to show")
+    x = np.asarray(ds["snapshot_x"].sel({k: v for k, v in cell.items() if k != "seed"}).isel(seed=cell["seed"]))[-1]
+    labels = _swarm_of(x.shape[0], int(cell["N"]), int(cell.get("N_B", cell["N"])))
+    fit = fit_slope(x, labels)
+    r = np.geomspace(0.01, 20, 200)
+    g = gamma(r, x, labels)
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.loglog(r, np.where(g > 0, g, np.nan), color=COLOURS[Outcome.MILL], label=r"$\gamma(r)$")
+    mu = float(an["gamma_slope"].sel(cell).values) if "gamma_slope" in an else fit.mu
+    mu_err = float(an["gamma_slope_err"].sel(cell).values) if "gamma_slope_err" in an else np.nan
+    if np.isfinite(fit.mu):
+        rr = np.geomspace(fit.r_lo, fit.r_hi, 10)
+        g0 = np.interp(np.log(fit.r_lo), np.log(r), g)
+        ax.loglog(rr, g0 * (rr / fit.r_lo) ** fit.mu, "k--", lw=2, label=f"slope {fit.mu:.2f} (inertial range)")
+    ax.axhline(labels.tolist().count(0) * labels.tolist().count(1), color="0.6", lw=0.8, label=r"$N_A N_B$")
+    ax.set_xlabel(f"r {LENGTH}")
+    ax.set_ylabel(r"$\gamma(r)$ (cross-swarm pairs closer than r)")
+    ax.set_title(f"Mixing metric: late slope {mu:.2f} ± {mu_err:.2f} over snapshots\n{_title(cell)}", fontsize=9)
+    ax.legend(fontsize=7)
+    return _save(fig, out_dir, "gamma")
+
+
+FIGURES: dict[str, Callable[[xr.Dataset, xr.Dataset, Path], list[Path]]] = {
+    "polarization": polarization,
+    "outcome_map": outcome_map,
+    "snapshots": snapshots,
+    "trajectories": trajectories,
+    "excursion": excursion,
+    "collapse": collapse,
+    "gamma": gamma_figure,
+}
+
+
+def make_figures(ds: xr.Dataset, an: xr.Dataset, out_dir: str | Path, names: list[str] | None = None) -> dict:
+    """Write the figures ``names`` (default: all) to ``out_dir``; returns name -> paths or the reason it was skipped."""
+    out_dir = Path(out_dir)
+    names = list(FIGURES) if not names else names
+    unknown = [n for n in names if n not in FIGURES]
+    if unknown:
+        raise ValueError(f"unknown figure {unknown[0]!r}; known: {', '.join(FIGURES)}")
+    done: dict[str, list[Path] | str] = {}
+    for name in names:
+        try:
+            done[name] = FIGURES[name](ds, an, out_dir)
+        except ValueError as exc:
+            plt.close("all")
+            done[name] = str(exc)
+    return done
