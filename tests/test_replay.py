@@ -7,7 +7,8 @@ are degraded like real logs: 1 mm noise, lost samples, a 0.4 s and a 3 s outage,
 Stated tolerances (model units: lengths in l_a, velocities in l_a/tau), on every frame where all
 agents are present: centres of mass and separation 0.01; mean velocities 0.03 (the flock speed is
 0.447); polarizations and angular momentum 0.05; mean/max/com speed 0.05. Over the classifier's late
-window (all frames): its statistics within 0.03, and the same outcome.
+window (all frames): its statistics within 0.03, and the same outcome. The 5 Hz flock log (2-D, mm
+and ms, swarm/kind only in the sidecar) gets twice the tolerance on velocity-derived features.
 """
 
 from __future__ import annotations
@@ -50,18 +51,29 @@ CASES = {
     "vicon_csv": ("mill_vicon.csv", "mill_vicon.toml"),
     "ros2_mcap": ("mill_bag", "mill_bag.toml"),
     "ros2_sqlite3": (None, None),
+    "long_csv_mm_ms_2d": ("flock_long.csv", "flock.toml"),
 }
+EXPECTED = {"long_csv_mm_ms_2d": ("flock_expected.npz", Outcome.FLOCK)}
+#: the flock log has 5 Hz frames (the others 10 Hz): velocity-derived features get twice the tolerance
+LOW_RATE = {"long_csv_mm_ms_2d"}
+VELOCITY_DERIVED = {"vel_a_x", "vel_a_y", "vel_b_x", "vel_b_y", "polarization", "polarization_a", "polarization_b",
+                    "angular_momentum", "com_speed", "mean_speed", "max_speed"}  # fmt: skip
+
+
+def load_expected(name: str = "mill_expected.npz") -> tuple[np.ndarray, np.ndarray]:
+    e = np.load(DATA / name)
+    return e["times"], e["features"].astype(np.float64)
 
 
 @pytest.fixture(scope="module")
 def expected():
-    e = np.load(DATA / "mill_expected.npz")
-    return e["times"], e["features"].astype(np.float64)
+    return load_expected()
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_replay_matches_simulation(case, expected, tmp_path):
-    times, features = expected
+def test_replay_matches_simulation(case, tmp_path):
+    npz, outcome = EXPECTED.get(case, ("mill_expected.npz", Outcome.MILL))
+    times, features = load_expected(npz)
     log, meta = CASES[case]
     if log is None:
         log_path = sqlite3_copy(tmp_path)
@@ -70,19 +82,21 @@ def test_replay_matches_simulation(case, expected, tmp_path):
     else:
         log_path, meta_path = DATA / log, DATA / meta
     r = replay(log_path, meta_path)
-    assert r.report["format"] == ("ros2_bag" if case.startswith("ros2") else case)
-    # same outcome as the simulation, and it is the mill the fixture was made from
-    assert int(classify(features, times)) == Outcome.MILL
-    assert r.outcome == Outcome.MILL
+    assert r.report["format"] == {"ros2": "ros2_bag", "long": "long_csv", "vico": "vicon_csv"}[case[:4]]
+    # same outcome as the simulation, and it is the outcome the fixture was made from
+    assert int(classify(features, times)) == outcome
+    assert r.outcome == outcome
     # features on every fully present frame, at the simulation's save times
     full = np.all(r.trajectory.swarm >= 0, axis=1)
     t_rep = np.round(r.trajectory.times[full], 6)
     common, i_rep, i_sim = np.intersect1d(t_rep, np.round(times, 6), return_indices=True)
-    assert len(common) > 0.8 * len(times)  # most frames compared (a 3 s outage and lost samples aside)
+    frame_ratio = round((r.trajectory.times[1] - r.trajectory.times[0]) / (times[1] - times[0]))
+    assert len(common) > 0.8 * len(times) / frame_ratio  # most frames compared (outages and lost samples aside)
     got, want = r.series[full][i_rep], features[i_sim]
     for name in FEATURE_NAMES:
         err = np.abs(got[:, INDEX[name]] - want[:, INDEX[name]]).max()
-        assert err <= TOLERANCE[name], f"{case}: {name} off by {err:.4g} > {TOLERANCE[name]}"
+        tol = TOLERANCE[name] * (2 if case in LOW_RATE and name in VELOCITY_DERIVED else 1)
+        assert err <= tol, f"{case}: {name} off by {err:.4g} > {tol}"
     # late-window statistics over all frames (absent agents masked)
     ws_rep, ws_sim = window_statistics(r.series, r.trajectory.times), window_statistics(features, times)
     for key in ("polarization", "angular_momentum", "separation", "speed", "separation_trend"):
@@ -92,7 +106,8 @@ def test_replay_matches_simulation(case, expected, tmp_path):
     assert r.report["dimensionless"]["lam"] == pytest.approx(3.0)
     assert r.report["kinematics"]["out_of_plane_rms_m"] < 0.02
     gaps = r.report["kinematics"]["agents"]
-    assert gaps["cf3"]["masked_points"] >= 25  # the 3 s outage (30 grid points) is masked
+    step = r.report["kinematics"]["sample_interval_s"]
+    assert gaps["cf3"]["masked_points"] >= 2.5 / step  # the 3 s outage is masked
     assert gaps["cf2"]["interpolated_points"] > 0
     assert all(gaps[a]["lost_samples"] == 0 and gaps[a]["masked_points"] == 0 for a in ("va5", "vb1", "vb5"))
     assert r.report["agents"] == {"A": 5, "B": 5, "real": 4, "virtual": 6}

@@ -17,7 +17,8 @@ the model is 2-D and its velocities come from the positions. Steps:
 4. velocities: Savitzky-Golay differentiation (cubic, window ``smoothing_window``, default 7
    steps): for white noise sigma on samples h apart, the derivative's noise is about
    sigma / (h w^{3/2}) times a factor of order 3, far below the flock speed at mm noise; a
-   velocity whose window touches a masked point is masked too.
+   velocity whose window touches a masked point, or runs past either end of the log (a one-sided
+   fit, too noisy), is masked too.
 5. frames where a swarm has no present agent are dropped (reported): the feature record needs both.
 """
 
@@ -127,7 +128,7 @@ def build_trajectory(
         raise ReplayError(f"{raw.source}: smoothing window of {window} points is longer than the log ({K} points)")
     x_m = scales.positions(xy)
     v_m = scales.velocities(savgol_filter(xy, window, polyorder=3, deriv=1, delta=h, axis=0, mode="interp"))
-    v_valid = minimum_filter1d(valid.astype(np.uint8), size=window, axis=0, mode="nearest").astype(bool)
+    v_valid = minimum_filter1d(valid.astype(np.uint8), size=window, axis=0, mode="constant", cval=0).astype(bool)
     present = valid & v_valid
     base = np.array([tr.swarm for tr in tracks], dtype=np.int8)
     swarm = np.where(present, base[None, :], np.int8(-1)).astype(np.int8)

@@ -202,9 +202,11 @@ def read_long_csv(path: Path, sidecar: Sidecar) -> dict[str, AgentTrack]:
             )
         meta.setdefault(agent, (swarm, real, line))
         t = _cell_number(file, line, "time", row[col["time"]], blank_ok=False)
-        xyz = [_cell_number(file, line, c, row[col[c]], blank_ok=True) if c in col else 0.0 for c in ("x", "y", "z")]
+        xyz = [_cell_number(file, line, c, row[col[c]], blank_ok=True) for c in ("x", "y", "z") if c in col]
         if np.isnan(xyz).any() and not np.isnan(xyz).all():
-            raise ReplayError(f"{file} line {line}: some of x, y, z are blank (a lost sample blanks all three)")
+            raise ReplayError(f"{file} line {line}: some of x, y, z are blank (a lost sample blanks them all)")
+        if len(xyz) == 2:
+            xyz.append(np.nan if np.isnan(xyz[0]) else 0.0)
         samples.setdefault(agent, []).append((line, t, *xyz))
     tracks = {}
     for agent, rows_a in samples.items():

@@ -14,7 +14,10 @@ tau = 0.5 s (``sweepengine.units.to_dimensional``) and written as
 * ``mill_bag/``: a ROS 2 bag (mcap, zstd chunks): ``/cfN/pose`` PoseStamped with per-message
   jittered header stamps for real robots, ``/tf`` TFMessage for the virtual agents;
 * ``mill.toml`` / ``mill_vicon.toml`` / ``mill_bag.toml``: the sidecars;
-* ``mill_expected.npz``: the engine's own feature record (times, features) to compare with.
+* ``mill_expected.npz``: the engine's own feature record (times, features) to compare with;
+* ``flock_long.csv`` + ``flock.toml`` + ``flock_expected.npz``: a second run (lam = 8, seed 7) that
+  ends in a combined flock, as a 2-D long CSV in mm and ms without swarm/kind columns (the sidecar
+  gives them), frames every 0.2 s.
 
 Degradation of real robots only (virtual agents are exact): Gaussian noise of 1 mm per axis, 3 %
 of samples lost at random, cf2 loses 0.4 s at t = 20 s (interpolated by the replay), cf3 loses 3 s
@@ -45,10 +48,10 @@ SWARM = np.array([0] * 5 + [1] * 5)
 HEIGHT, NOISE, FRAME = 0.6, 1e-3, 0.1  # m, m, s
 
 
-def run_engine():
+def run_engine(lam: float = LAM, seed: int = SEED):
     batch = CollisionBatch(
-        n_a=N, n_b=N, alpha_a=MODEL.alpha, alpha_b=MODEL.alpha_b, lam_a=LAM, lam_b=LAM, beta=MODEL.beta,
-        C=MODEL.C, l=MODEL.l, theta=THETA, D=D, seed=SEED, T=T, dt=DT, save_interval=SAVE,
+        n_a=N, n_b=N, alpha_a=MODEL.alpha, alpha_b=MODEL.alpha_b, lam_a=lam, lam_b=lam, beta=MODEL.beta,
+        C=MODEL.C, l=MODEL.l, theta=THETA, D=D, seed=seed, T=T, dt=DT, save_interval=SAVE,
         snapshot_systems=(0,),
     )  # fmt: skip
     return simulate(batch)
@@ -197,6 +200,29 @@ def sidecar(fmt: str, extra: str = "", topics: bool = False) -> str:
     return SIDECAR.format(fmt=fmt, extra=extra, p=p, agents="\n".join(agents))
 
 
+def write_flock(rng: np.random.Generator) -> None:
+    """The flock run: 2-D long CSV in mm and ms, agents' swarm and kind only in the sidecar."""
+    result = run_engine(lam=8.0, seed=7)
+    np.savez_compressed(HERE / "flock_expected.npz", times=result.times, features=result.features[0])
+    t = np.arange(0.0, T * SCALES.time + 1e-9, 0.2)
+    xyz = lab_positions(result, t, rng)
+    lost = lost_mask(t, rng)
+    lines = ["# replay fixture (make_fixtures.py): mm and ms, 2-D, swarm and kind in flock.toml",
+             "time,agent,x,y"]  # fmt: skip
+    for k in range(len(t)):
+        for m, name in enumerate(NAMES):
+            cells = "," if lost[k, m] else f"{1000 * xyz[k, m, 0]:.1f},{1000 * xyz[k, m, 1]:.1f}"
+            if not REAL[m] and not lost[k, m]:
+                cells = f"{1000 * xyz[k, m, 0]:.4f},{1000 * xyz[k, m, 1]:.4f}"
+            lines.append(f"{1000 * t[k]:.0f},{name},{cells}")
+    (HERE / "flock_long.csv").write_text("\n".join(lines) + "\n")
+    text = sidecar("long_csv", 'length_unit = "mm"\ntime_unit = "ms"\n').replace(
+        "sample_interval = 0.1  # s: the loggers' nominal frame interval",
+        "sample_interval = 0.2  # s: 5 Hz frames\nsmoothing_window = 1.0  # s: 5 frames",
+    )
+    (HERE / "flock.toml").write_text(text)
+
+
 def main() -> None:
     rng = np.random.default_rng(20261214)
     result = run_engine()
@@ -215,6 +241,7 @@ def main() -> None:
     (HERE / "mill_vicon.toml").write_text(sidecar("vicon_csv", 'virtual_log = "mill_virtual.csv"\n'))
     write_bag(HERE / "mill_bag", result, rng)
     (HERE / "mill_bag.toml").write_text(sidecar("ros2_bag", 'time_source = "header"\n', topics=True))
+    write_flock(rng)
 
 
 if __name__ == "__main__":
