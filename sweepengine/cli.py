@@ -79,10 +79,11 @@ def _run(args: argparse.Namespace) -> int:
     from sweepengine.engine import resolve_device
     from sweepengine.scheduling import make_scheduler
 
-    try:
-        resolve_device(spec.device)
-    except ValueError as exc:
-        return _error(f"--device: {exc}")
+    if args.scheduler is None:  # with --scheduler the device is resolved on a worker
+        try:
+            resolve_device(spec.device)
+        except ValueError as exc:
+            return _error(f"--device: {exc}")
     try:
         runner.check_store(spec, args.store)
     except StoreError as exc:
@@ -92,8 +93,10 @@ def _run(args: argparse.Namespace) -> int:
             runner.run_campaign(
                 spec, args.store, scheduler=scheduler, progress=not args.no_progress, max_units=args.max_units
             )
-    except StoreError as exc:
+    except (StoreError, ValueError) as exc:
         return _error(str(exc))
+    except OSError as exc:
+        return _error(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc))
     except KeyboardInterrupt:
         print("interrupted; finished units are stored - rerun the same command to resume", file=sys.stderr)
         return 130

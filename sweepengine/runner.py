@@ -77,6 +77,14 @@ def compute_task(task: Task) -> dict[str, np.ndarray | float]:
     return out
 
 
+def device_info(device: str) -> tuple[str, str]:
+    """(resolved device, its name) where the engine runs; ValueError if the device is not there."""
+    from sweepengine.engine import device_name, resolve_device
+
+    resolved = resolve_device(device)
+    return resolved, device_name(resolved)
+
+
 def store_attrs(spec: CampaignSpec, device: str, device_name: str) -> dict:
     """The metadata a new store gets (store contract)."""
     return {
@@ -236,15 +244,15 @@ def run_campaign(
 ) -> RunReport:
     """Run (or resume) ``spec`` into ``store``; see the module docstring.
 
-    scheduler: an ``InProcess`` (default) or ``DaskScheduler``; max_units: stop after writing that
+    scheduler: an ``InProcess`` (default) or ``DaskScheduler`` (the device is resolved on a worker);
+    max_units: stop after writing that
     many units (the rest stay pending for a later run); log: where one-line messages go.
     """
-    from sweepengine.engine import device_name, resolve_device
-
     t0 = time.time()
-    device = resolve_device(spec.device)
+    scheduler = scheduler or InProcess()
+    device, name = scheduler.call(device_info, spec.device)
     spec = spec.with_device(device)
-    writer, grid = open_or_create(spec, store, device, device_name(device))
+    writer, grid = open_or_create(spec, store, device, name)
     writer.clean_partials()
     done = writer.done()
     unit_cells = np.asarray(writer.array("unit_cells")[:])
@@ -257,7 +265,6 @@ def run_campaign(
         pending = pending[:max_units]
     seeds = np.asarray(writer.array("cell_seed")[:])
     tasks = make_tasks(spec, grid, pending, seeds)
-    scheduler = scheduler or InProcess()
     log(
         f"{store}: {len(pending)} of {grid.n_units} units pending ({grid.n_cells - cells_done} of {grid.n_cells} "
         f"cells) on {device}, {scheduler.description}"

@@ -17,6 +17,10 @@ class InProcess:
 
     description = "in-process"
 
+    def call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """fn(*args) where the tasks run (here)."""
+        return fn(*args)
+
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
         for task in tasks:
             yield task, fn(task)
@@ -62,6 +66,10 @@ class DaskScheduler:
         client = Client(address, timeout=30)
         n = len(client.scheduler_info().get("workers", {}))
         return cls(client, None, f"Dask scheduler {address} ({n} workers)")
+
+    def call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """fn(*args) on a worker (e.g. to resolve a GPU the driver's machine may not have)."""
+        return self.client.submit(fn, *args, pure=False).result()
 
     def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
         from dask.distributed import as_completed

@@ -96,3 +96,14 @@ def test_verbs_table_is_extensible():
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(["run", "--store", "x.zarr", "--workers", "2", "--scheduler", "tcp://h:1"])
     assert exc.value.code == 2
+
+
+def test_scheduler_address_joins_an_existing_cluster(in_process, tmp_path, capsys):
+    from dask.distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        path = tmp_path / "remote.zarr"
+        rc = main(["run", str(TINY), "--store", str(path), "--scheduler", cluster.scheduler_address, "--no-progress"])
+        assert rc == 0
+        assert f"Dask scheduler {cluster.scheduler_address} (1 workers)" in capsys.readouterr().out
+    assert_same_cells(path, in_process)
