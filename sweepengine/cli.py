@@ -1,4 +1,4 @@
-"""Command line: ``sweepengine VERB ...`` (verbs: run, status; others plug into ``VERBS``).
+"""Command line: ``sweepengine VERB ...`` (verbs: run, status, analyze, plot, replay; see ``VERBS``).
 
 ``sweepengine run [CAMPAIGN.toml] --store OUT.zarr [--device cpu|cuda:0] [--workers N |
 --scheduler ADDRESS] [--dry-run]`` runs a campaign (the embedded quickstart without a file) into
@@ -117,9 +117,38 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _deferred(module: str, name: str) -> Callable:
+    """``module.name``, imported when first called: the analysis layer loads only for its verbs."""
+
+    def call(*args, **kwargs):
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    return call
+
+
 VERBS: list[Verb] = [
     Verb("run", "run (or resume) a campaign into a Zarr store", _run_arguments, _run),
     Verb("status", "cells done / total, elapsed, throughput and ETA of a store", _status_arguments, _status),
+    Verb(
+        "analyze",
+        "classify every cell, find lam_min, fit the collapse; results to the store's analysis group",
+        _deferred("analysis.commands", "add_analyze_arguments"),
+        _deferred("analysis.commands", "run_analyze"),
+    ),
+    Verb(
+        "plot",
+        "draw the paper's figures (PNG and PDF) from a campaign store",
+        _deferred("analysis.commands", "add_plot_arguments"),
+        _deferred("analysis.commands", "run_plot"),
+    ),
+    Verb(
+        "replay",
+        "a recorded experiment through the same features and classifier, compared with a grid",
+        _deferred("analysis.replay.command", "add_replay_arguments"),
+        _deferred("analysis.replay.command", "run_replay"),
+    ),
 ]
 
 
