@@ -350,3 +350,55 @@ def make_figures(ds: xr.Dataset, an: xr.Dataset, out_dir: str | Path, names: lis
             plt.close("all")
             done[name] = str(exc)
     return done
+
+
+# ----------------------------------------------------------------------------------------------
+# Replay figures (appended by the replay engineer, issue 5; used by analysis/replay/command.py)
+# ----------------------------------------------------------------------------------------------
+
+
+def replay_com_figure(
+    times: np.ndarray,
+    series: np.ndarray,
+    out_dir: str | Path,
+    *,
+    aligned: dict | None = None,
+    title: str = "",
+    name: str = "replay_com_tracks",
+) -> list[Path]:
+    """A recorded experiment's centre-of-mass tracks, over the nearest grid cell's simulated ones.
+
+    times [K] model time; series [K, F] the experiment's feature record. ``aligned`` (from
+    ``analysis.replay.compare.align_tracks``) holds the experiment's tracks in the grid's frame
+    (``times``, ``com_a``, ``com_b`` [K, 2]) and the simulated ones (``sim_times`` [K_sim],
+    ``sim_com_a``, ``sim_com_b`` [S, K_sim, 2], one per seed). Left: tracks in the plane; right:
+    separation of the two centres of mass against time. Lengths in units of l_a.
+    """
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.6))
+    if aligned is None:
+        t = np.asarray(times)
+        com_a, com_b = series[:, [INDEX["com_a_x"], INDEX["com_a_y"]]], series[:, [INDEX["com_b_x"], INDEX["com_b_y"]]]
+    else:
+        t, com_a, com_b = aligned["times"], aligned["com_a"], aligned["com_b"]
+        for s in range(aligned["sim_com_a"].shape[0]):
+            sa, sb = aligned["sim_com_a"][s], aligned["sim_com_b"][s]
+            label = "simulated (nearest cell, each seed)" if s == 0 else None
+            ax.plot(sa[:, 0], sa[:, 1], color="tab:blue", lw=0.8, alpha=0.45, label=label)
+            ax.plot(sb[:, 0], sb[:, 1], color="tab:orange", lw=0.8, alpha=0.45)
+            bx.plot(aligned["sim_times"], np.linalg.norm(sa - sb, axis=-1), color="0.5", lw=0.8, alpha=0.6, label=label)
+    ax.plot(com_a[:, 0], com_a[:, 1], color="tab:blue", lw=2.2, label="experiment, swarm A")
+    ax.plot(com_b[:, 0], com_b[:, 1], color="tab:orange", lw=2.2, label="experiment, swarm B")
+    ax.plot(*com_a[0], "o", color="tab:blue")
+    ax.plot(*com_b[0], "o", color="tab:orange")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(f"x {LENGTH}")
+    ax.set_ylabel(f"y {LENGTH}")
+    ax.legend(fontsize=8, loc="best")
+    bx.plot(t, np.linalg.norm(com_a - com_b, axis=-1), color="k", lw=2.0, label="experiment")
+    bx.set_yscale("log")
+    bx.set_xlabel("time (model units)")
+    bx.set_ylabel(f"separation of the centres of mass {LENGTH}")
+    bx.legend(fontsize=8, loc="best")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return _save(fig, Path(out_dir), name)

@@ -112,6 +112,8 @@ def test_cli_with_grid_writes_report(grid, tmp_path, capsys):
     report = json.loads((out / "report.json").read_text())
     assert report["outcome"] == "mill" and report["format"] == "vicon_csv"
     assert len(report["grid"]["cells"]) == 2
+    assert sorted(Path(f).name for f in report["figures"]) == ["replay_com_tracks.pdf", "replay_com_tracks.png"]
+    assert (out / "replay_com_tracks.png").stat().st_size > 10_000
     assert "grid: 2 nearest cell(s) predict" in capsys.readouterr().out
     bad = parser.parse_args([str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
                              "--grid", str(tmp_path / "missing.zarr")])  # fmt: skip

@@ -158,7 +158,8 @@ def text_report(r: dict) -> str:
         )
         for c in gr["cells"]:
             coords = " ".join(f"{k}={v:.4g}" for k, v in c["coords"].items())
-            lines.append(f"  cell {coords}: {c['predicted']} over {c['seeds']} seeds")
+            cf = ", ".join(f"{k} {v:.2f}" for k, v in c["fractions"].items() if v > 0)
+            lines.append(f"  cell {coords}: {cf} over {c['seeds']} seeds")
     lines += [f"warning: {w}" for w in r["warnings"]]
     return "\n".join(lines)
 
@@ -191,28 +192,28 @@ def run_replay(args: argparse.Namespace) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
+        result.report["figures"] = _figures(result, ds, out)
         (out / "report.json").write_text(json.dumps(result.report, indent=2, default=float) + "\n")
         (out / "report.txt").write_text(text + "\n")
-        _figures(result, ds, out)
     return 0
 
 
-def _figures(result: Replay, ds, out: Path) -> None:
+def _figures(result: Replay, ds, out: Path) -> list[str]:
+    """The centre-of-mass figure (over the nearest cell's simulated tracks with a grid)."""
     try:
         from analysis.plots import replay_com_figure
     except ImportError:  # the plotting module is optional for the report itself
         print("note: analysis.plots.replay_com_figure not available; no figures written", file=sys.stderr)
-        return
-    sim = None
+        return []
+    aligned = None
+    title = f"experiment ({result.report['outcome']})"
     if ds is not None and result.report["grid"]["cells"]:
         from analysis.replay.compare import align_tracks
 
-        cell = result.report["grid"]["cells"][0]["index"]
-        series = ds["series"].isel(cell).transpose("seed", "time", "feature").values
-        sim = align_tracks(result.trajectory.times, result.series, ds["time"].values, series)
-        title = "experiment vs nearest grid cell " + ", ".join(
-            f"{k}={v:.3g}" for k, v in result.report["grid"]["cells"][0]["coords"].items()
-        )
-    else:
-        title = f"experiment: {result.report['outcome']}"
-    replay_com_figure(result.trajectory.times, result.series, out / "com_tracks.png", aligned=sim, title=title)
+        cell = result.report["grid"]["cells"][0]
+        series = ds["series"].isel(cell["index"]).transpose("seed", "time", "feature").values
+        aligned = align_tracks(result.trajectory.times, result.series, ds["time"].values, series)
+        coords = ", ".join(f"{k}={v:.3g}" for k, v in cell["coords"].items())
+        title += f" vs nearest grid cell {coords} ({cell['predicted']})"
+    paths = replay_com_figure(result.trajectory.times, result.series, out, aligned=aligned, title=title)
+    return [str(p) for p in paths]
