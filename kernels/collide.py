@@ -447,6 +447,7 @@ def integrate(
             ],
             outputs=[features, snap_x, snap_v, x_out, v_out],
             block_dim=B,
+            device=device,
         )
         wp.launch_tiled(**launch)
         if arrays:

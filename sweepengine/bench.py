@@ -278,6 +278,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-pair-bytes", type=float, help="skip (S, M, M) baselines above this memory")
     p.add_argument("--compile-configs", nargs="*", help="N:S pairs for torch.compile (default 10:16384 100:4096)")
     p.add_argument("--no-tune", action="store_true", help="skip the block-size sweep")
+    p.add_argument("--budget", type=float, help="stop starting new configurations after this many seconds")
     p.add_argument("--no-plot", action="store_true", help="do not draw the PNG")
     p.add_argument("--out", type=Path, help="JSON path (default bench/results/bench-<device>.json)")
     a = p.parse_args(argv)
@@ -301,6 +302,9 @@ def plan(a: argparse.Namespace, cuda: bool, have_torch: bool) -> dict:
     else:
         cfg = dict(agents=[10, 20, 50, 100], systems=[16, 64], seconds=1.0, max_pair_bytes=2e9)
     cfg.setdefault("tune", cuda)
+    cfg.setdefault("budget", None)
+    if a.budget is not None:
+        cfg["budget"] = a.budget
     impls = ["warp_fused", "warp_naive", "numpy"]
     if cuda:
         impls.insert(1, "warp_fused_fastmath")
@@ -338,6 +342,17 @@ def main(argv=None) -> int:
     report["plan"]["dt"] = DT
     t_start = time.perf_counter()
 
+    def over_budget(impl, N, S) -> bool:
+        if cfg["budget"] is None or time.perf_counter() - t_start < cfg["budget"]:
+            return False
+        report["results"].append({"impl": impl, "agents_per_swarm": N, "systems": S, "skipped": "time budget"})
+        return True
+
+    def save() -> None:
+        report["summary"] = summarise(report["results"])
+        report["wall_s"] = time.perf_counter() - t_start
+        out.write_text(json.dumps(report, indent=1))
+
     def record(rec: dict) -> None:
         report["results"].append(rec)
         extra = f" block {rec['systems_per_block']}x{rec['block_dim']}" if "block_dim" in rec else ""
@@ -358,6 +373,8 @@ def main(argv=None) -> int:
                 pair_mem = PAIR_BYTES * S * M * M
                 if impl in ("numpy", "torch_eager", "torch_compile") and pair_mem > cfg["max_pair_bytes"]:
                     continue
+                if over_budget(impl, N, S):
+                    continue
                 run_S, run_state = S, state
                 if impl == "numpy":
                     # the host baseline once per N, on at most NUMPY_PAIRS pairs per force evaluation
@@ -374,14 +391,15 @@ def main(argv=None) -> int:
             S = 16384 if 16384 in cfg["systems"] else max(cfg["systems"])
             state = initial_state(N, S)
             for spb, B in tuning_shapes(M, cuda):
+                if over_budget("warp_fused", N, S):
+                    continue
                 rec = measure("warp_fused", N, S, state, device, cfg["seconds"], systems_per_block=spb, block_dim=B)
                 rec["tuning"] = True
                 record(rec)
-    if cuda or not a.quick:
+        save()
+    if not a.quick:
         report["fast_math_accuracy"] = fast_math_accuracy(device)
-    report["summary"] = summarise(report["results"])
-    report["wall_s"] = time.perf_counter() - t_start
-    out.write_text(json.dumps(report, indent=1))
+    save()
     print(f"wrote {out} ({report['wall_s']:.0f} s)")
     if not a.no_plot:
         plot = REPO / "bench" / "plot_results.py"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import device_params
+from conftest import device_params, warp_devices
 
 from kernels import reference
 
@@ -145,19 +145,21 @@ def test_cuda_launch_shapes_pack_small_systems():
         assert spb * m / B >= m / one - 1e-12
     assert kc.cuda_launch_shape(20) == (8, 160)
     with pytest.raises(ValueError, match="block"):
-        kc.launch_shape(20, "cpu", systems_per_block=3, block_dim=40)
+        kc.launch_shape(20, warp_devices()[0], systems_per_block=3, block_dim=40)
 
 
 def test_bench_quick_end_to_end(tmp_path):
     out = tmp_path / "b.json"
+    device = warp_devices()[0]  # cpu where Warp has it (the GPU machine's kit has no CPU compiler)
     cmd = [sys.executable, "-m", "sweepengine.bench", "--quick", "--agents", "3", "6", "--systems", "2", "5"]
+    cmd += ["--device", device]
     r = subprocess.run(
         [*cmd, "--seconds", "0.02", "--out", str(out)], cwd=REPO, capture_output=True, text=True, timeout=300
     )
     assert r.returncode == 0, r.stderr[-2000:]
     report = json.loads(out.read_text())
     env = report["environment"]
-    assert env["device"] == "cpu" and env["warp"] and env["numpy"] and len(env["git_sha"]) >= 7
+    assert env["device"] == device and env["warp"] and env["numpy"] and len(env["git_sha"]) >= 7
     impls = {rec["impl"] for rec in report["results"]}
     assert {"warp_fused", "warp_naive", "numpy"} <= impls
     for rec in report["results"]:
