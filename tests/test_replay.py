@@ -129,3 +129,15 @@ def test_gamma_slope_is_reported():
     assert g["slope"] is not None and 0.5 < g["slope"] < 4.0
     gamma = np.asarray(g["gamma"])
     assert np.all(np.diff(gamma) >= 0) and 24.5 < gamma[-1] <= 25.0  # saturates at n_A n_B (less when masked)
+
+
+def test_documented_sidecar_example_is_valid(tmp_path):
+    """The sidecar example in docs/replay.md parses (the docs stay true to the reader)."""
+    from analysis.replay import load_sidecar
+
+    text = (Path(__file__).parents[1] / "docs" / "replay.md").read_text()
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "meta.toml").write_text(block)
+    sc = load_sidecar(tmp_path / "meta.toml")
+    assert sc.format == "vicon_csv" and sc.agents["cf1"].real and sc.agents["cf1"].topic == "/cf1/pose"
+    assert sc.params.l_a == 0.5 and sc.tau == 0.5 and sc.ignore == ("Wand",)

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import warp_devices
 
 from analysis.classify import Outcome, classify
 from analysis.replay import add_replay_arguments, replay, run_replay
@@ -34,6 +35,7 @@ def grid(tmp_path_factory):
     batch = CollisionBatch(
         n_a=5, n_b=5, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75,
         theta=th, D=20.0, seed=seed + 11, T=100.0, dt=0.02, save_interval=1.0,
+        device=warp_devices()[0],  # cpu where Warp has it (the GPU machine's kit has no CPU compiler)
     )  # fmt: skip
     r = simulate(batch)
     shape = (len(THETAS), len(LAMS), 1, 1, 1, 1, len(SEEDS))
