@@ -366,7 +366,7 @@ def status(path: str | Path) -> dict[str, float]:
     Active seconds are the union of the units' [started, finished] intervals (parallel units count
     once, idle time between runs not at all); throughput = cells done / active seconds.
     """
-    writer = CampaignWriter(path)
+    writer = CampaignWriter(path, mode="r")
     done = writer.done()
     cells = np.asarray(writer.array("unit_cells")[:])
     started = np.asarray(writer.array("unit_started")[:])[done]

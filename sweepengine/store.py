@@ -208,15 +208,16 @@ def open_analysis(path: str | os.PathLike, group: str = "analysis") -> xr.Datase
 class CampaignWriter:
     """The driver's handle on an existing store: reads the completion record, writes units.
 
-    Only the driver (one process) holds a writer; workers return arrays to it.
+    Only the driver (one process) holds a writer; workers return arrays to it. ``mode="r"`` gives
+    a read-only handle (``sweepengine status`` on a store that a run is writing).
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, mode: str = "r+") -> None:
         self.path = Path(path)
         if not is_campaign(self.path):
             raise StoreError(f"{self.path}: not a sweepengine campaign store")
         with _quiet():
-            self._group = zarr.open_group(self.path, mode="r+")
+            self._group = zarr.open_group(self.path, mode=mode)
         self.attrs = dict(self._group.attrs)
         self.grid_axes: tuple[str, ...] = tuple(self.attrs["grid_axes"])
         self.has_snapshots = "snapshot_x" in self._group.array_keys()

@@ -107,3 +107,20 @@ def test_scheduler_address_joins_an_existing_cluster(in_process, tmp_path, capsy
         assert rc == 0
         assert f"Dask scheduler {cluster.scheduler_address} (1 workers)" in capsys.readouterr().out
     assert_same_cells(path, in_process)
+
+
+def test_fast_math_is_part_of_the_physics_and_reaches_the_engine():
+    from sweepengine.specs import CollisionBatch
+
+    plain = load_campaign(TINY)
+    fast = parse_campaign(TINY.read_text().replace("[run]", "[run]\nfast_math = true"))
+    assert fast.campaign_hash != plain.campaign_hash and "fast_math = true" in fast.canonical
+    grid = make_grid(fast)
+    (task,) = make_tasks(fast, grid, [0], np.zeros(fast.shape, dtype=np.uint64))
+    if "fast_math" in CollisionBatch.__dataclass_fields__:
+        assert task.kwargs["fast_math"] is True
+        assert CollisionBatch(**task.kwargs).fast_math is True
+    else:  # the engine has no fast-math build: nothing is passed
+        assert "fast_math" not in task.kwargs
+    (task,) = make_tasks(plain, make_grid(plain), [0], np.zeros(plain.shape, dtype=np.uint64))
+    assert "fast_math" not in task.kwargs
