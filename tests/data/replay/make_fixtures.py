@@ -10,7 +10,8 @@ tau = 0.5 s (``sweepengine.units.to_dimensional``) and written as
 * ``mill_long.csv``: the documented long CSV, frames every 0.1 s with +-0.02 s jitter (irregular
   time stamps), z = 0.6 m plus a 1 cm hover wobble for real robots (3-D, near-constant height);
 * ``mill_vicon.csv``: a Vicon Tracker export of the real robots (regular 10 Hz frames, mm, blank
-  cells for lost frames) + ``mill_virtual.csv`` (the ground station's long CSV of virtual agents);
+  cells for lost frames) + ``mill_virtual.csv`` (the ground station's long CSV of virtual agents,
+  without swarm/kind columns: the sidecar gives them);
 * ``mill_bag/``: a ROS 2 bag (mcap, zstd chunks): ``/cfN/pose`` PoseStamped with per-message
   jittered header stamps for real robots, ``/tf`` TFMessage for the virtual agents;
 * ``mill.toml`` / ``mill_vicon.toml`` / ``mill_bag.toml``: the sidecars;
@@ -89,16 +90,19 @@ def fmt(value: float, real: bool) -> str:
     return f"{value:.4f}" if real else f"{value:.7f}"
 
 
-def write_long_csv(path: Path, t_frames: np.ndarray, xyz: np.ndarray, lost: np.ndarray, agents) -> None:
-    lines = ["# replay fixture (tests/data/replay/make_fixtures.py): SI units, one row per agent and sample",
-             "time,agent,swarm,kind,x,y,z"]  # fmt: skip
+def write_long_csv(
+    path: Path, t_frames: np.ndarray, xyz: np.ndarray, lost: np.ndarray, agents, labels: bool = True
+) -> None:
+    """Long CSV; without ``labels`` the swarm and kind columns are left out (the sidecar has them)."""
+    header = "time,agent,swarm,kind,x,y,z" if labels else "time,agent,x,y,z"
+    lines = ["# replay fixture (tests/data/replay/make_fixtures.py): SI units, one row per agent and sample", header]
     for k, t in enumerate(t_frames):
         for m in agents:
             if lost[k, m] and NAMES[m] == "cf3" and 30.0 <= t < 33.0:
                 continue  # a long outage: the logger wrote no rows at all
-            kind = "real" if REAL[m] else "virtual"
+            label = f"{'AB'[SWARM[m]]},{'real' if REAL[m] else 'virtual'}," if labels else ""
             cells = ",," if lost[k, m] else ",".join(fmt(c, REAL[m]) for c in xyz[k, m])
-            lines.append(f"{t:.4f},{NAMES[m]},{'AB'[SWARM[m]]},{kind},{cells}")
+            lines.append(f"{t:.4f},{NAMES[m]},{label}{cells}")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -237,7 +241,7 @@ def main() -> None:
     xyz = lab_positions(result, nominal, rng)
     lost = lost_mask(nominal, rng)
     write_vicon_csv(HERE / "mill_vicon.csv", nominal, xyz, lost)
-    write_long_csv(HERE / "mill_virtual.csv", nominal, xyz, lost, np.flatnonzero(~REAL))
+    write_long_csv(HERE / "mill_virtual.csv", nominal, xyz, lost, np.flatnonzero(~REAL), labels=False)
     (HERE / "mill_vicon.toml").write_text(sidecar("vicon_csv", 'virtual_log = "mill_virtual.csv"\n'))
     write_bag(HERE / "mill_bag", result, rng)
     (HERE / "mill_bag.toml").write_text(sidecar("ros2_bag", 'time_source = "header"\n', topics=True))
