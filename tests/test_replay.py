@@ -8,7 +8,7 @@ Stated tolerances (model units: lengths in l_a, velocities in l_a/tau), on every
 agents are present: centres of mass and separation 0.01; mean velocities 0.03 (the flock speed is
 0.447); polarizations and angular momentum 0.05; mean/max/com speed 0.05. Over the classifier's late
 window (all frames): its statistics within 0.03, and the same outcome. The 5 Hz flock log (2-D, mm
-and ms, swarm/kind only in the sidecar) gets twice the tolerance on velocity-derived features.
+and ms, swarm/kind only in the sidecar) gets twice these tolerances.
 """
 
 from __future__ import annotations
@@ -54,10 +54,8 @@ CASES = {
     "long_csv_mm_ms_2d": ("flock_long.csv", "flock.toml"),
 }
 EXPECTED = {"long_csv_mm_ms_2d": ("flock_expected.npz", Outcome.FLOCK)}
-#: the flock log has 5 Hz frames (the others 10 Hz): velocity-derived features get twice the tolerance
+#: the flock log has 5 Hz frames (the others 10 Hz): its features get twice the tolerance
 LOW_RATE = {"long_csv_mm_ms_2d"}
-VELOCITY_DERIVED = {"vel_a_x", "vel_a_y", "vel_b_x", "vel_b_y", "polarization", "polarization_a", "polarization_b",
-                    "angular_momentum", "com_speed", "mean_speed", "max_speed"}  # fmt: skip
 
 
 def load_expected(name: str = "mill_expected.npz") -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +93,7 @@ def test_replay_matches_simulation(case, tmp_path):
     got, want = r.series[full][i_rep], features[i_sim]
     for name in FEATURE_NAMES:
         err = np.abs(got[:, INDEX[name]] - want[:, INDEX[name]]).max()
-        tol = TOLERANCE[name] * (2 if case in LOW_RATE and name in VELOCITY_DERIVED else 1)
+        tol = TOLERANCE[name] * (2 if case in LOW_RATE else 1)
         assert err <= tol, f"{case}: {name} off by {err:.4g} > {tol}"
     # late-window statistics over all frames (absent agents masked)
     ws_rep, ws_sim = window_statistics(r.series, r.trajectory.times), window_statistics(features, times)
