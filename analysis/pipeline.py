@@ -28,6 +28,8 @@ from sweepengine.features import INDEX
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
 #: collision angles up to this (rad) count as "small theta" for lam_min
 SMALL_THETA = 0.5
+#: gamma(r) slopes are computed only for stores with at least this many snapshots per cell
+MIN_GAMMA_SNAPSHOTS = 8
 
 
 def _grid_dims(ds: xr.Dataset) -> list[str]:
@@ -88,15 +90,19 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     return out
 
 
-def _flock_radius(ds: xr.Dataset, sel: dict) -> tuple[float, str]:
-    """Equivalent disk radius of swarm A's relaxed flock from the t = 0 snapshot, else the nominal R."""
-    n = int(sel.get("N", 10))
+def _flock_radii(ds: xr.Dataset, sel: dict) -> tuple[float, float, str]:
+    """Equivalent disk radii of swarms A and B from the t = 0 snapshot, else the nominal R_max."""
+    n_a = int(sel.get("N", 10))
+    n_b = int(sel.get("N_B", n_a))
     if "snapshot_x" in ds:
         first = {d: 0 for d in ("theta", "lam", "seed") if d in ds["snapshot_x"].dims}
-        x0 = np.asarray(ds["snapshot_x"].sel(sel).isel(first).isel(snap_time=0).values)[:n]
-        if np.all(np.isfinite(x0)):
-            return theory.equivalent_radius(x0), "equivalent disk of the stored relaxed flock (t = 0 snapshot)"
-    return float(theory.nominal_radius(n)), "nominal R_max of physics notes §2 (no snapshots stored)"
+        x0 = np.asarray(ds["snapshot_x"].sel(sel).isel(first).isel(snap_time=0).values)
+        a, b = x0[:n_a], x0[n_a : n_a + n_b]
+        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+            how = "equivalent disks of the stored relaxed flocks (t = 0 snapshot), R = sqrt(2 <r^2>)"
+            return theory.equivalent_radius(a), theory.equivalent_radius(b), how
+    how = "nominal R_max of physics notes §2 (no snapshots stored; valid for C = 10/9, l = 0.75 only)"
+    return float(theory.nominal_radius(n_a)), float(theory.nominal_radius(n_b)), how
 
 
 def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
@@ -110,7 +116,7 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
     how = ""
     for idx in np.ndindex(*shape):
         sel = {d: ds[d].values[i] for d, i in zip(dims, idx, strict=True)}
-        R, how = _flock_radius(ds, sel)
+        R, R_b, how = _flock_radii(ds, sel)
         N1 = int(sel["N"])
         N2 = int(sel.get("N_B", N1))
         a1 = float(sel["alpha"])
@@ -120,7 +126,7 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
                 t = theory.symmetric_threshold(N1, a1, beta, float(sel["C"]), float(sel["l"]), R=R)
             else:
                 t = theory.asymmetric_threshold(
-                    N1, N2, a1, a2, beta, float(sel["C"]), float(sel["l"]), R1=R, R2=None, require_rotation=False
+                    N1, N2, a1, a2, beta, float(sel["C"]), float(sel["l"]), R1=R, R2=R_b, require_rotation=False
                 )
         except (ValueError, RuntimeError):
             continue
@@ -189,7 +195,7 @@ def analyze(
             out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
         except ValueError:
             out.attrs["collapse_fit"] = json.dumps(None)
-    if "snapshot_x" in ds:
+    if "snapshot_x" in ds and ds.sizes["snap_time"] >= MIN_GAMMA_SNAPSHOTS:
         out["gamma_slope"], out["gamma_slope_err"] = _gamma_slopes(ds)
     return out
 
