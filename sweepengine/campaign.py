@@ -21,7 +21,6 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 
@@ -72,7 +71,7 @@ class CampaignSpec:
     systems_per_batch, cells_per_unit, fast_math: the [run] table.
     """
 
-    axes: MappingProxyType
+    axes: dict[str, tuple]
     seeds: int
     beta: float
     D: float
@@ -269,7 +268,7 @@ def parse_campaign(text: str, source: str = "campaign.toml") -> CampaignSpec:
             raise fail("[run].fast_math", f"must be true or false, got {_type(run['fast_math'])}")
         r["fast_math"] = run["fast_math"]
     return CampaignSpec(
-        axes=MappingProxyType(axes),
+        axes=axes,
         seeds=seeds,
         name=doc.get("name", ""),
         description=doc.get("description", ""),

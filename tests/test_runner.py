@@ -124,3 +124,25 @@ def test_fast_math_is_part_of_the_physics_and_reaches_the_engine():
         assert "fast_math" not in task.kwargs
     (task,) = make_tasks(plain, make_grid(plain), [0], np.zeros(plain.shape, dtype=np.uint64))
     assert "fast_math" not in task.kwargs
+
+
+@pytest.mark.cuda
+def test_campaign_on_cuda(tmp_path):
+    """On a GPU: the tiny campaign into a store, resumed with other batching, same cells."""
+    from conftest import warp_devices
+
+    if "cuda:0" not in warp_devices():
+        pytest.skip("Warp sees no cuda:0 device")
+    spec = load_campaign(TINY).with_device("cuda:0")
+    one = tmp_path / "gpu.zarr"
+    report = run_campaign(spec, one, progress=False, log=print)
+    assert report.cells_done == 12
+    ds = xr.open_zarr(one)
+    assert ds.attrs["device"] == "cuda:0" and ds.attrs["device_name"] != "CPU"
+    assert bool(ds.unit_done.all()) and np.isfinite(ds.final.values).all() and not ds.diverged.values.any()
+    # stopped after two units, resumed with one system per batch: the engine is per-system deterministic
+    other = parse_campaign(TINY.read_text().replace("systems_per_batch = 4", "systems_per_batch = 1"))
+    two = tmp_path / "gpu2.zarr"
+    run_campaign(spec, two, progress=False, max_units=2, log=print)
+    run_campaign(other.with_device("cuda:0"), two, progress=False, log=print)
+    assert_same_cells(two, one)
