@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+_END = object()
+
 
 class InProcess:
     """Run tasks one after another in this process (the default; no server)."""
@@ -75,25 +77,29 @@ class DaskScheduler:
         from dask.distributed import as_completed
 
         tasks = iter(tasks)
-        n_workers = max(1, len(self.client.scheduler_info().get("workers", {})))
-        limit = self.in_flight * n_workers
-        futures = {}
+        futures: dict[str, Any] = {}
         pending = as_completed()
-        for task in tasks:
-            future = self.client.submit(fn, task, pure=False)
-            futures[future.key] = task
-            pending.add(future)
-            if len(futures) >= limit:
-                break
+        exhausted = False
+
+        def top_up() -> None:
+            # workers may join late (SLURM jobs): re-read the count at every completion
+            nonlocal exhausted
+            limit = self.in_flight * max(1, len(self.client.scheduler_info().get("workers", {})))
+            while not exhausted and len(futures) < limit:
+                task = next(tasks, _END)
+                if task is _END:
+                    exhausted = True
+                    break
+                future = self.client.submit(fn, task, pure=False)
+                futures[future.key] = task
+                pending.add(future)
+
+        top_up()
         for future in pending:
             task = futures.pop(future.key)
             result = future.result()
             future.release()
-            nxt = next(tasks, None)
-            if nxt is not None:
-                f2 = self.client.submit(fn, nxt, pure=False)
-                futures[f2.key] = nxt
-                pending.add(f2)
+            top_up()
             yield task, result
 
     def close(self) -> None:

@@ -146,3 +146,12 @@ def test_campaign_on_cuda(tmp_path):
     run_campaign(spec, two, progress=False, max_units=2, log=print)
     run_campaign(other.with_device("cuda:0"), two, progress=False, log=print)
     assert_same_cells(two, one)
+
+
+def test_dask_scheduler_keeps_a_bounded_window_of_tasks():
+    from sweepengine.scheduling import DaskScheduler
+
+    with DaskScheduler.local(1) as scheduler:
+        scheduler.in_flight = 1  # one task in flight: every later task is submitted during iteration
+        out = dict(scheduler.map_unordered(abs, range(-9, 1)))
+    assert out == {k: abs(k) for k in range(-9, 1)}
