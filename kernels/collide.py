@@ -77,190 +77,204 @@ def self_propulsion(v: wp.vec2, alpha: float, beta: float):
     return (alpha - beta * wp.dot(v, v)) * v
 
 
-def _integrate_collisions(
-    x0: wp.array2d(dtype=wp.vec2),
-    v0: wp.array2d(dtype=wp.vec2),
-    alpha: wp.array2d(dtype=float),
-    lam: wp.array2d(dtype=float),
-    n_a: wp.array(dtype=int),
-    n_b: wp.array(dtype=int),
-    beta: wp.array(dtype=float),
-    C: wp.array(dtype=float),
-    l: wp.array(dtype=float),
-    speed_limit: wp.array(dtype=float),
-    dt: float,
-    n_saves: int,
-    save_every: int,
-    snapshot_slot: wp.array(dtype=int),
-    snapshot_stride: int,
-    n_systems: int,
-    slot_size: int,
-    systems_per_block: int,
-    features: wp.array3d(dtype=float),
-    snap_x: wp.array3d(dtype=wp.vec2),
-    snap_v: wp.array3d(dtype=wp.vec2),
-    x_out: wp.array2d(dtype=wp.vec2),
-    v_out: wp.array2d(dtype=wp.vec2),
-):
-    """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
+def _make_integrate(fast: bool):
+    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math)."""
 
-    Lane ``lane`` of block ``b`` is agent i = lane % slot_size of system
-    s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count). Lanes
-    of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
-    in the block-wide tile gathers but compute and write nothing.
-    """
-    b, lane = wp.tid()
-    g = lane / slot_size
-    i = lane - g * slot_size
-    base = g * slot_size
-    s = b * systems_per_block + g
-    valid = g < systems_per_block and s < n_systems
-    sr = wp.where(valid, s, 0)
-    na = int(0)
-    n = int(0)
-    if valid:
-        na = n_a[sr]
-        n = na + n_b[sr]
-    ls = l[sr]
-    Cl = C[sr] / ls
-    bs = beta[sr]
-    h = dt
-    x = wp.vec2(0.0, 0.0)
-    v = wp.vec2(0.0, 0.0)
-    a_i = float(0.0)
-    lam_i = float(0.0)
-    if i < n:
-        x = x0[sr, i]
-        v = v0[sr, i]
-        a_i = alpha[sr, i]
-        lam_i = lam[sr, i]
-    slot = int(-1)
-    if valid:
-        slot = snapshot_slot[sr]
-    alive = int(1)
-    for k in range(n_saves):
-        # With one system per block ``alive`` is uniform over the block and a diverged system
-        # stops early; with several, every lane keeps joining the gathers and only the update
-        # is masked (a barrier must be reached by the whole block).
-        if k > 0 and (alive == 1 or systems_per_block > 1):
-            for _step in range(save_every):
-                # classical RK4; stage positions gathered into a block-wide tile at each stage
-                # (one barrier-synchronised gather per stage, nothing else leaves registers).
-                # The pair loop is inline: passing a tile to a @wp.func copies it (~8x slower on
-                # CPU, measured). Self-pairs need no branch: d = 0 exactly, so they add 0; the
-                # 1e-30 keeps r > 0 and changes no force above |d| ~ 1e-12.
-                xk = x
-                vk = v
-                sum_kx = wp.vec2(0.0, 0.0)
-                sum_kv = wp.vec2(0.0, 0.0)
-                for stage in range(4):
-                    xt = wp.tile(xk, preserve_type=True)
-                    f = wp.vec2(0.0, 0.0)
-                    for j in range(n):
-                        d = xt[base + j] - xk
-                        r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-                        f += d * ((-Cl * wp.exp(-r / ls) + wp.exp(-r)) / r)
-                    kv = self_propulsion(vk, a_i, bs) + lam_i * f
-                    kx = vk
-                    weight = 1.0
-                    c = 0.5
-                    if stage == 1 or stage == 2:
-                        weight = 2.0
-                    if stage >= 2:
-                        c = 1.0
-                    sum_kx += weight * kx
-                    sum_kv += weight * kv
-                    xk = x + (c * h) * kx
-                    vk = v + (c * h) * kv
-                if i < n and alive == 1:
-                    x = x + (h / 6.0) * sum_kx
-                    v = v + (h / 6.0) * sum_kv
+    def _integrate_collisions(
+        x0: wp.array2d(dtype=wp.vec2),
+        v0: wp.array2d(dtype=wp.vec2),
+        alpha: wp.array2d(dtype=float),
+        lam: wp.array2d(dtype=float),
+        n_a: wp.array(dtype=int),
+        n_b: wp.array(dtype=int),
+        beta: wp.array(dtype=float),
+        C: wp.array(dtype=float),
+        l: wp.array(dtype=float),
+        speed_limit: wp.array(dtype=float),
+        dt: float,
+        n_saves: int,
+        save_every: int,
+        snapshot_slot: wp.array(dtype=int),
+        snapshot_stride: int,
+        n_systems: int,
+        slot_size: int,
+        systems_per_block: int,
+        features: wp.array3d(dtype=float),
+        snap_x: wp.array3d(dtype=wp.vec2),
+        snap_v: wp.array3d(dtype=wp.vec2),
+        x_out: wp.array2d(dtype=wp.vec2),
+        v_out: wp.array2d(dtype=wp.vec2),
+    ):
+        """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
-        # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
-        # Every lane of a system reduces its system's agents from the gathered tiles (so all of
-        # them learn ``finite`` without another barrier); lane i = 0 writes the record.
-        xt = wp.tile(x, preserve_type=True)
-        vt = wp.tile(v, preserve_type=True)
-        sxa = wp.vec2(0.0, 0.0)
-        sxb = wp.vec2(0.0, 0.0)
-        sva = wp.vec2(0.0, 0.0)
-        svb = wp.vec2(0.0, 0.0)
-        sa = float(0.0)
-        sb = float(0.0)
-        vmax = float(0.0)
-        bad = int(0)
-        for j in range(n):
-            xj = xt[base + j]
-            vj = vt[base + j]
-            sp = wp.length(vj)
-            if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
-                bad = 1
-            vmax = wp.max(vmax, sp)
-            if j < na:
-                sxa += xj
-                sva += vj
-                sa += sp
-            else:
-                sxb += xj
-                svb += vj
-                sb += sp
-        fa = float(na)
-        fb = float(n - na)
-        fn = float(wp.max(n, 1))
-        com = (sxa + sxb) / fn
-        lz = float(0.0)
-        lr = float(0.0)
-        for j in range(n):
-            rel = xt[base + j] - com
-            vj = vt[base + j]
-            lz += rel[0] * vj[1] - rel[1] * vj[0]
-            lr += wp.length(rel) * wp.length(vj)
-        finite = 1.0
-        if bad == 1 or not wp.isfinite(sa + sb + lz + lr):
-            finite = 0.0
+        Lane ``lane`` of block ``b`` is agent i = lane % slot_size of system
+        s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count). Lanes
+        of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
+        in the block-wide tile gathers but compute and write nothing.
+        """
+        b, lane = wp.tid()
+        g = lane / slot_size
+        i = lane - g * slot_size
+        base = g * slot_size
+        s = b * systems_per_block + g
+        valid = g < systems_per_block and s < n_systems
+        sr = wp.where(valid, s, 0)
+        na = int(0)
+        n = int(0)
         if valid:
-            if vmax > speed_limit[sr]:
+            na = n_a[sr]
+            n = na + n_b[sr]
+        ls = l[sr]
+        Cl = C[sr] / ls
+        inv_l = 1.0 / ls
+        bs = beta[sr]
+        h = dt
+        x = wp.vec2(0.0, 0.0)
+        v = wp.vec2(0.0, 0.0)
+        a_i = float(0.0)
+        lam_i = float(0.0)
+        if i < n:
+            x = x0[sr, i]
+            v = v0[sr, i]
+            a_i = alpha[sr, i]
+            lam_i = lam[sr, i]
+        slot = int(-1)
+        if valid:
+            slot = snapshot_slot[sr]
+        alive = int(1)
+        for k in range(n_saves):
+            # With one system per block ``alive`` is uniform over the block and a diverged system
+            # stops early; with several, every lane keeps joining the gathers and only the update
+            # is masked (a barrier must be reached by the whole block).
+            if k > 0 and (alive == 1 or systems_per_block > 1):
+                for _step in range(save_every):
+                    # classical RK4; stage positions gathered into a block-wide tile at each stage
+                    # (one barrier-synchronised gather per stage, nothing else leaves registers).
+                    # The pair loop is inline: passing a tile to a @wp.func copies it (~8x slower on
+                    # CPU, measured). Self-pairs need no branch: d = 0 exactly, so they add 0; the
+                    # 1e-30 keeps r > 0 and changes no force above |d| ~ 1e-12.
+                    xk = x
+                    vk = v
+                    sum_kx = wp.vec2(0.0, 0.0)
+                    sum_kv = wp.vec2(0.0, 0.0)
+                    for stage in range(4):
+                        xt = wp.tile(xk, preserve_type=True)
+                        f = wp.vec2(0.0, 0.0)
+                        for j in range(n):
+                            d = xt[base + j] - xk
+                            if wp.static(fast):
+                                # one division per pair instead of two (1/r reused, 1/l hoisted)
+                                r2 = wp.dot(d, d) + 1.0e-30
+                                rinv = 1.0 / wp.sqrt(r2)
+                                r = r2 * rinv
+                                f += d * ((wp.exp(-r) - Cl * wp.exp(-r * inv_l)) * rinv)
+                            else:
+                                r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
+                                f += d * ((-Cl * wp.exp(-r / ls) + wp.exp(-r)) / r)
+                        kv = self_propulsion(vk, a_i, bs) + lam_i * f
+                        kx = vk
+                        weight = 1.0
+                        c = 0.5
+                        if stage == 1 or stage == 2:
+                            weight = 2.0
+                        if stage >= 2:
+                            c = 1.0
+                        sum_kx += weight * kx
+                        sum_kv += weight * kv
+                        xk = x + (c * h) * kx
+                        vk = v + (c * h) * kv
+                    if i < n and alive == 1:
+                        x = x + (h / 6.0) * sum_kx
+                        v = v + (h / 6.0) * sum_kv
+
+            # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
+            # Every lane of a system reduces its system's agents from the gathered tiles (so all of
+            # them learn ``finite`` without another barrier); lane i = 0 writes the record.
+            xt = wp.tile(x, preserve_type=True)
+            vt = wp.tile(v, preserve_type=True)
+            sxa = wp.vec2(0.0, 0.0)
+            sxb = wp.vec2(0.0, 0.0)
+            sva = wp.vec2(0.0, 0.0)
+            svb = wp.vec2(0.0, 0.0)
+            sa = float(0.0)
+            sb = float(0.0)
+            vmax = float(0.0)
+            bad = int(0)
+            for j in range(n):
+                xj = xt[base + j]
+                vj = vt[base + j]
+                sp = wp.length(vj)
+                if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
+                    bad = 1
+                vmax = wp.max(vmax, sp)
+                if j < na:
+                    sxa += xj
+                    sva += vj
+                    sa += sp
+                else:
+                    sxb += xj
+                    svb += vj
+                    sb += sp
+            fa = float(na)
+            fb = float(n - na)
+            fn = float(wp.max(n, 1))
+            com = (sxa + sxb) / fn
+            lz = float(0.0)
+            lr = float(0.0)
+            for j in range(n):
+                rel = xt[base + j] - com
+                vj = vt[base + j]
+                lz += rel[0] * vj[1] - rel[1] * vj[0]
+                lr += wp.length(rel) * wp.length(vj)
+            finite = 1.0
+            if bad == 1 or not wp.isfinite(sa + sb + lz + lr):
                 finite = 0.0
-        if valid and i == 0:
-            ca = sxa / fa
-            cb = sxb / fb
-            vt_ = sva + svb
-            features[s, k, 0] = ca[0]
-            features[s, k, 1] = ca[1]
-            features[s, k, 2] = cb[0]
-            features[s, k, 3] = cb[1]
-            features[s, k, 4] = sva[0] / fa
-            features[s, k, 5] = sva[1] / fa
-            features[s, k, 6] = svb[0] / fb
-            features[s, k, 7] = svb[1] / fb
-            features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
-            features[s, k, 9] = wp.length(sva) / wp.max(sa, 1.0e-30)
-            features[s, k, 10] = wp.length(svb) / wp.max(sb, 1.0e-30)
-            features[s, k, 11] = lz / wp.max(lr, 1.0e-30)
-            features[s, k, 12] = wp.length(ca - cb)
-            features[s, k, 13] = wp.length(vt_) / fn
-            features[s, k, 14] = (sa + sb) / fn
-            features[s, k, 15] = vmax
-            features[s, k, 16] = finite
-        if finite == 0.0:
-            alive = 0
-        if slot >= 0 and i < n:
-            if k % snapshot_stride == 0:
-                snap_x[slot, k / snapshot_stride, i] = x
-                snap_v[slot, k / snapshot_stride, i] = v
-    if i < n:
-        x_out[s, i] = x
-        v_out[s, i] = v
+            if valid:
+                if vmax > speed_limit[sr]:
+                    finite = 0.0
+            if valid and i == 0:
+                ca = sxa / fa
+                cb = sxb / fb
+                vt_ = sva + svb
+                features[s, k, 0] = ca[0]
+                features[s, k, 1] = ca[1]
+                features[s, k, 2] = cb[0]
+                features[s, k, 3] = cb[1]
+                features[s, k, 4] = sva[0] / fa
+                features[s, k, 5] = sva[1] / fa
+                features[s, k, 6] = svb[0] / fb
+                features[s, k, 7] = svb[1] / fb
+                features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
+                features[s, k, 9] = wp.length(sva) / wp.max(sa, 1.0e-30)
+                features[s, k, 10] = wp.length(svb) / wp.max(sb, 1.0e-30)
+                features[s, k, 11] = lz / wp.max(lr, 1.0e-30)
+                features[s, k, 12] = wp.length(ca - cb)
+                features[s, k, 13] = wp.length(vt_) / fn
+                features[s, k, 14] = (sa + sb) / fn
+                features[s, k, 15] = vmax
+                features[s, k, 16] = finite
+            if finite == 0.0:
+                alive = 0
+            if slot >= 0 and i < n:
+                if k % snapshot_stride == 0:
+                    snap_x[slot, k / snapshot_stride, i] = x
+                    snap_v[slot, k / snapshot_stride, i] = v
+        if i < n:
+            x_out[s, i] = x
+            v_out[s, i] = v
+
+    return _integrate_collisions
 
 
-# The same source compiled twice: accurate (default) and with CUDA --use_fast_math (approximate
-# exp/sqrt/division; no effect on CPU). launch_bounds caps the block at MAX_BLOCK threads so that
-# nvcc budgets registers for it (<= 128 per thread).
+# The same source compiled twice: accurate (default; on CPU bitwise the previous kernel) and
+# fast_math: CUDA --use_fast_math (approximate exp/sqrt/division) with one division per pair
+# instead of two (1/r reused, 1/l hoisted); on CPU only the latter applies. launch_bounds caps
+# the block at MAX_BLOCK threads so that nvcc budgets registers for it (<= 128 per thread).
 MAX_BLOCK = 512
 SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
-integrate_collisions = wp.kernel(_integrate_collisions, enable_backward=False, launch_bounds=MAX_BLOCK)
+integrate_collisions = wp.kernel(_make_integrate(False), enable_backward=False, launch_bounds=MAX_BLOCK)
 integrate_collisions_fast = wp.kernel(
-    _integrate_collisions,
+    _make_integrate(True),
     enable_backward=False,
     launch_bounds=MAX_BLOCK,
     module="unique",

@@ -108,8 +108,6 @@ def test_fused_kernel_one_step(systems, device, layout, fast_math):
     included: 5 systems -> 2 blocks), accurate and fast-math builds, against the reference."""
     import kernels.collide as kc
 
-    if fast_math and device == "cpu" and layout == "packed3":
-        pytest.skip("fast_math is the CUDA build option; the CPU build is the accurate one")
     p, dt, ref, mask = systems
     S = p["x0"].shape[0]
     out = kc.integrate(
@@ -224,8 +222,9 @@ def test_64k_systems_of_200_agents_run(device):
 
 @pytest.mark.parametrize("device", device_params())
 def test_fast_math_switch_reaches_the_kernel(device):
-    """CollisionBatch(fast_math=...) is validated and selects the fast build: identical to the
-    accurate one on CPU (no fast-math there), within float32-level error on CUDA."""
+    """CollisionBatch(fast_math=...) is validated and selects the fast build: a different
+    rounding of the same equations (on CPU too: one division per pair instead of two), so close
+    to, but not bitwise, the accurate build over this short run."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
@@ -235,8 +234,5 @@ def test_fast_math_switch_reaches_the_kernel(device):
         CollisionBatch(**kw, fast_math="yes")
     acc = simulate(CollisionBatch(**kw, relax_iterations=50))
     fast = simulate(CollisionBatch(**kw, relax_iterations=50, fast_math=True))
-    if device == "cpu":
-        np.testing.assert_array_equal(fast.x, acc.x)
-    else:
-        assert np.abs(fast.x - acc.x).max() < 1e-3
+    assert 0 < np.abs(fast.x - acc.x).max() < 1e-3
     assert not fast.diverged.any()
