@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# One call on one H100 (issue 6): the CUDA tests of the kernel and harness, then the benchmark.
+# Writes $OUT/cuda-tests.log, $OUT/bench-h100.json, $OUT/bench-h100.png, $OUT/gpu.txt.
+# Budget: tests ~1-2 min (Warp CUDA compiles), benchmark <= ~5.5 min (--budget 300 s for new
+# configurations, then the fast-math accuracy check and the plot).
+set -u
+OUT=${OUT:-bench/results}
+mkdir -p "$OUT"
+nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv > "$OUT/gpu.txt" 2>&1
+python -c "import torch; print('torch', torch.__version__)" >> "$OUT/gpu.txt" 2>&1
+python -m pytest -q -rs tests/test_bench.py tests/test_engine.py tests/test_cross_device.py \
+    > "$OUT/cuda-tests.log" 2>&1
+echo "tests rc=$?"; tail -4 "$OUT/cuda-tests.log"
+timeout 420 python -m sweepengine.bench --device cuda:0 --out "$OUT/bench-h100.json" 2>&1 \
+    | grep -v "^Module " | tail -120
