@@ -43,17 +43,18 @@ def _param_dims(ds: xr.Dataset) -> list[str]:
 
 def _cell_stats(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds) -> np.ndarray:
     s = window_statistics(series, times, thresholds)
-    mask = np.zeros(len(times), bool)
-    mask[-max(2, int(round(thresholds.late_fraction * len(times)))) :] = True
-    excursion = 0.5 * np.max(np.asarray(series[..., mask, INDEX["separation"]], dtype=np.float64), axis=-1)
+    ax = np.asarray(series[..., INDEX["com_a_x"]], dtype=np.float64)
+    bx = np.asarray(series[..., INDEX["com_b_x"]], dtype=np.float64)
+    excursion = np.max(ax - 0.5 * (ax + bx), axis=-1)  # largest x of swarm A relative to the midpoint
     return np.stack([s["polarization"], s["angular_momentum"], excursion], -1).astype(np.float32)
 
 
 def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> xr.Dataset:
     """Lazy per-cell results [grid...]: outcome (int8 ``Outcome``), flags (uint8 ``FLAG_*``),
-    polarization_late, angular_momentum_late (mean |L|), excursion (max late separation / 2,
-    length), and per-parameter-cell fractions over seeds ``outcome_fraction [grid - seed, kind]``
-    (kind = scatter, mill, flock, diverged).
+    polarization_late, angular_momentum_late (mean |L|), excursion (the largest x reached by the
+    rightward-moving swarm A's centre of mass relative to the midpoint of the two centres of mass,
+    over the whole run: paper Fig. 5b; length), and per-parameter-cell fractions over seeds
+    ``outcome_fraction [grid - seed, kind]`` (kind = scatter, mill, flock, diverged).
     """
     times = np.asarray(ds["time"].values, dtype=np.float64)
     series = ds["series"]
@@ -180,10 +181,12 @@ def analyze(
     out.attrs["small_theta_max"] = max_theta
     beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
     if "lam_min_best" in out:
-        x, y = fits.collapse(out["lam_min_best"], out["N"], out["alpha"], beta, out["C"], out["l"])
-        dims = out["lam_min_best"].dims
-        xb = xr.DataArray(np.broadcast_to(x, out["lam_min_best"].shape), dims=dims)
-        yb = xr.DataArray(np.broadcast_to(y, out["lam_min_best"].shape), dims=dims)
+        best = out["lam_min_best"]
+        C, l, N, alpha = (xr.broadcast(out[k], best)[0].transpose(*best.dims) for k in ("C", "l", "N", "alpha"))
+        x, y = fits.collapse(best.values, N.values, alpha.values, beta, C.values, l.values)
+        dims = best.dims
+        xb = xr.DataArray(x, dims=dims, coords=best.coords)
+        yb = xr.DataArray(y, dims=dims, coords=best.coords)
         out["collapse_x"] = xb
         out["collapse_y"] = yb
         out["collapse_y_err"] = out["lam_min_best_err"] * out["N"] * beta / out["alpha"]

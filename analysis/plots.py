@@ -174,7 +174,7 @@ def snapshots(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     sep = np.asarray(sep.isel(feature=INDEX["separation"]).values)
     contact = ds["time"].values[int(np.argmin(sep > 0.5 * sep[0]))]
     picks = np.unique(
-        np.searchsorted(t, np.r_[0.0, np.linspace(0.7 * contact, 1.6 * contact, 3), t[-1]]).clip(0, len(t) - 1)
+        np.searchsorted(t, np.r_[0.0, 0.8 * contact, 1.5 * contact, 3.0 * contact, t[-1]]).clip(0, len(t) - 1)
     )
     fig, axes = plt.subplots(1, len(picks), figsize=(2.6 * len(picks), 2.8))
     axes = np.atleast_1d(axes)
@@ -187,7 +187,7 @@ def snapshots(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
         ax.set_xlabel(f"x {LENGTH}", fontsize=8)
     axes[0].set_ylabel(f"y {LENGTH}", fontsize=8)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"Approach to a mill: {_title(cell)}", fontsize=9)
+    fig.suptitle(f"Approach to a mill: {_title(cell)}", fontsize=9, y=1.04)
     return _save(fig, out_dir, "snapshots")
 
 
@@ -229,8 +229,8 @@ def trajectories(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
 
 
 def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
-    """Largest excursion of a swarm's centre of mass (half the separation) in the mills at the first
-    lam at or above lam_min, against C, with the theory's orbit radius d*/2."""
+    """Largest x reached by swarm A's centre of mass (relative to the midpoint of the two centres of
+    mass) in the mills at the first lam at or above lam_min, against C, with the theory's d*/2."""
     sel = {k: v for k, v in default_selection(an).items() if k != "C"}
     fig, ax = plt.subplots(figsize=(5.5, 4))
     C = an["C"].values
@@ -260,7 +260,7 @@ def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     theory = an["orbit_radius_theory"].sel(sel).values
     ax.plot(C, theory, "k--", label=r"theory $d^*/2$")
     ax.set_xlabel("repulsion strength C (units of the attraction strength)")
-    ax.set_ylabel(f"max centre-of-mass excursion {LENGTH}")
+    ax.set_ylabel(f"max x of swarm A's centre of mass {LENGTH}")
     ax.set_title(f"Orbit size at the mill threshold\n{_title(sel)}", fontsize=9)
     ax.legend(fontsize=8)
     return _save(fig, out_dir, "excursion")

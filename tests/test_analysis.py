@@ -66,6 +66,10 @@ def test_small_campaign_finds_scatter_to_mill_transition_with_theory_below(analy
     assert theory < lam_min  # the constant-density theory is a lower bound at small theta
     # the collapse was formed from those lam_min
     assert float(an["collapse_y"].sel(cell).values) == pytest.approx(10 * lam_min * 5.0 / 1.0)
+    for C in an["C"].values:
+        for N in an["N"].values:
+            x = float(an["collapse_x"].sel(cell | {"C": C, "N": N}).values)
+            assert x == pytest.approx(C / 0.75 - 1)
 
 
 def test_pipeline_outcomes_equal_the_numpy_classifier_and_raw_data_is_untouched(analysed):
@@ -85,7 +89,7 @@ def test_pipeline_outcomes_equal_the_numpy_classifier_and_raw_data_is_untouched(
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "analysis.commands", *args], capture_output=True, text=True, cwd=REPO,
+        [sys.executable, "-m", "sweepengine", *args], capture_output=True, text=True, cwd=REPO,
         env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "HOME": str(Path.home())}, timeout=300,
     )  # fmt: skip
 
