@@ -38,3 +38,28 @@ def make_store(path: Path, text: str = SMALL_CAMPAIGN) -> Path:
 
     run_campaign(parse_campaign(text, source="analysis-test.toml"), path, progress=False, log=lambda _: None)
     return path
+
+
+#: asymmetric axes (N_B, alpha_B): one equal pair and two unequal ones, short runs
+ASYMMETRIC_CAMPAIGN = """
+name = "analysis-asym-test"
+[grid]
+theta = [0.1]
+lam = [0.5, 1.5, 3.0]
+C = [1.1111111111111112]
+l = [0.75]
+alpha = [1.0]
+N = [5]
+N_B = [5, 8]
+alpha_B = [1.0, 2.0]
+seeds = 2
+[fixed]
+beta = 5.0
+D = 25.0
+T = 100.0
+dt = 0.05
+save_interval = 1.0
+snapshot_interval = 100.0
+[run]
+device = "cpu"
+"""

@@ -119,3 +119,23 @@ def test_cli_analyze_summary_and_bad_input(analysed, tmp_path):
     assert thr.returncode == 2 and "late_fraction" in thr.stderr
     fig = _cli("plot", str(store), "--out", str(tmp_path), "--figure", "nonsense")
     assert fig.returncode == 2
+
+
+def test_asymmetric_store_gets_the_two_body_theory(tmp_path):
+    from analysis_fixtures import ASYMMETRIC_CAMPAIGN
+
+    from analysis.theory import symmetric_threshold
+
+    store = make_store(tmp_path / "asym.zarr", ASYMMETRIC_CAMPAIGN)
+    an = pipeline.analyze(open_campaign(store))
+    th = an["lam_min_theory"].squeeze()
+    assert set(th.dims) == {"N_B", "alpha_B"} and np.all(np.isfinite(th.values))
+    R = float(an["flock_radius"].sel(N_B=5, alpha_B=1.0).squeeze())
+    closed = symmetric_threshold(5, 1.0, 5.0, 10 / 9, 0.75, R=R).lam_min
+    assert float(th.sel(N_B=5, alpha_B=1.0)) == pytest.approx(closed)
+    # a faster swarm B needs a stronger coupling to be captured; more agents in B a weaker one
+    assert float(th.sel(N_B=5, alpha_B=2.0)) > closed > float(th.sel(N_B=8, alpha_B=1.0))
+    # measured lam_min (mill fraction 1/2 on the lam grid) lies above the theory wherever found
+    best = an["lam_min_best"].squeeze()
+    found = np.isfinite(best.values)
+    assert found.any() and np.all(best.values[found] >= th.transpose(*best.dims).values[found])
