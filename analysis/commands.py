@@ -46,7 +46,13 @@ def summary(an) -> str:
     from analysis.classify import Outcome
 
     oc = np.asarray(an["outcome"].values)
+    from analysis.classify import FLAG_NAMES
+
     lines = ["outcomes: " + ", ".join(f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome)]
+    fl = np.asarray(an["flags"].values)
+    lines.append(
+        "flagged cells: " + ", ".join(f"{name} {int((fl & bit != 0).sum())}" for bit, name in FLAG_NAMES.items())
+    )
     if "lam_min_best" in an:
         best = an["lam_min_best"]
         for idx in np.ndindex(*best.shape):
