@@ -77,6 +77,26 @@ def self_propulsion(v: wp.vec2, alpha: float, beta: float):
     return (alpha - beta * wp.dot(v, v)) * v
 
 
+@wp.func_native(
+    """
+#if defined(__CUDA_ARCH__)
+    return rsqrtf(x);
+#else
+    return 1.0f / sqrtf(x);
+#endif
+"""
+)
+def rsqrt_approx(x: float) -> float:
+    """1/sqrt(x): the MUFU.RSQ approximation on CUDA (one special-function op), exact on CPU."""
+    ...
+
+
+@wp.func_native("return exp2f(x);")
+def exp2_approx(x: float) -> float:
+    """2^x (Warp 1.19 has no exp2): one MUFU.EX2 under CUDA fast math, libm exp2f on CPU."""
+    ...
+
+
 def _make_integrate(fast: bool):
     """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math)."""
 
@@ -126,7 +146,8 @@ def _make_integrate(fast: bool):
             n = na + n_b[sr]
         ls = l[sr]
         Cl = C[sr] / ls
-        inv_l = 1.0 / ls
+        nlog2e = -1.4426950408889634  # e^{-r} = 2^{-r log2 e}
+        nlog2e_l = nlog2e / ls
         bs = beta[sr]
         h = dt
         x = wp.vec2(0.0, 0.0)
@@ -161,13 +182,14 @@ def _make_integrate(fast: bool):
                         xt = wp.tile(xk, preserve_type=True)
                         f = wp.vec2(0.0, 0.0)
                         for j in range(n):
-                            d = xt[base + j] - xk
+                            # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
+                            d = wp.tile_extract(xt, base + j) - xk
                             if wp.static(fast):
-                                # one division per pair instead of two (1/r reused, 1/l hoisted)
+                                # one reciprocal square root and no division per pair (1/l hoisted)
                                 r2 = wp.dot(d, d) + 1.0e-30
-                                rinv = 1.0 / wp.sqrt(r2)
+                                rinv = rsqrt_approx(r2)
                                 r = r2 * rinv
-                                f += d * ((wp.exp(-r) - Cl * wp.exp(-r * inv_l)) * rinv)
+                                f += d * ((exp2_approx(r * nlog2e) - Cl * exp2_approx(r * nlog2e_l)) * rinv)
                             else:
                                 r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
                                 f += d * ((-Cl * wp.exp(-r / ls) + wp.exp(-r)) / r)
@@ -201,8 +223,8 @@ def _make_integrate(fast: bool):
             vmax = float(0.0)
             bad = int(0)
             for j in range(n):
-                xj = xt[base + j]
-                vj = vt[base + j]
+                xj = wp.tile_extract(xt, base + j)
+                vj = wp.tile_extract(vt, base + j)
                 sp = wp.length(vj)
                 if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
                     bad = 1
@@ -222,8 +244,8 @@ def _make_integrate(fast: bool):
             lz = float(0.0)
             lr = float(0.0)
             for j in range(n):
-                rel = xt[base + j] - com
-                vj = vt[base + j]
+                rel = wp.tile_extract(xt, base + j) - com
+                vj = wp.tile_extract(vt, base + j)
                 lz += rel[0] * vj[1] - rel[1] * vj[0]
                 lr += wp.length(rel) * wp.length(vj)
             finite = 1.0
@@ -267,8 +289,9 @@ def _make_integrate(fast: bool):
 
 
 # The same source compiled twice: accurate (default; on CPU bitwise the previous kernel) and
-# fast_math: CUDA --use_fast_math (approximate exp/sqrt/division) with one division per pair
-# instead of two (1/r reused, 1/l hoisted); on CPU only the latter applies. launch_bounds caps
+# fast_math: CUDA --use_fast_math (approximate exp/division) and rsqrtf for 1/r, i.e. three
+# special-function ops per pair (rsqrt, 2 ex2) and no division; on CPU only the rearranged
+# arithmetic (1/sqrt, 1/l hoisted) applies. launch_bounds caps
 # the block at MAX_BLOCK threads so that nvcc budgets registers for it (<= 128 per thread).
 MAX_BLOCK = 512
 SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
@@ -280,6 +303,26 @@ integrate_collisions_fast = wp.kernel(
     module="unique",
     module_options={"fast_math": True},
 )
+_VARIANTS: dict[tuple[bool, int | None], wp.Kernel] = {
+    (False, None): integrate_collisions,
+    (True, None): integrate_collisions_fast,
+}
+
+
+def integrate_kernel(fast_math: bool = False, max_registers: int | None = None) -> wp.Kernel:
+    """The integrator kernel: accurate or fast-math, optionally capped at max_registers per
+    thread on CUDA (more resident warps, possibly spilling; a benchmark tuning knob)."""
+    key = (bool(fast_math), max_registers)
+    if key not in _VARIANTS:
+        _VARIANTS[key] = wp.kernel(
+            _make_integrate(bool(fast_math)),
+            name=f"integrate_collisions_f{int(bool(fast_math))}_r{int(max_registers)}",
+            enable_backward=False,
+            cuda_max_registers=int(max_registers),
+            module="unique",
+            module_options={"fast_math": bool(fast_math)},
+        )
+    return _VARIANTS[key]
 
 
 @wp.kernel
@@ -410,6 +453,7 @@ def integrate(
     systems_per_block: int | None = None,
     block_dim: int | None = None,
     arrays: bool = False,
+    max_registers: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -420,13 +464,14 @@ def integrate(
     ``systems_per_block`` / ``block_dim`` override ``launch_shape``; ``arrays=True`` returns the
     Warp device arrays instead of NumPy copies, without synchronising, and under ``"launch"`` the
     ``wp.launch_tiled`` keyword arguments, to launch again on the resident inputs (benchmarks;
-    ``launch["inputs"][SAVE_EVERY_ARG]`` is save_every).
+    ``launch["inputs"][SAVE_EVERY_ARG]`` is save_every). ``max_registers`` caps registers per
+    thread on CUDA (``integrate_kernel``).
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
     n_snap_t = (n_saves - 1) // snapshot_stride + 1
     spb, B = launch_shape(M, device, systems_per_block, block_dim)
-    kernel = integrate_collisions_fast if fast_math else integrate_collisions
+    kernel = integrate_kernel(fast_math, max_registers)
     with wp.ScopedDevice(device):
         f32 = np.float32
         arr2 = lambda a: wp.array(np.ascontiguousarray(a, dtype=f32), dtype=wp.vec2)  # noqa: E731
