@@ -78,7 +78,7 @@ def initial_state(N: int, S: int, seed: int = 0) -> dict[str, np.ndarray]:
 class FusedWarp:
     """The production kernel (kernels.collide.integrate_collisions) on resident device arrays."""
 
-    def __init__(self, state, *, device, fast_math=False, systems_per_block=None, block_dim=None):
+    def __init__(self, state, *, device, fast_math=False, systems_per_block=None, block_dim=None, max_registers=None):
         import warp as wp
 
         import kernels.collide as kc
@@ -106,11 +106,13 @@ class FusedWarp:
             systems_per_block=systems_per_block,
             block_dim=block_dim,
             arrays=True,
+            max_registers=max_registers,
         )
         self.out, self.launch = out, out["launch"]
         self.systems_per_block = int(self.launch["inputs"][-1])
         self.block_dim = int(self.launch["block_dim"])
         self.name = "warp_fused_fastmath" if fast_math else "warp_fused"
+        self.max_registers = max_registers
 
     def step(self, n_steps: int = 1) -> None:
         self.launch["inputs"][self.kc.SAVE_EVERY_ARG] = int(n_steps)
@@ -189,6 +191,7 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
             systems_per_block=runner.systems_per_block,
             block_dim=runner.block_dim,
             lane_use=runner.systems_per_block * M / runner.block_dim,
+            max_registers=runner.max_registers,
             bytes_per_system=runner.kc.bytes_per_system(M, 2),
             all_finite=runner.all_finite(),
         )
@@ -223,8 +226,13 @@ def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)
     return rows
 
 
-def tuning_shapes(M: int, cuda: bool) -> list[tuple[int, int]]:
-    """(systems_per_block, block_dim) alternatives to the default launch shape, for the sweep."""
+def tuning_shapes(M: int, cuda: bool) -> list[dict]:
+    """Launch options to time besides the default, for the occupancy sweep (CUDA only).
+
+    Block shapes (one system per warp-rounded block: the old layout; 64-512-thread packings) for
+    the accurate build, and register caps of 64 and 72 per thread (85-90 uncapped, measured with
+    ptxas for sm_90: more resident warps for a few spilled bytes) for both builds.
+    """
     if not cuda:
         return []
     one = max(32, -(-M // 32) * 32)
@@ -232,7 +240,10 @@ def tuning_shapes(M: int, cuda: bool) -> list[tuple[int, int]]:
     for B in (64, 128, 256, 512):
         if B >= M and (B // M) * M / B > 0.6:
             shapes.add((B // M, B))
-    return sorted(shapes)
+    out = [{"impl": "warp_fused", "systems_per_block": spb, "block_dim": B} for spb, B in sorted(shapes)]
+    for impl in ("warp_fused", "warp_fused_fastmath"):
+        out += [{"impl": impl, "max_registers": r} for r in (64, 72)]
+    return out
 
 
 def environment(device: str) -> dict:
@@ -357,6 +368,8 @@ def main(argv=None) -> int:
     def record(rec: dict) -> None:
         report["results"].append(rec)
         extra = f" block {rec['systems_per_block']}x{rec['block_dim']}" if "block_dim" in rec else ""
+        if rec.get("max_registers"):
+            extra += f" maxreg {rec['max_registers']}"
         print(
             f"{rec['impl']:>20} N={rec['agents_per_swarm']:<4} S={rec['systems']:<6} "
             f"{rec['pairs_per_s']:.3e} pairs/s {rec['system_steps_per_s']:.3e} sys-steps/s"
@@ -388,15 +401,24 @@ def main(argv=None) -> int:
                 except Exception as exc:  # a baseline that cannot run here is reported, not fatal
                     report["results"].append({"impl": impl, "agents_per_swarm": N, "systems": S, "error": repr(exc)})
                     print(f"{impl:>20} N={N} S={S} failed: {exc!r}", file=sys.stderr, flush=True)
-        if cfg["tune"]:
-            S = 16384 if 16384 in cfg["systems"] else max(cfg["systems"])
-            state = initial_state(N, S)
-            for spb, B in tuning_shapes(M, cuda):
-                if over_budget("warp_fused", N, S):
-                    continue
-                rec = measure("warp_fused", N, S, state, device, cfg["seconds"], systems_per_block=spb, block_dim=B)
-                rec["tuning"] = True
-                record(rec)
+        save()
+    for N in cfg["agents"] if cfg["tune"] else []:
+        M = 2 * N
+        S = 16384 if 16384 in cfg["systems"] else max(cfg["systems"])
+        state = initial_state(N, S)
+        for opt in tuning_shapes(M, cuda):
+            opt = dict(opt)
+            impl = opt.pop("impl")
+            if over_budget(impl, N, S):
+                continue
+            try:
+                rec = measure(impl, N, S, state, device, cfg["seconds"], **opt)
+            except Exception as exc:
+                report["results"].append({"impl": impl, "agents_per_swarm": N, "systems": S, "error": repr(exc)})
+                print(f"{impl:>20} N={N} S={S} {opt} failed: {exc!r}", file=sys.stderr, flush=True)
+                continue
+            rec["tuning"] = True
+            record(rec)
         save()
     if not a.quick:
         report["fast_math_accuracy"] = fast_math_accuracy(device)

@@ -101,11 +101,12 @@ def _cuda_torch() -> bool:
 
 
 @pytest.mark.parametrize("device", device_params())
-@pytest.mark.parametrize("layout", ["default", "packed3"])
+@pytest.mark.parametrize("layout", ["default", "packed3", "maxreg64"])
 @pytest.mark.parametrize("fast_math", [False, True], ids=["accurate", "fastmath"])
 def test_fused_kernel_one_step(systems, device, layout, fast_math):
     """The production kernel, one system per block and three per block (lanes of no system
-    included: 5 systems -> 2 blocks), accurate and fast-math builds, against the reference."""
+    included: 5 systems -> 2 blocks), capped at 64 registers (CUDA), accurate and fast-math
+    builds, against the reference."""
     import kernels.collide as kc
 
     p, dt, ref, mask = systems
@@ -121,6 +122,7 @@ def test_fused_kernel_one_step(systems, device, layout, fast_math):
         device=device,
         fast_math=fast_math,
         systems_per_block=3 if layout == "packed3" else None,
+        max_registers=64 if layout == "maxreg64" else None,
     )
     tol = 2e-4 if fast_math else 2e-5
     _check(out["x"], out["v"], ref, mask, tol)
