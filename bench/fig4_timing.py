@@ -129,9 +129,11 @@ def union_seconds(intervals: list[tuple[float, float]]) -> float:
     return total
 
 
-def campaign_text(smoke: bool, device: str) -> str:
+def campaign_text(smoke: bool, device: str, fast_math: bool = False) -> str:
     text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
     text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
+    if fast_math:
+        text = text.replace("[run]\n", "[run]\nfast_math = true\n")
     if smoke:
         text = re.sub(r"num = 64", "num = 2", text)
         text = re.sub(r"seeds = 4", "seeds = 1", text)
@@ -148,12 +150,13 @@ def main(argv=None) -> int:
     p.add_argument("--gpus", type=int, help="run on a Dask cluster of this many GPU workers")
     p.add_argument("--sequential", action="store_true", help="no overlap (InProcess), for comparison")
     p.add_argument("--smoke", action="store_true", help="tiny grid (CPU check of the script)")
+    p.add_argument("--fast-math", action="store_true", help="run the campaign with [run] fast_math = true")
     p.add_argument("--store", type=Path, help="store path (default: a temporary directory, removed after)")
     p.add_argument("--out", type=Path, required=True, help="JSON to write")
     a = p.parse_args(argv)
     if a.gpus is not None and a.gpus < 1:
         p.error(f"--gpus must be >= 1, got {a.gpus}")
-    spec = parse_campaign(campaign_text(a.smoke, a.device), "fig4_timing.toml")
+    spec = parse_campaign(campaign_text(a.smoke, a.device, a.fast_math), "fig4_timing.toml")
     N = int(spec.axes["N"][0])
     tmp = None
     if a.store is None:
@@ -192,6 +195,7 @@ def main(argv=None) -> int:
         "device": device,
         "device_name": device_name(resolve_device(a.device)) if not a.gpus else f"{a.gpus} x GPU",
         "scheduler": sched.description,
+        "fast_math": bool(a.fast_math),
         "wall_s": wall,
         "compile_warmup_s": warm_s,
         "device_busy_s": busy,

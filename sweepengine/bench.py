@@ -421,7 +421,10 @@ def main(argv=None) -> int:
             record(rec)
         save()
     if not a.quick:
-        report["fast_math_accuracy"] = fast_math_accuracy(device)
+        try:
+            report["fast_math_accuracy"] = fast_math_accuracy(device)
+        except Exception as exc:
+            report["fast_math_accuracy"] = {"error": repr(exc)}
     save()
     print(f"wrote {out} ({report['wall_s']:.0f} s)")
     if not a.no_plot:

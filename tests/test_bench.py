@@ -238,3 +238,19 @@ def test_fast_math_switch_reaches_the_kernel(device):
     fast = simulate(CollisionBatch(**kw, relax_iterations=50, fast_math=True))
     assert 0 < np.abs(fast.x - acc.x).max() < 1e-3
     assert not fast.diverged.any()
+
+
+def test_fig4_timing_script_smoke(tmp_path):
+    """The campaign-level timing script (shrunk grid) runs the real runner with compute
+    overlapped with writes and leaves a complete store."""
+    from sweepengine.runner import status
+
+    store, out = tmp_path / "s.zarr", tmp_path / "t.json"
+    cmd = [sys.executable, "bench/fig4_timing.py", "--smoke", "--device", warp_devices()[0]]
+    r = subprocess.run([*cmd, "--store", str(store), "--out", str(out)], cwd=REPO, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rec = json.loads(out.read_text())
+    assert rec["complete"] and rec["cells"] == 4 and "overlapped" in rec["scheduler"]
+    assert 0 < rec["device_busy_s"] <= rec["wall_s"] and rec["driver_write_s"] > 0
+    st = status(store)
+    assert st["cells_done"] == st["cells_total"] == 4
