@@ -196,6 +196,11 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
             all_finite=runner.all_finite(),
         )
     del runner
+    if impl.startswith("torch"):
+        import torch
+
+        if torch.cuda.is_available():
+            torch.cuda.empty_cache()  # hand the (S, M, M) temporaries back before the next configuration
     return rec
 
 
