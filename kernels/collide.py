@@ -6,10 +6,13 @@
 #     r_i'' = (alpha_i - beta |r_i'|^2) r_i' - lam_i sum_{j != i} grad_{r_i} U(|r_j - r_i|)
 #     U(r)  = C exp(-r / l) - exp(-r)
 #
-# with classical RK4. One system per thread block (a thread per agent, the system's stage
-# positions gathered into a block-wide tile), the time loop inside the kernel, and the per-system
-# feature record (centres of mass, polarizations, angular momentum, speeds, finite flag) reduced
-# in the block at every save point.
+# with classical RK4. A thread per agent; on CUDA several small systems share a block
+# (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block.
+# At every RK4 stage the block's stage positions are gathered into shared memory (one barrier)
+# and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
+# and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
+# finite flag) is reduced from the gathered state at every save point. Two builds of the same
+# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2).
 #
 # Reference publications
 #   J. Hindes, V. Edwards, K. Kamimoto, I. Triandaf, I. B. Schwartz,
