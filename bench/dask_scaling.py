@@ -71,6 +71,7 @@ def timed_run(n_workers: int, T: float) -> dict:
         "wall_s": wall,
         "busy_s": union_seconds(sched.intervals),
         "compute_s_sum": sum(b - a for a, b in sched.intervals),
+        "driver_write_s": sched.write_seconds,
         "loadavg_before": load0,
         "loadavg_after": os.getloadavg(),
     }
