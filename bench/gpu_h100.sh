@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One call on one H100 (issue 6): the CUDA tests of the kernel and harness, then the benchmark.
 # Writes $OUT/cuda-tests.log, $OUT/bench-h100.json, $OUT/bench-h100.png, $OUT/gpu.txt.
-# Budget: tests ~1-2 min (Warp CUDA compiles), benchmark <= ~5.5 min (--budget 300 s for new
+# Budget: tests ~1-2 min (Warp CUDA compiles), benchmark <= ~5.5 min (--budget 270 s for new
 # configurations, then the fast-math accuracy check and the plot).
 set -u
 OUT=${OUT:-bench/results}

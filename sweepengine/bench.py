@@ -315,7 +315,13 @@ def plan(a: argparse.Namespace, cuda: bool, have_torch: bool) -> dict:
     if a.quick:
         cfg = dict(agents=[5, 10], systems=[4, 16], seconds=0.05, max_pair_bytes=2e8, tune=False)
     elif cuda:
-        cfg = dict(agents=[10, 20, 50, 100, 200], systems=[1024, 4096, 16384, 65536], seconds=0.3, max_pair_bytes=2e10)
+        cfg = dict(
+            agents=[10, 20, 50, 100, 200],
+            systems=[1024, 4096, 16384, 65536],
+            seconds=0.3,
+            max_pair_bytes=2e10,
+            budget=270.0,  # seconds: then no new configuration starts (tests + bench fit one call)
+        )
     else:
         cfg = dict(agents=[10, 20, 50, 100], systems=[16, 64], seconds=1.0, max_pair_bytes=2e9)
     cfg.setdefault("tune", cuda)
