@@ -19,14 +19,12 @@ check the script on a CPU.
 from __future__ import annotations
 
 import argparse
-import collections
 import json
 import re
 import shutil
 import sys
 import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -34,40 +32,7 @@ sys.path.insert(0, str(REPO))
 
 from sweepengine.campaign import parse_campaign  # noqa: E402
 from sweepengine.runner import run_campaign  # noqa: E402
-from sweepengine.scheduling import InProcess  # noqa: E402
-
-
-class Pipelined(InProcess):
-    """In-process scheduler that overlaps computing the next task with the driver's writes.
-
-    One compute thread (the device runs one batch at a time); ``depth`` tasks are queued on it, so
-    when the driver takes a result to write, the next batch is already running.
-    """
-
-    def __init__(self, depth: int = 2) -> None:
-        self.depth = depth
-        self.description = f"in-process, compute overlapped with writes ({depth} batches queued)"
-        self.intervals: list[tuple[float, float]] = []
-        self.write_seconds = 0.0
-
-    def map_unordered(self, fn, tasks):
-        tasks = iter(tasks)
-        with ThreadPoolExecutor(max_workers=1) as pool:
-            queue = collections.deque()
-            for task in tasks:
-                queue.append((task, pool.submit(fn, task)))
-                if len(queue) >= self.depth:
-                    break
-            while queue:
-                task, future = queue.popleft()
-                result = future.result()
-                nxt = next(tasks, None)
-                if nxt is not None:
-                    queue.append((nxt, pool.submit(fn, nxt)))
-                self.intervals.append((result["started"], result["finished"]))
-                t0 = time.time()
-                yield task, result  # the driver writes this batch now
-                self.write_seconds += time.time() - t0
+from sweepengine.scheduling import InProcess, Pipelined  # noqa: E402
 
 
 class TimedDask:

@@ -24,7 +24,7 @@ from sweepengine.campaign import CampaignSpec
 from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
-from sweepengine.scheduling import InProcess
+from sweepengine.scheduling import Pipelined
 from sweepengine.specs import CollisionBatch
 from sweepengine.store import CampaignWriter, StoreError, create_campaign, is_campaign, read_attrs
 
@@ -244,12 +244,13 @@ def run_campaign(
 ) -> RunReport:
     """Run (or resume) ``spec`` into ``store``; see the module docstring.
 
-    scheduler: an ``InProcess`` (default) or ``DaskScheduler`` (the device is resolved on a worker);
-    max_units: stop after writing that
-    many units (the rest stay pending for a later run); log: where one-line messages go.
+    scheduler: a ``Pipelined`` (default: in-process, the next batch computes while this one is
+    written), ``InProcess`` or ``DaskScheduler`` (the device is resolved on a worker);
+    max_units: stop after writing that many units (the rest stay pending for a later run);
+    log: where one-line messages go.
     """
     t0 = time.time()
-    scheduler = scheduler or InProcess()
+    scheduler = scheduler or Pipelined()
     device, name = scheduler.call(device_info, spec.device)
     spec = spec.with_device(device)
     writer, grid = open_or_create(spec, store, device, name)

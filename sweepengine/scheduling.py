@@ -8,7 +8,10 @@ starting a cluster with one worker per GPU (``CUDA_VISIBLE_DEVICES``) and on SLU
 
 from __future__ import annotations
 
+import collections
+import time
 from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 _END = object()
@@ -35,6 +38,46 @@ class InProcess:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+class Pipelined(InProcess):
+    """In this process, computing the next batches while the driver writes the last one.
+
+    One compute thread (a device runs one batch at a time) with ``depth`` tasks queued on it: when
+    the driver takes a result to write it, the next batch is already running, so the GPU is idle
+    only during the last write. Warp kernel launches release the GIL, so this overlaps on the CPU
+    too. Results are yielded in task order; ``intervals`` (compute start, end per task, from the
+    result's ``started``/``finished`` when present) and ``write_seconds`` (time the driver spent
+    between taking a result and asking for the next) are kept for benchmarks.
+    """
+
+    def __init__(self, depth: int = 2) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self.depth = depth
+        self.description = f"in-process, compute overlapped with writes ({depth} batches queued)"
+        self.intervals: list[tuple[float, float]] = []
+        self.write_seconds = 0.0
+
+    def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
+        tasks = iter(tasks)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="sweepengine-compute") as pool:
+            queue: collections.deque = collections.deque()
+            for task in tasks:
+                queue.append((task, pool.submit(fn, task)))
+                if len(queue) >= self.depth:
+                    break
+            while queue:
+                task, future = queue.popleft()
+                result = future.result()
+                nxt = next(tasks, _END)
+                if nxt is not _END:
+                    queue.append((nxt, pool.submit(fn, nxt)))
+                if isinstance(result, dict) and "started" in result and "finished" in result:
+                    self.intervals.append((result["started"], result["finished"]))
+                t0 = time.time()
+                yield task, result  # the driver writes this one now
+                self.write_seconds += time.time() - t0
 
 
 class DaskScheduler:
@@ -115,11 +158,11 @@ class DaskScheduler:
 
 
 def make_scheduler(workers: int | None = None, scheduler: str | None = None) -> InProcess | DaskScheduler:
-    """InProcess by default; a LocalCluster with ``workers``; or a connection to ``scheduler``."""
+    """Pipelined (in-process) by default; a LocalCluster with ``workers``; or a connection to ``scheduler``."""
     if workers is not None and scheduler is not None:
         raise ValueError("give --workers or --scheduler, not both")
     if scheduler is not None:
         return DaskScheduler.connect(scheduler)
     if workers is not None:
         return DaskScheduler.local(workers)
-    return InProcess()
+    return Pipelined()
