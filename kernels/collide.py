@@ -64,17 +64,6 @@ moment_vec = wp.types.vector(length=12, dtype=wp.float32)
 
 
 @wp.func
-def morse_force(d: wp.vec2, C: float, l: float):
-    """Force on agent i from agent j, d = r_j - r_i: -grad_{r_i} U(|d|) = U'(r) d / r."""
-    r2 = wp.dot(d, d)
-    if r2 < 1.0e-24:
-        return wp.vec2(0.0, 0.0)
-    r = wp.sqrt(r2)
-    dU = -(C / l) * wp.exp(-r / l) + wp.exp(-r)
-    return d * (dU / r)
-
-
-@wp.func
 def self_propulsion(v: wp.vec2, alpha: float, beta: float):
     """Rayleigh self-propulsion and friction (alpha - beta |v|^2) v; zero at |v| = sqrt(alpha/beta)."""
     return (alpha - beta * wp.dot(v, v)) * v
@@ -98,6 +87,29 @@ def rsqrt_approx(x: float) -> float:
 def exp2_approx(x: float) -> float:
     """2^x (Warp 1.19 has no exp2): one MUFU.EX2 under CUDA fast math, libm exp2f on CPU."""
     ...
+
+
+@wp.func
+def morse_force(d: wp.vec2, C_over_l: float, l: float):
+    """Force on agent i from agent j, d = r_j - r_i: -grad_{r_i} U(|d|) = U'(r) d / r.
+
+    U'(r) = -(C/l) e^{-r/l} + e^{-r}. The 1e-30 keeps r > 0: the self-pair (d = 0 exactly) adds 0
+    without a branch, and no force with |d| above ~1e-12 changes.
+    """
+    r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
+    return d * ((-C_over_l * wp.exp(-r / l) + wp.exp(-r)) / r)
+
+
+@wp.func
+def morse_force_fast(d: wp.vec2, C_over_l: float, neg_log2e: float, neg_log2e_over_l: float):
+    """``morse_force`` in fast-math form: e^{-x} = 2^{-x log2 e}, one rsqrt and no division per pair.
+
+    Same physics; neg_log2e = -log2(e), neg_log2e_over_l = -log2(e)/l are hoisted by the caller.
+    """
+    r2 = wp.dot(d, d) + 1.0e-30
+    rinv = rsqrt_approx(r2)
+    r = r2 * rinv
+    return d * ((exp2_approx(r * neg_log2e) - C_over_l * exp2_approx(r * neg_log2e_over_l)) * rinv)
 
 
 def _make_integrate(fast: bool):
@@ -188,14 +200,9 @@ def _make_integrate(fast: bool):
                             # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
                             d = wp.tile_extract(xt, base + j) - xk
                             if wp.static(fast):
-                                # one reciprocal square root and no division per pair (1/l hoisted)
-                                r2 = wp.dot(d, d) + 1.0e-30
-                                rinv = rsqrt_approx(r2)
-                                r = r2 * rinv
-                                f += d * ((exp2_approx(r * nlog2e) - Cl * exp2_approx(r * nlog2e_l)) * rinv)
+                                f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                             else:
-                                r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-                                f += d * ((-Cl * wp.exp(-r / ls) + wp.exp(-r)) / r)
+                                f += morse_force(d, Cl, ls)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight = 1.0
@@ -348,8 +355,8 @@ def relax_flocks(
     """
     s, i = wp.tid()
     ns = n[s]
-    Cs = C[s]
     ls = l[s]
+    Cl = C[s] / ls
     eta = step[s]
     x = wp.vec2(0.0, 0.0)
     if i < ns:
@@ -364,7 +371,7 @@ def relax_flocks(
         for j in range(ns):
             xj = xt[j]
             if j != i:
-                f += morse_force(xj - x, Cs, ls)
+                f += morse_force(xj - x, Cl, ls)
         if i < ns and it < n_iter:
             x = x + eta * f
     fmag = float(0.0)
