@@ -34,6 +34,7 @@ import warp as wp
 # a CPU launch silently runs one thread per block.
 wp.config.enable_cpu_blocks = True
 wp.config.quiet = True
+wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
 
 # Columns of the per-system feature record, in order. This mirrors
 # ``sweepengine.features.FEATURE_NAMES`` (the NumPy definition, the single source of truth);
