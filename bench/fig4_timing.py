@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO))
 
 from sweepengine.campaign import parse_campaign  # noqa: E402
 from sweepengine.runner import run_campaign  # noqa: E402
-from sweepengine.scheduling import InProcess, Pipelined  # noqa: E402
+from sweepengine.scheduling import DaskScheduler, InProcess, Pipelined  # noqa: E402
 
 
 class TimedDask:
@@ -53,25 +53,6 @@ class TimedDask:
 
     def __getattr__(self, name):  # everything else (call, close, client, ...) is the inner scheduler's
         return getattr(self.inner, name)
-
-
-def gpu_cluster(n_gpus: int):
-    """A Dask cluster of n_gpus single-threaded worker processes, worker k seeing only GPU k."""
-    from dask.distributed import Client, Nanny, Scheduler, SpecCluster
-
-    from sweepengine.scheduling import DaskScheduler
-
-    workers = {
-        f"gpu{k}": {
-            "cls": Nanny,
-            "options": {"nthreads": 1, "dashboard": False, "env": {"CUDA_VISIBLE_DEVICES": str(k)}},
-        }
-        for k in range(n_gpus)
-    }
-    cluster = SpecCluster(
-        workers=workers, scheduler={"cls": Scheduler, "options": {"dashboard_address": None}}, silence_logs=40
-    )
-    return DaskScheduler(Client(cluster), cluster, f"Dask, {n_gpus} worker processes, one GPU each")
 
 
 def warm_up(device: str, N: int) -> float:
@@ -134,7 +115,7 @@ def main(argv=None) -> int:
     from sweepengine.engine import device_name, resolve_device
 
     if a.gpus:
-        sched = TimedDask(gpu_cluster(a.gpus))
+        sched = TimedDask(DaskScheduler.local_gpus(a.gpus))
         warm = sched.inner.client.run(warm_up, "cuda:0" if a.device.startswith("cuda") else a.device, N)
         warm_s = max(warm.values())
         device = a.device

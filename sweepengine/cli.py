@@ -84,12 +84,19 @@ def _run(args: argparse.Namespace) -> int:
             resolve_device(spec.device)
         except ValueError as exc:
             return _error(f"--device: {exc}")
+    gpus = bool(args.workers) and spec.device.startswith("cuda")
+    if gpus:  # one worker process per GPU; each sees only its own, as cuda:0
+        import warp as wp
+
+        if args.workers > wp.get_cuda_device_count():
+            return _error(f"--workers {args.workers}: only {wp.get_cuda_device_count()} CUDA device(s) here")
+        spec = spec.with_device("cuda:0")
     try:
         runner.check_store(spec, args.store)
     except StoreError as exc:
         return _error(str(exc))
     try:
-        with make_scheduler(args.workers, args.scheduler) as scheduler:
+        with make_scheduler(args.workers, args.scheduler, gpus=gpus) as scheduler:
             runner.run_campaign(
                 spec, args.store, scheduler=scheduler, progress=not args.no_progress, max_units=args.max_units
             )

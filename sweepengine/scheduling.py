@@ -105,6 +105,28 @@ class DaskScheduler:
         return cls(Client(cluster), cluster, f"Dask LocalCluster, {n_workers} worker processes")
 
     @classmethod
+    def local_gpus(cls, n_gpus: int) -> DaskScheduler:
+        """A local cluster of n_gpus single-threaded worker processes, worker k seeing only GPU k.
+
+        Each worker gets ``CUDA_VISIBLE_DEVICES=k``, so inside it that GPU is ``cuda:0``.
+        """
+        from dask.distributed import Client, Nanny, Scheduler, SpecCluster
+
+        if n_gpus < 1:
+            raise ValueError(f"workers must be >= 1, got {n_gpus}")
+        workers = {
+            f"gpu{k}": {
+                "cls": Nanny,
+                "options": {"nthreads": 1, "dashboard": False, "env": {"CUDA_VISIBLE_DEVICES": str(k)}},
+            }
+            for k in range(n_gpus)
+        }
+        cluster = SpecCluster(
+            workers=workers, scheduler={"cls": Scheduler, "options": {"dashboard_address": None}}, silence_logs=40
+        )
+        return cls(Client(cluster), cluster, f"Dask, {n_gpus} worker processes, one GPU each")
+
+    @classmethod
     def connect(cls, address: str) -> DaskScheduler:
         from dask.distributed import Client
 
@@ -157,12 +179,15 @@ class DaskScheduler:
         self.close()
 
 
-def make_scheduler(workers: int | None = None, scheduler: str | None = None) -> InProcess | DaskScheduler:
-    """Pipelined (in-process) by default; a LocalCluster with ``workers``; or a connection to ``scheduler``."""
+def make_scheduler(
+    workers: int | None = None, scheduler: str | None = None, *, gpus: bool = False
+) -> InProcess | DaskScheduler:
+    """Pipelined (in-process) by default; a local cluster with ``workers`` (one GPU per worker when
+    ``gpus``); or a connection to ``scheduler``."""
     if workers is not None and scheduler is not None:
         raise ValueError("give --workers or --scheduler, not both")
     if scheduler is not None:
         return DaskScheduler.connect(scheduler)
     if workers is not None:
-        return DaskScheduler.local(workers)
+        return DaskScheduler.local_gpus(workers) if gpus else DaskScheduler.local(workers)
     return Pipelined()

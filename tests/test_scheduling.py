@@ -49,3 +49,13 @@ def test_default_scheduler_is_pipelined():
     assert isinstance(make_scheduler(), Pipelined)
     with pytest.raises(ValueError, match="depth"):
         Pipelined(depth=0)
+
+
+def test_local_gpus_gives_each_worker_its_own_device():
+    """One worker process per GPU: worker k sees only GPU k (CUDA_VISIBLE_DEVICES=k)."""
+    import os
+
+    with make_scheduler(2, gpus=True) as sched:
+        seen = sched.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"))
+        assert sorted(seen.values()) == ["0", "1"]
+        assert [r for _, r in sched.map_unordered(abs, [-3, -4])] in ([3, 4], [4, 3])
