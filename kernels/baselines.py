@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from kernels.collide import morse_force, self_propulsion
+
 wp.config.quiet = True
 
 
@@ -42,6 +44,7 @@ def _common(x0, v0, alpha, lam, n_a, n_b, beta, C, l):
         mask=mask,
         beta=np.ascontiguousarray(np.broadcast_to(np.asarray(beta, np.float32), (S,))),
         Cl=np.ascontiguousarray(C / l),
+        l=np.ascontiguousarray(l),
         inv_l=np.ascontiguousarray(1.0 / l),
     )
 
@@ -101,10 +104,14 @@ def accel_naive(
     n: wp.array(dtype=int),
     beta: wp.array(dtype=float),
     Cl: wp.array(dtype=float),
-    inv_l: wp.array(dtype=float),
+    l: wp.array(dtype=float),
     kv: wp.array2d(dtype=wp.vec2),
 ):
-    """Thread (s, i): acceleration of agent i of system s; positions read from global memory."""
+    """Thread (s, i): acceleration of agent i of system s; positions read from global memory.
+
+    The physics is kernels.collide's own ``morse_force`` and ``self_propulsion``: only the memory
+    layout and the launch structure differ from the fused kernel.
+    """
     s, i = wp.tid()
     ns = n[s]
     if i >= ns:
@@ -113,14 +120,12 @@ def accel_naive(
     xi = xs[s, i]
     vi = vs[s, i]
     c = Cl[s]
-    il = inv_l[s]
+    ls = l[s]
     f = wp.vec2(0.0, 0.0)
     for j in range(ns):
         if j != i:
-            d = xs[s, j] - xi
-            r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-            f += d * ((wp.exp(-r) - c * wp.exp(-r * il)) / r)
-    kv[s, i] = (alpha[s, i] - beta[s] * wp.dot(vi, vi)) * vi + lam[s, i] * f
+            f += morse_force(xs[s, j] - xi, c, ls)
+    kv[s, i] = self_propulsion(vi, alpha[s, i], beta[s]) + lam[s, i] * f
 
 
 @wp.kernel(enable_backward=False)
@@ -184,7 +189,7 @@ class NaiveWarpRK4:
         with wp.ScopedDevice(self.device):
             a2 = lambda a: wp.array(a, dtype=wp.vec2)  # noqa: E731
             self.x, self.v = a2(p["x"]), a2(p["v"])
-            self.params = [wp.array(p[k]) for k in ("alpha", "lam", "n", "beta", "Cl", "inv_l")]
+            self.params = [wp.array(p[k]) for k in ("alpha", "lam", "n", "beta", "Cl", "l")]
             z = lambda: wp.zeros((self.S, self.M), dtype=wp.vec2)  # noqa: E731
             self.xs, self.vs, self.kv, self.ax, self.av = z(), z(), z(), z(), z()
         self.graph = None

@@ -60,9 +60,6 @@ FEATURE_NAMES: tuple[str, ...] = (
 )
 N_FEATURES = len(FEATURE_NAMES)
 
-# per-agent contributions summed over the block at a save point
-moment_vec = wp.types.vector(length=12, dtype=wp.float32)
-
 
 @wp.func
 def self_propulsion(v: wp.vec2, alpha: float, beta: float):
