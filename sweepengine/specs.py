@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -162,11 +162,3 @@ class CollisionBatch:
     @property
     def flock_speed_b(self) -> np.ndarray:
         return np.sqrt(self.alpha_b / self.beta)
-
-    def subset(self, index: np.ndarray) -> CollisionBatch:
-        """The batch of systems ``index`` (snapshots dropped)."""
-        kw = {f.name: getattr(self, f.name) for f in fields(self)}
-        for name in PER_SYSTEM_FIELDS:
-            kw[name] = kw[name][index]
-        kw["snapshot_systems"] = ()
-        return CollisionBatch(**kw)
