@@ -7,10 +7,10 @@ set -u
 OUT=${OUT:-bench/results}
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv > "$OUT/gpu.txt" 2>&1
-python -c "import torch; print('torch', torch.__version__)" >> "$OUT/gpu.txt" 2>&1
-timeout 150 python -m pytest -q -rs -p no:cacheprovider tests/test_bench.py tests/test_engine.py tests/test_cross_device.py \
+python3 -c "import torch; print('torch', torch.__version__)" >> "$OUT/gpu.txt" 2>&1
+timeout 150 python3 -m pytest -q -rs -p no:cacheprovider tests/test_bench.py tests/test_engine.py tests/test_cross_device.py \
     > "$OUT/cuda-tests.log" 2>&1
 echo "tests rc=$?"; tail -4 "$OUT/cuda-tests.log"
 # the target sizes (100 and 10 per swarm) first, so a short budget still measures them
-timeout 400 python -m sweepengine.bench --device cuda:0 --budget "${BUDGET:-230}" --agents 100 10 20 50 200 --out "$OUT/bench-h100.json" 2>&1 \
+timeout 400 python3 -m sweepengine.bench --device cuda:0 --budget "${BUDGET:-230}" --agents 100 10 20 50 200 --out "$OUT/bench-h100.json" 2>&1 \
     | grep -v "^Module " | tail -120

@@ -5,7 +5,7 @@
 # Writes $OUT/{gpu.txt,cuda-tests.log,bench-h100.json,bench.log,campaigns.log,fig4-*.json}.
 set -u
 OUT=${OUT:-bench/results}
-mkdir -p "$OUT" /tmp/bin && ln -sf "$(command -v python3)" /tmp/bin/python && export PATH=/tmp/bin:$PATH
+mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total --format=csv > "$OUT/gpu.txt" 2>&1
 python3 -c "import torch; print('torch', torch.__version__)" >> "$OUT/gpu.txt" 2>&1
 timeout 120 python3 -m pytest -q -rA -p no:cacheprovider tests/test_engine.py tests/test_cross_device.py \
