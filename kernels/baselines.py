@@ -120,11 +120,11 @@ def accel_naive(
     xi = xs[s, i]
     vi = vs[s, i]
     c = Cl[s]
-    ls = l[s]
+    inv_l = 1.0 / l[s]
     f = wp.vec2(0.0, 0.0)
     for j in range(ns):
         if j != i:
-            f += morse_force(xs[s, j] - xi, c, ls)
+            f += morse_force(xs[s, j] - xi, c, inv_l)
     kv[s, i] = self_propulsion(vi, alpha[s, i], beta[s]) + lam[s, i] * f
 
 
@@ -195,8 +195,10 @@ class NaiveWarpRK4:
         self.graph = None
         self.graph_steps = int(graph_steps)
         if self.device.is_cuda and self.graph_steps > 0:
-            self._one_step()  # load the module outside the capture
+            self._one_step()  # load the module outside the capture ...
             wp.synchronize_device(self.device)
+            self.x.assign(p["x"])  # ... and undo that step: the state is still the initial one
+            self.v.assign(p["v"])
             with wp.ScopedDevice(self.device), wp.ScopedCapture() as capture:
                 for _ in range(self.graph_steps):
                     self._one_step()

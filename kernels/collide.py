@@ -88,14 +88,15 @@ def exp2_approx(x: float) -> float:
 
 
 @wp.func
-def morse_force(d: wp.vec2, C_over_l: float, l: float):
+def morse_force(d: wp.vec2, C_over_l: float, inv_l: float):
     """Force on agent i from agent j, d = r_j - r_i: -grad_{r_i} U(|d|) = U'(r) d / r.
 
-    U'(r) = -(C/l) e^{-r/l} + e^{-r}. The 1e-30 keeps r > 0: the self-pair (d = 0 exactly) adds 0
-    without a branch, and no force with |d| above ~1e-12 changes.
+    U'(r) = -(C/l) e^{-r/l} + e^{-r}, with 1/l hoisted by the caller (one IEEE division per pair,
+    not two). The 1e-30 keeps r > 0: the self-pair (d = 0 exactly) adds 0 without a branch, and no
+    force with |d| above ~1e-12 changes.
     """
     r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-    return d * ((-C_over_l * wp.exp(-r / l) + wp.exp(-r)) / r)
+    return d * ((-C_over_l * wp.exp(-r * inv_l) + wp.exp(-r)) / r)
 
 
 @wp.func
@@ -159,6 +160,7 @@ def _make_integrate(fast: bool):
             n = na + n_b[sr]
         ls = l[sr]
         Cl = C[sr] / ls
+        inv_l = 1.0 / ls
         nlog2e = -1.4426950408889634  # e^{-r} = 2^{-r log2 e}
         nlog2e_l = nlog2e / ls
         bs = beta[sr]
@@ -200,7 +202,7 @@ def _make_integrate(fast: bool):
                             if wp.static(fast):
                                 f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                             else:
-                                f += morse_force(d, Cl, ls)
+                                f += morse_force(d, Cl, inv_l)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight = 1.0
@@ -296,18 +298,26 @@ def _make_integrate(fast: bool):
     return _integrate_collisions
 
 
-# The same source compiled twice: accurate (default; on CPU bitwise the previous kernel) and
-# fast_math: CUDA --use_fast_math (approximate exp/division) and rsqrtf for 1/r, i.e. three
-# special-function ops per pair (rsqrt, 2 ex2) and no division; on CPU only the rearranged
-# arithmetic (1/sqrt, 1/l hoisted) applies. launch_bounds caps
-# the block at MAX_BLOCK threads so that nvcc budgets registers for it (<= 128 per thread).
+# The same source compiled twice: accurate (default) and fast_math: CUDA --use_fast_math
+# (approximate exp/division) and rsqrtf for 1/r, i.e. three special-function ops per pair (rsqrt,
+# 2 ex2) and no division; on CPU only the rearranged arithmetic (1/sqrt, 1/l hoisted) applies.
+# Registers per thread on CUDA: ptxas gives the uncapped kernel 85-90 (sm_90); capping at 72
+# (accurate) / 64 (fast math) buys resident warps for a few spilled bytes and was the fastest of
+# {launch-bounds 512, 64, 72} at every size in the H100 occupancy sweep of 2026-12-14 (accurate
+# +25-30 %, fast math +5 %). The cap also keeps MAX_BLOCK-thread blocks launchable (72 x 512 <
+# 64K registers per SM); Warp takes it instead of launch_bounds (not both). Ignored on CPU.
 MAX_BLOCK = 512
+CUDA_MAX_REGISTERS = {False: 72, True: 64}
 SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
-integrate_collisions = wp.kernel(_make_integrate(False), enable_backward=False, launch_bounds=MAX_BLOCK)
+integrate_collisions = wp.kernel(
+    _make_integrate(False),
+    enable_backward=False,
+    cuda_max_registers=CUDA_MAX_REGISTERS[False],
+)
 integrate_collisions_fast = wp.kernel(
     _make_integrate(True),
     enable_backward=False,
-    launch_bounds=MAX_BLOCK,
+    cuda_max_registers=CUDA_MAX_REGISTERS[True],
     module="unique",
     module_options={"fast_math": True},
 )
@@ -318,8 +328,8 @@ _VARIANTS: dict[tuple[bool, int | None], wp.Kernel] = {
 
 
 def integrate_kernel(fast_math: bool = False, max_registers: int | None = None) -> wp.Kernel:
-    """The integrator kernel: accurate or fast-math, optionally capped at max_registers per
-    thread on CUDA (more resident warps, possibly spilling; a benchmark tuning knob)."""
+    """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
+    (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob)."""
     key = (bool(fast_math), max_registers)
     if key not in _VARIANTS:
         _VARIANTS[key] = wp.kernel(
@@ -355,6 +365,7 @@ def relax_flocks(
     ns = n[s]
     ls = l[s]
     Cl = C[s] / ls
+    inv_l = 1.0 / ls
     eta = step[s]
     x = wp.vec2(0.0, 0.0)
     if i < ns:
@@ -369,7 +380,7 @@ def relax_flocks(
         for j in range(ns):
             xj = xt[j]
             if j != i:
-                f += morse_force(xj - x, Cl, ls)
+                f += morse_force(xj - x, Cl, inv_l)
         if i < ns and it < n_iter:
             x = x + eta * f
     fmag = float(0.0)

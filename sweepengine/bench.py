@@ -235,9 +235,12 @@ def tuning_shapes(M: int, cuda: bool) -> list[dict]:
     """Launch options to time besides the default, for the occupancy sweep (CUDA only).
 
     Block shapes (one system per warp-rounded block: the old layout; 64-512-thread packings) for
-    the accurate build, and register caps of 64 and 72 per thread (85-90 uncapped, measured with
-    ptxas for sm_90: more resident warps for a few spilled bytes) for both builds.
+    the accurate build, and register caps around the default ``collide.CUDA_MAX_REGISTERS``
+    (72 accurate, 64 fast math; 85-90 uncapped with ptxas for sm_90; 128 = only the
+    launch-bounds limit) for both builds.
     """
+    from kernels.collide import CUDA_MAX_REGISTERS
+
     if not cuda:
         return []
     one = max(32, -(-M // 32) * 32)
@@ -246,8 +249,9 @@ def tuning_shapes(M: int, cuda: bool) -> list[dict]:
         if B >= M and (B // M) * M / B > 0.6:
             shapes.add((B // M, B))
     out = [{"impl": "warp_fused", "systems_per_block": spb, "block_dim": B} for spb, B in sorted(shapes)]
-    for impl in ("warp_fused", "warp_fused_fastmath"):
-        out += [{"impl": impl, "max_registers": r} for r in (64, 72)]
+    for impl, fast in (("warp_fused", False), ("warp_fused_fastmath", True)):
+        caps = [r for r in (56, 64, 72, 80, 128) if r != CUDA_MAX_REGISTERS[fast]]
+        out += [{"impl": impl, "max_registers": r} for r in caps]
     return out
 
 

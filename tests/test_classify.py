@@ -123,26 +123,29 @@ def test_flags_early_breakup_and_no_collision():
     assert flags(far, TIMES) & FLAG_NO_COLLISION
 
 
-def test_short_simulations_low_lam_scatters_high_lam_flocks():
-    """N = 10 per swarm: lam = 0.05 scatters (theory lam_min ~ 0.5); lam = 3 near head-on mills;
-    lam = 20 at theta = 2.0 merges into one flock. At large lam the outcome of an N = 10 collision
-    depends on the seed (mills are common too, see physics notes §3): the flock cases are seeds
-    whose runs end polarized, which the last assertions check independently of the classifier."""
+def test_short_simulations_low_lam_scatters_high_lam_mills_or_flocks():
+    """N = 10 per swarm: lam = 0.05 scatters (theory lam_min ~ 0.5). At lam = 3 and 20 an N = 10
+    collision ends as a mill or a flock depending on the seed -- and on float rounding: the outcome
+    is chaotic there (physics notes §3), so no seed is pinned to an outcome. Instead every
+    high-lam run whose late features are unambiguous (bound, and P < 0.5 or P > 0.95) must get the
+    label those features say, and both outcomes must occur among them."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
-    lam = np.array([0.05, 0.05, 3.0, 3.0, 20.0, 20.0])
+    lam = np.array([0.05] * 2 + [3.0] * 4 + [20.0] * 3)
     batch = CollisionBatch(
         n_a=10, n_b=10, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75,
-        theta=np.array([0.1, 0.1, 0.1, 0.1, 2.0, 2.0]), D=25.0, seed=np.array([1, 2, 1, 2, 1, 3]),
+        theta=np.array([0.1] * 6 + [2.0] * 3), D=25.0, seed=np.array([1, 2, 1, 2, 3, 4, 1, 2, 3]),
         T=150.0, dt=0.05, save_interval=1.0,
     )  # fmt: skip
     res = simulate(batch)
     codes = classify(res.features, res.times)
-    expected = [Outcome.SCATTER] * 2 + [Outcome.MILL] * 2 + [Outcome.FLOCK] * 2
-    assert list(codes) == expected
-    # independent facts: the mills stay bound and unpolarized, the flock is polarized, the scatter far apart
     late = res.features[:, -40:]
-    assert np.all(late[2:4, :, 12].max(-1) < 3) and np.all(late[2:4, :, 8].mean(-1) < 0.5)
-    assert np.all(late[4:, :, 8].mean(-1) > 0.95) and np.all(late[:2, :, 12].min(-1) > 50)
+    sep_max, sep_min, pol = late[..., 12].max(-1), late[..., 12].min(-1), late[..., 8].mean(-1)
+    assert list(codes[:2]) == [Outcome.SCATTER] * 2 and np.all(sep_min[:2] > 50)
+    bound = sep_max < 3
+    by_facts = np.where(bound & (pol < 0.5), Outcome.MILL, np.where(bound & (pol > 0.95), Outcome.FLOCK, -1))
+    sure = by_facts[2:] >= 0
+    assert np.array_equal(codes[2:][sure], by_facts[2:][sure])
+    assert np.sum(by_facts[2:] == Outcome.MILL) >= 2 and np.sum(by_facts[2:] == Outcome.FLOCK) >= 1
     assert np.all(flags(res.features, res.times) & FLAG_EARLY_BREAKUP == 0)
