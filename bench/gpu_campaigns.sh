@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Campaign-level GPU runs (issues 3, 6), one call on one GPU right after bench/gpu_h100.sh:
 #   the runner's CUDA test, quickstart on cuda:0 (systems/s), the Fig.-4-sized timing campaign
-#   with fast math, fast math again through the Dask path (one GPU worker), then accurate.
+#   with fast math, fast math again through the Dask path (one GPU worker), then accurate
+#   (ACCURATE=0 skips it).
 #   Writes $OUT/campaigns.log, $OUT/fig4-h100-fast.json, $OUT/fig4-h100.json,
 #   $OUT/fig4-h100-dask1-fast.json; with FIGS=1 also $OUT/figs.tgz (analysis + figures of the
 #   accurate store; needs matplotlib on the machine, see bench/README.md).
@@ -23,8 +24,10 @@ step fig4 fast-math
 fig4 100 --fast-math --out "$OUT/fig4-h100-fast.json"
 step fig4 fast-math, Dask, one GPU worker
 fig4 120 --gpus 1 --fast-math --out "$OUT/fig4-h100-dask1-fast.json"
-step fig4 accurate
-fig4 260 --store /tmp/fig4.zarr --out "$OUT/fig4-h100.json"
+if [ "${ACCURATE:-1}" = 1 ]; then
+  step fig4 accurate
+  fig4 260 --store /tmp/fig4.zarr --out "$OUT/fig4-h100.json"
+fi
 if [ "${FIGS:-0}" = 1 ]; then
   step fig4 analyze and plot
   timeout 70 python3 -m sweepengine analyze /tmp/fig4.zarr > /tmp/figs/fig4-analyze.txt 2>&1
