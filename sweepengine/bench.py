@@ -235,9 +235,9 @@ def tuning_shapes(M: int, cuda: bool) -> list[dict]:
     """Launch options to time besides the default, for the occupancy sweep (CUDA only).
 
     Block shapes (one system per warp-rounded block: the old layout; 64-512-thread packings) for
-    the accurate build, and register caps around the default ``collide.CUDA_MAX_REGISTERS``
-    (72 accurate, 64 fast math; 85-90 uncapped with ptxas for sm_90; 128 = only the
-    launch-bounds limit) for both builds.
+    the accurate build, and register caps 8 below and above the default
+    ``collide.CUDA_MAX_REGISTERS`` (72 accurate, 64 fast math; 85-90 uncapped with ptxas for
+    sm_90) for both builds.
     """
     from kernels.collide import CUDA_MAX_REGISTERS
 
@@ -250,7 +250,7 @@ def tuning_shapes(M: int, cuda: bool) -> list[dict]:
             shapes.add((B // M, B))
     out = [{"impl": "warp_fused", "systems_per_block": spb, "block_dim": B} for spb, B in sorted(shapes)]
     for impl, fast in (("warp_fused", False), ("warp_fused_fastmath", True)):
-        caps = [r for r in (56, 64, 72, 80, 128) if r != CUDA_MAX_REGISTERS[fast]]
+        caps = [CUDA_MAX_REGISTERS[fast] - 8, CUDA_MAX_REGISTERS[fast] + 8]  # one build per cap and N
         out += [{"impl": impl, "max_registers": r} for r in caps]
     return out
 
