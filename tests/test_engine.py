@@ -86,8 +86,11 @@ def test_rk4_global_error_is_fourth_order(device):
         n = int(round(T / dt))
         r = integrate(x0, v0, *args, dt=float(dt), n_steps=n, save_every=n, device=device)
         x_same_dt, _ = integrate_reference(x0, v0, *args, dt=float(dt), n_steps=n)
-        # the kernel takes the same discrete steps as the reference RK4 (not just any 4th-order scheme)
-        np.testing.assert_allclose(r.x, x_same_dt, atol=2e-6, rtol=0)
+        # the kernel takes the same discrete steps as the reference RK4 (not just any 4th-order
+        # scheme), up to float32 round-off accumulated over n steps: 1.9e-6 on CPU and 2.2e-6 on
+        # an H100 at dt = 0.1 (|x| ~ 3, i.e. ~8 ulp), while the scheme's own error there is 4e-6 to
+        # 5e-3 (dt = 0.1 ... 0.4)
+        np.testing.assert_allclose(r.x, x_same_dt, atol=2e-6, rtol=1e-6)
         errors.append(np.abs(r.x - x_exact).max(axis=(1, 2)))
     errors = np.array(errors)
     for s in range(2):
