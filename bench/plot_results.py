@@ -22,11 +22,15 @@ def plot(path: Path) -> Path:
     report = json.loads(path.read_text())
     env = report["environment"]
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    sizes: set[int] = set()
     for impl, row in sorted(report["summary"].items()):
         m = sorted(int(k) for k in row)
+        sizes.update(m)
         ax.plot(m, [row[str(k)] for k in m], marker="o", label=impl)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.set_xticks(sorted(sizes), [str(k) for k in sorted(sizes)])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.set_xlabel("agents per system (two swarms)")
     ax.set_ylabel("directed pair interactions / s (best over S)")
     ax.set_title(f"{env['device_name']} ({env['device']}), warp {env['warp']}", fontsize=9)
