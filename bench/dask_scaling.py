@@ -25,10 +25,11 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from fig4_timing import TimedDask, gpu_cluster, union_seconds, warm_up  # noqa: E402
+from fig4_timing import TimedDask, union_seconds, warm_up  # noqa: E402
 
 from sweepengine.campaign import parse_campaign  # noqa: E402
 from sweepengine.runner import run_campaign  # noqa: E402
+from sweepengine.scheduling import DaskScheduler  # noqa: E402
 
 CAMPAIGN = """
 name = "dask_cpu_scaling"
@@ -55,7 +56,7 @@ cells_per_unit = 8
 
 def timed_run(n_workers: int, T: float) -> dict:
     spec = parse_campaign(CAMPAIGN.replace("T = 200.0", f"T = {T!r}"), "dask_scaling.toml")
-    sched = TimedDask(gpu_cluster(n_workers))
+    sched = TimedDask(DaskScheduler.local(n_workers))
     try:
         sched.inner.client.run(warm_up, "cpu", 10)
         with tempfile.TemporaryDirectory() as tmp:

@@ -254,3 +254,16 @@ def test_fig4_timing_script_smoke(tmp_path):
     assert 0 < rec["device_busy_s"] <= rec["wall_s"] and rec["driver_write_s"] > 0
     st = status(store)
     assert st["cells_done"] == st["cells_total"] == 4
+
+
+def test_dask_scaling_script_smoke(tmp_path):
+    """The CPU Dask-scaling script runs the real runner on LocalClusters of 1 and 2 worker
+    processes (model time shrunk) and reports every cell written by each."""
+    out = tmp_path / "d.json"
+    cmd = [sys.executable, "bench/dask_scaling.py", "--workers", "1", "2", "--T", "2.0", "--out", str(out)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    runs = json.loads(out.read_text())["runs"]
+    assert [run["workers"] for run in runs] == [1, 2]
+    assert all(run["cells"] == 64 and 0 < run["busy_s"] <= run["wall_s"] for run in runs)
+    assert runs[0]["speedup_vs_first"] == 1.0
