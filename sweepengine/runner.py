@@ -10,6 +10,7 @@ resumed or parallel run gives the same store values as an uninterrupted in-proce
 from __future__ import annotations
 
 import datetime
+import hashlib
 import importlib.metadata
 import subprocess
 import sys
@@ -95,6 +96,7 @@ def store_attrs(spec: CampaignSpec, device: str, device_name: str) -> dict:
         "geometry": GEOMETRY_CONVENTION,
         "fixed": spec.fixed,
         "code_version": code_version(),
+        "source_digest": source_digest(),
         "sweepengine_version": _version("sweepengine"),
         "warp_version": _version("warp-lang"),
         "device": device,
@@ -120,6 +122,22 @@ def code_version() -> str:
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return sha + ("+dirty" if dirty else "")
+
+
+SOURCE_PACKAGES = ("kernels", "sweepengine")  # the code that produces a store's numbers
+
+
+def source_digest(root: Path | None = None) -> str:
+    """sha256 (16 hex digits) of the simulation code: every ``*.py`` under ``SOURCE_PACKAGES``.
+
+    Identifies the code where git cannot (an exported tree, a copy whose ``.git`` is stale).
+    """
+    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
+    digest = hashlib.sha256()
+    for package in SOURCE_PACKAGES:
+        for f in sorted((root / package).rglob("*.py")):
+            digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _version(dist: str) -> str:
@@ -407,7 +425,7 @@ def format_status(path: str | Path) -> str:
         [
             f"store {path}: campaign {attrs.get('campaign_name') or '(unnamed)'} hash {attrs['campaign_hash'][:12]}",
             f"device {attrs['device']} ({attrs['device_name']}), created {attrs['created']}, "
-            f"code {attrs['code_version']}",
+            f"code {attrs['code_version']} (source {attrs.get('source_digest', 'unknown')})",
             f"cells done: {s['cells_done']} / {s['cells_total']} ({pct:.1f} %), units {s['units_done']} / "
             f"{s['units_total']}, diverged {s['diverged']}",
             f"elapsed (active): {_duration(s['active_seconds'])}, throughput: {s['cells_per_second']:.3g} cells/s, "

@@ -13,7 +13,8 @@ A campaign store ``OUT.zarr`` holds one labelled grid (``/work/shared/design/arc
   completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
   ``unit_finished`` (Unix seconds).
 - attrs: ``campaign`` (canonical campaign text), ``campaign_hash``, ``geometry``, ``fixed``,
-  ``code_version``, ``warp_version``, ``device``, ``device_name``, ``created``, ``feature_names``,
+  ``code_version`` (git sha), ``source_digest`` (of the code itself), ``warp_version``, ``device``,
+  ``device_name``, ``created``, ``feature_names``,
   plus ``grid_axes`` and ``unit_chunks`` (the chunk size of each grid axis).
 
 Write discipline: the store is created atomically (built beside the target, then renamed), all of

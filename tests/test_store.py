@@ -60,6 +60,9 @@ def test_layout_in_plain_xarray(tiny):
     assert a["geometry"] == GEOMETRY_CONVENTION and a["fixed"]["beta"] == 5.0 and a["fixed"]["D"] == 12.0
     assert a["device"] == "cpu" and a["device_name"] and a["warp_version"].startswith("1.")
     assert a["code_version"] and a["created"] and a["feature_names"] == list(FEATURE_NAMES)
+    from sweepengine.runner import source_digest
+
+    assert a["source_digest"] == source_digest() and len(a["source_digest"]) == 16
     # the final record is the series' last save point
     np.testing.assert_array_equal(ds.final.values, ds.series.values[..., -1, :])
     # open_campaign gives the same, lazily
@@ -135,3 +138,27 @@ def test_snapshots_and_asymmetric_axes(tmp_path):
 
     rec = feature_record(x[1, :, -1], ds.snapshot_v.values[0, 0, 0, 0, 0, 0, 1, :, -1], swarm_labels(4, 6))
     np.testing.assert_allclose(rec[:, :12], ds.final.values[0, 0, 0, 0, 0, 0, 1][:, :12], rtol=1e-4, atol=1e-4)
+
+
+def test_source_digest_follows_the_code_not_git(tmp_path):
+    """Two copies of the packages give one digest; a one-byte change or a renamed file changes it;
+    files outside the simulation packages do not count."""
+    import shutil
+
+    from sweepengine.runner import SOURCE_PACKAGES, source_digest
+
+    repo = Path(__file__).resolve().parent.parent
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root in (a, b):
+        for package in SOURCE_PACKAGES:
+            shutil.copytree(repo / package, root / package, ignore=shutil.ignore_patterns("__pycache__"))
+    assert source_digest(a) == source_digest(b) == source_digest()
+    (b / "README.md").write_text("not code")
+    assert source_digest(b) == source_digest(a)
+    f = b / "kernels" / "collide.py"
+    f.write_bytes(f.read_bytes() + b" ")
+    assert source_digest(b) != source_digest(a)
+    f.write_bytes(f.read_bytes()[:-1])
+    assert source_digest(b) == source_digest(a)
+    f.rename(b / "kernels" / "collide2.py")
+    assert source_digest(b) != source_digest(a)
