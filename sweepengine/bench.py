@@ -13,7 +13,8 @@ swarm; every system holds two full swarms, M = 2 N agents. The equations are tho
 physics notes section 1 (Hindes et al., Phys. Rev. E 103, 062602, 2021).
 
 Time per configuration is adaptive: one calibration step, then as many steps as fill
-``--seconds``. The JSON records device, versions, git sha and a digest of the kernel sources,
+``--seconds``. The JSON records device, versions, git sha (``runner.code_version``) and the source digest of
+``kernels/`` and ``sweepengine/`` (``runner.source_digest``, as stores record them),
 per-configuration results, the kernel's launch shape, bytes per system, an occupancy sweep
 (block sizes) and the fast-math accuracy against the float64 NumPy reference. A PNG of
 throughput vs agents per system is drawn by ``bench/plot_results.py`` (matplotlib lives there).
@@ -23,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import hashlib
 import json
 import math
 import os
@@ -276,15 +276,10 @@ def environment(device: str) -> dict:
         env["torch"] = torch.__version__
     except ImportError:
         env["torch"] = None
-    try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=10)
-        env["git_sha"] = sha.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        env["git_sha"] = "unknown"
-    digest = hashlib.sha256()
-    for f in ("kernels/collide.py", "kernels/baselines.py", "sweepengine/bench.py"):
-        digest.update((REPO / f).read_bytes())
-    env["source_sha256"] = digest.hexdigest()[:16]
+    from sweepengine.runner import code_version, source_digest  # what a store records, too
+
+    env["git_sha"] = code_version()
+    env["source_sha256"] = source_digest()
     return env
 
 
