@@ -2,12 +2,12 @@
 
 Physics notes §3-§5. Input: the campaign Dataset of ``sweepengine.store.open_campaign`` (dims
 ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed, time, feature``; dask-backed). Per cell, the
-classifier (``analysis.classify.classify``, the same function replay uses) maps over the stored
+classifier (``sweepengine.analysis.classify.classify``, the same function replay uses) maps over the stored
 ``series`` chunk by chunk (``xarray.apply_ufunc(..., dask="parallelized")``): nothing is loaded
 whole. Reductions over seeds give outcome fractions; only those small arrays are computed to
-find lam_min (``analysis.fits``), which is set beside the constant-density theory
-(``analysis.theory``) and the collapse N lam_min / v^2 against C/l - 1. With snapshots, gamma(r)
-slopes (``analysis.mixing``) are computed per cell over its late snapshots. ``write`` stores the
+find lam_min (``sweepengine.analysis.fits``), which is set beside the constant-density theory
+(``sweepengine.analysis.theory``) and the collapse N lam_min / v^2 against C/l - 1. With snapshots, gamma(r)
+slopes (``sweepengine.analysis.mixing``) are computed per cell over its late snapshots. ``write`` stores the
 result through ``sweepengine.store.write_analysis`` into a separate group: the raw results are
 never touched.
 """
@@ -20,9 +20,17 @@ import os
 import numpy as np
 import xarray as xr
 
-from analysis import fits, theory
-from analysis.classify import DEFAULT_THRESHOLDS, ClassifierThresholds, Outcome, classify, flags, window_statistics
-from analysis.mixing import slope_over_time
+from sweepengine.analysis import fits, theory
+from sweepengine.analysis.classify import (
+    DEFAULT_THRESHOLDS,
+    FLAG_NAMES,
+    ClassifierThresholds,
+    Outcome,
+    classify,
+    flags,
+    window_statistics,
+)
+from sweepengine.analysis.mixing import slope_over_time
 from sweepengine.features import INDEX
 
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
@@ -250,3 +258,23 @@ def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRE
     ds = open_campaign(path)
     write(path, analyze(ds, thresholds), group=group)
     return open_analysis(path, group=group)
+
+
+def summary(an) -> str:
+    """A few lines: outcome counts, lam_min per parameter cell against theory, collapse fit."""
+    oc = np.asarray(an["outcome"].values)
+    lines = ["outcomes: " + ", ".join(f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome)]
+    fl = np.asarray(an["flags"].values)
+    lines.append(
+        "flagged cells: " + ", ".join(f"{name} {int((fl & bit != 0).sum())}" for bit, name in FLAG_NAMES.items())
+    )
+    if "lam_min_best" in an:
+        best = an["lam_min_best"]
+        for idx in np.ndindex(*best.shape):
+            sel = {d: best[d].values[i] for d, i in zip(best.dims, idx, strict=True)}
+            label = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
+            lm, err = float(best.values[idx]), float(an["lam_min_best_err"].values[idx])
+            th = float(an["lam_min_theory"].sel(sel).values)
+            lines.append(f"lam_min {label}: {lm:.4g} +- {err:.2g} (theory {th:.4g})")
+        lines.append(f"collapse spread {an.attrs.get('collapse_spread')}, fit {an.attrs.get('collapse_fit')}")
+    return "\n".join(lines)

@@ -25,8 +25,8 @@ import xarray as xr  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
-from analysis.classify import Outcome  # noqa: E402
-from analysis.mixing import fit_slope, gamma  # noqa: E402
+from sweepengine.analysis.classify import Outcome  # noqa: E402
+from sweepengine.analysis.mixing import fit_slope, gamma  # noqa: E402
 from sweepengine.features import INDEX  # noqa: E402
 
 COLOURS = {o: o.colour for o in Outcome}
@@ -353,7 +353,7 @@ def make_figures(ds: xr.Dataset, an: xr.Dataset, out_dir: str | Path, names: lis
 
 
 # ----------------------------------------------------------------------------------------------
-# Replay figures (appended by the replay engineer, issue 5; used by analysis/replay/command.py)
+# Replay figures (the experiment's centre-of-mass tracks, over the nearest grid cell's)
 # ----------------------------------------------------------------------------------------------
 
 
@@ -369,7 +369,7 @@ def replay_com_figure(
     """A recorded experiment's centre-of-mass tracks, over the nearest grid cell's simulated ones.
 
     times [K] model time; series [K, F] the experiment's feature record. ``aligned`` (from
-    ``analysis.replay.compare.align_tracks``) holds the experiment's tracks in the grid's frame
+    ``sweepengine.analysis.replay.compare.align_tracks``) holds the experiment's tracks in the grid's frame
     (``times``, ``com_a``, ``com_b`` [K, 2]) and the simulated ones (``sim_times`` [K_sim],
     ``sim_com_a``, ``sim_com_b`` [S, K_sim, 2], one per seed). Left: tracks in the plane; right:
     separation of the two centres of mass against time. Lengths in units of l_a.

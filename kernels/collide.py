@@ -30,8 +30,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-# Tile-sharing kernels need cooperative CPU blocks (see shared/design/warp-notes.md); without this
-# a CPU launch silently runs one thread per block.
+# Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
+# CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
 wp.config.enable_cpu_blocks = True
 wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout

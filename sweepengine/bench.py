@@ -5,8 +5,8 @@
 
 Measures, on one device, directed pair interactions per second (one per ordered pair i != j of a
 system per force evaluation, four evaluations per RK4 step; nothing uses Newton's third law) and
-system-steps per second, for the fused kernel (``kernels.collide``: one launch for the whole run,
-several systems per block) and the baselines of ``kernels.baselines`` (batched NumPy over the
+system-steps per second, for the fused kernel (``sweepengine.kernels.collide``: one launch for the whole run,
+several systems per block) and the baselines of ``sweepengine.kernels.baselines`` (batched NumPy over the
 (S, M, M) pair tensor, a naive thread-per-agent Warp kernel with one launch per RK4 stage, and
 batched PyTorch eager / ``torch.compile`` where torch imports). ``--agents`` counts agents per
 swarm; every system holds two full swarms, M = 2 N agents. The equations are those of
@@ -76,12 +76,12 @@ def initial_state(N: int, S: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 
 class FusedWarp:
-    """The production kernel (kernels.collide.integrate_collisions) on resident device arrays."""
+    """The production kernel (sweepengine.kernels.collide.integrate_collisions) on resident device arrays."""
 
     def __init__(self, state, *, device, fast_math=False, systems_per_block=None, block_dim=None, max_registers=None):
         import warp as wp
 
-        import kernels.collide as kc
+        import sweepengine.kernels.collide as kc
 
         self.wp, self.kc, self.device = wp, kc, device
         S = state["x0"].shape[0]
@@ -127,7 +127,7 @@ class FusedWarp:
 
 def make_runner(impl: str, state, device: str, **kw):
     """A runner with step(n), synchronize() for one implementation name."""
-    from kernels import baselines
+    from sweepengine.kernels import baselines
 
     args = [state[k] for k in ("x0", "v0", "alpha", "lam", "n_a", "n_b", "beta", "C", "l")]
     if impl == "warp_fused":
@@ -206,8 +206,8 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
 
 def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)) -> list[dict]:
     """Max |x - x_ref| (float64 NumPy reference) after 1 and 100 RK4 steps, accurate vs fast math."""
-    import kernels.collide as kc
-    from kernels.reference import integrate_reference
+    import sweepengine.kernels.collide as kc
+    from sweepengine.kernels.reference import integrate_reference
 
     rows = []
     for N in N_list:
@@ -239,7 +239,7 @@ def tuning_shapes(M: int, cuda: bool) -> list[dict]:
     ``collide.CUDA_MAX_REGISTERS`` (72 accurate, 64 fast math; 85-90 uncapped with ptxas for
     sm_90) for both builds.
     """
-    from kernels.collide import CUDA_MAX_REGISTERS
+    from sweepengine.kernels.collide import CUDA_MAX_REGISTERS
 
     if not cuda:
         return []
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"error: --device: {exc}", file=sys.stderr)
         return 2
-    from kernels.baselines import torch_available
+    from sweepengine.kernels.baselines import torch_available
 
     cuda = device.startswith("cuda")
     cfg = plan(a, cuda, torch_available())

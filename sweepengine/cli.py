@@ -1,10 +1,17 @@
-"""Command line: ``sweepengine VERB ...`` (verbs: run, status, analyze, plot, replay; see ``VERBS``).
+"""Command line: ``sweepengine [-v|-q] VERB ...`` (verbs: run, status, analyze, plot, replay; see ``VERBS``).
 
 ``sweepengine run [CAMPAIGN.toml] --store OUT.zarr [--device cpu|cuda:0] [--workers N |
 --scheduler ADDRESS] [--dry-run]`` runs a campaign (the embedded quickstart without a file) into
 a Zarr store, resuming whatever an earlier run left; ``sweepengine status OUT.zarr`` reports
-progress. Bad input: one line on stderr naming the key and the problem, exit status 2, no store
-created or changed.
+progress; ``analyze``, ``plot`` and ``replay`` reach the analysis layer.
+
+The CLI is the top layer. Building the parser imports nothing beyond the core's campaign, spec
+and store-error modules; the analysis layer (scipy, matplotlib, the replay readers) is imported
+inside the handler of the verb that needs it, so ``run``, ``status`` and ``--help`` never load it.
+
+Bad input: one line ``sweepengine: error: ...`` on stderr naming the key and the problem, exit
+status 2, no store created or changed. Diagnostics go through ``logging`` (logger
+``sweepengine``): ``-v`` shows debug lines, ``-q`` only warnings and errors.
 
 To add a verb, append ``Verb(name, help, add_arguments, handler)`` to ``VERBS``: ``add_arguments``
 fills an ``argparse`` sub-parser, ``handler(args) -> int`` returns the exit status.
@@ -13,15 +20,20 @@ fills an ``argparse`` sub-parser, ``handler(args) -> int`` returns the exit stat
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
+from sweepengine import __version__
 from sweepengine.campaign import CampaignError, default_campaign, load_campaign
 from sweepengine.specs import check_device
 from sweepengine.store import StoreError
 
 EXIT_USAGE = 2
+PROG = "sweepengine"
+log = logging.getLogger("sweepengine")
 
 
 @dataclass(frozen=True)
@@ -34,8 +46,35 @@ class Verb:
     handler: Callable[[argparse.Namespace], int]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one error prefix of every sweepengine message (``sweepengine: error:``)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's signature
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{PROG}: error: {message}\n")
+
+
+class _Formatter(logging.Formatter):
+    """``sweepengine: message`` for info and debug, ``sweepengine: warning: message`` and up."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        if record.levelno >= logging.WARNING:
+            return f"{PROG}: {record.levelname.lower()}: {text}"
+        return f"{PROG}: {text}"
+
+
+def configure_logging(verbosity: int) -> None:
+    """Route the ``sweepengine`` logger to stderr: -1 warnings and up, 0 info, 1 debug."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Formatter())
+    log.handlers[:] = [handler]
+    log.propagate = False
+    log.setLevel({-1: logging.WARNING, 0: logging.INFO}.get(verbosity, logging.DEBUG))
+
+
 def _error(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
+    log.error(message)
     return EXIT_USAGE
 
 
@@ -47,6 +86,11 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+# ---------------------------------------------------------------------------------------------
+# run, status: the core only
+# ---------------------------------------------------------------------------------------------
 
 
 def _run_arguments(p: argparse.ArgumentParser) -> None:
@@ -86,10 +130,10 @@ def _run(args: argparse.Namespace) -> int:
             return _error(f"--device: {exc}")
     gpus = bool(args.workers) and spec.device.startswith("cuda")
     if gpus:  # one worker process per GPU; each sees only its own, as cuda:0
-        import warp as wp
+        from sweepengine.engine import cuda_device_count
 
-        if args.workers > wp.get_cuda_device_count():
-            return _error(f"--workers {args.workers}: only {wp.get_cuda_device_count()} CUDA device(s) here")
+        if args.workers > cuda_device_count():
+            return _error(f"--workers {args.workers}: only {cuda_device_count()} CUDA device(s) here")
         spec = spec.with_device("cuda:0")
     try:
         runner.check_store(spec, args.store)
@@ -105,7 +149,7 @@ def _run(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _error(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc))
     except KeyboardInterrupt:
-        print("interrupted; finished units are stored - rerun the same command to resume", file=sys.stderr)
+        log.warning("interrupted; finished units are stored - rerun the same command to resume")
         return 130
     return 0
 
@@ -124,15 +168,81 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
-def _deferred(module: str, name: str) -> Callable:
-    """``module.name``, imported when first called: the analysis layer loads only for its verbs."""
+# ---------------------------------------------------------------------------------------------
+# analyze, plot, replay: the analysis layer, imported by the handler
+# ---------------------------------------------------------------------------------------------
 
-    def call(*args, **kwargs):
-        import importlib
 
-        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+def _analyze_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("store", help="campaign store OUT.zarr")
+    p.add_argument("--group", default="analysis", help="analysis group to write (default: analysis)")
+    p.add_argument("--late-fraction", type=float, help="classifier late window, fraction of T (default 0.25)")
+    p.add_argument("--flock-polarization", type=float, help="classifier flock threshold on P (default 0.7)")
 
-    return call
+
+def _analyze(args: argparse.Namespace) -> int:
+    from sweepengine.analysis import pipeline
+    from sweepengine.analysis.classify import ClassifierThresholds
+
+    kw = {k: getattr(args, k) for k in ("late_fraction", "flock_polarization") if getattr(args, k) is not None}
+    try:
+        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group)
+    except (StoreError, ValueError) as exc:
+        return _error(str(exc))
+    print(f"{args.store}: analysis written to group {args.group!r}")
+    print(pipeline.summary(an))
+    return 0
+
+
+def _plot_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("store", help="campaign store OUT.zarr")
+    p.add_argument("--out", required=True, help="directory for the PNG and PDF files")
+    p.add_argument("--figure", action="append", metavar="NAME", help="figure to draw (repeatable; default: all)")
+    p.add_argument("--group", default="analysis", help="analysis group to read (default: analysis)")
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from sweepengine.analysis import pipeline
+    from sweepengine.analysis.plots import FIGURES, make_figures
+    from sweepengine.store import open_analysis, open_campaign
+
+    unknown = [n for n in args.figure or () if n not in FIGURES]
+    if unknown:
+        return _error(f"--figure {unknown[0]!r}: unknown figure (known: {', '.join(FIGURES)})")
+    try:
+        ds = open_campaign(args.store)
+        try:
+            an = open_analysis(args.store, group=args.group)
+        except StoreError:
+            an = pipeline.analyze(ds)
+        done = make_figures(ds, an, Path(args.out), list(args.figure or FIGURES))
+    except (StoreError, ValueError) as exc:
+        return _error(str(exc))
+    skipped = 0
+    for name, result in done.items():
+        if isinstance(result, str):
+            skipped += 1
+            log.warning(f"{name}: skipped ({result})")
+        else:
+            print(f"{name}: " + ", ".join(str(p) for p in result))
+    return 1 if skipped else 0
+
+
+def _replay_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("log", help="recorded log: long CSV, Vicon CSV, or ROS 2 bag (folder, .mcap or .db3)")
+    p.add_argument("--meta", required=True, help="sidecar TOML (agents, units, parameters; docs/replay.md)")
+    p.add_argument("--grid", help="campaign store OUT.zarr to compare with")
+    p.add_argument("--out", help="folder for report.json, report.txt and figures")
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from sweepengine.analysis.replay import ReplayError, run_replay
+
+    try:
+        print(run_replay(args.log, args.meta, grid=args.grid, out=args.out))
+    except ReplayError as exc:
+        return _error(str(exc))
+    return 0
 
 
 VERBS: list[Verb] = [
@@ -141,28 +251,27 @@ VERBS: list[Verb] = [
     Verb(
         "analyze",
         "classify every cell, find lam_min, fit the collapse; results to the store's analysis group",
-        _deferred("analysis.commands", "add_analyze_arguments"),
-        _deferred("analysis.commands", "run_analyze"),
+        _analyze_arguments,
+        _analyze,
     ),
-    Verb(
-        "plot",
-        "draw the paper's figures (PNG and PDF) from a campaign store",
-        _deferred("analysis.commands", "add_plot_arguments"),
-        _deferred("analysis.commands", "run_plot"),
-    ),
+    Verb("plot", "draw the paper's figures (PNG and PDF) from a campaign store", _plot_arguments, _plot),
     Verb(
         "replay",
         "a recorded experiment through the same features and classifier, compared with a grid",
-        _deferred("analysis.replay.command", "add_replay_arguments"),
-        _deferred("analysis.replay.command", "run_replay"),
+        _replay_arguments,
+        _replay,
     ),
 ]
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``sweepengine`` parser with one sub-parser per entry of ``VERBS``."""
-    parser = argparse.ArgumentParser(prog="sweepengine", description="Batched two-swarm collision sweeps.")
-    sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    parser = _Parser(prog=PROG, description="Batched two-swarm collision sweeps.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
+    loud = parser.add_mutually_exclusive_group()
+    loud.add_argument("-v", "--verbose", action="store_true", help="debug diagnostics")
+    loud.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB", parser_class=_Parser)
     for verb in VERBS:
         p = sub.add_parser(verb.name, help=verb.help, description=verb.help)
         verb.add_arguments(p)
@@ -173,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse ``argv`` (default sys.argv[1:]) and run the verb; returns the exit status."""
     args = build_parser().parse_args(argv)
+    configure_logging(-1 if args.quiet else 1 if args.verbose else 0)
     return int(args.handler(args))
 
 

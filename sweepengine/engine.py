@@ -20,11 +20,13 @@ from sweepengine.specs import CollisionBatch, check_device, steps_of
 
 
 @functools.cache
-def _kernels():
-    import kernels.collide as collide
+def _kernels(cuda: bool = False):
+    import sweepengine.kernels.collide as collide
+    from sweepengine.kernels.runtime import init_warp
 
+    init_warp(cuda=cuda)
     if tuple(collide.FEATURE_NAMES) != FEATURE_NAMES:
-        raise RuntimeError("kernels.collide.FEATURE_NAMES no longer mirrors sweepengine.features")
+        raise RuntimeError("sweepengine.kernels.collide.FEATURE_NAMES no longer mirrors sweepengine.features")
     return collide
 
 
@@ -33,13 +35,21 @@ def resolve_device(device: str) -> str:
     check_device(device)
     import warp as wp
 
-    _kernels()
+    _kernels(cuda=device.startswith("cuda"))
     known = {d.alias for d in wp.get_devices()}
     if device == "cuda":
         device = "cuda:0"
     if device not in known:
         raise ValueError(f"device={device!r} is not available here (Warp sees: {', '.join(sorted(known))})")
     return device
+
+
+def cuda_device_count() -> int:
+    """How many CUDA devices Warp sees here."""
+    import warp as wp
+
+    _kernels(cuda=True)
+    return int(wp.get_cuda_device_count())
 
 
 def device_name(device: str) -> str:

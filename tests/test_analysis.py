@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from analysis_fixtures import make_store
 
-from analysis import pipeline
-from analysis.classify import Outcome, classify
+from sweepengine.analysis import pipeline
+from sweepengine.analysis.classify import Outcome, classify
 from sweepengine.store import open_analysis, open_campaign
 
 REPO = Path(__file__).resolve().parents[1]
@@ -124,7 +124,7 @@ def test_cli_analyze_summary_and_bad_input(analysed, tmp_path):
 def test_asymmetric_store_gets_the_two_body_theory(tmp_path):
     from analysis_fixtures import ASYMMETRIC_CAMPAIGN
 
-    from analysis.theory import symmetric_threshold
+    from sweepengine.analysis.theory import symmetric_threshold
 
     store = make_store(tmp_path / "asym.zarr", ASYMMETRIC_CAMPAIGN)
     an = pipeline.analyze(open_campaign(store))

@@ -1,8 +1,8 @@
 """Benchmark harness and baselines (issue 6).
 
-Every baseline of ``kernels.baselines`` and the fused kernel (one and several systems per block,
+Every baseline of ``sweepengine.kernels.baselines`` and the fused kernel (one and several systems per block,
 accurate and fast-math) take the same RK4 step as the float64 NumPy reference
-(``kernels.reference``); the harness runs end to end in --quick mode in a real subprocess and
+(``sweepengine.kernels.reference``); the harness runs end to end in --quick mode in a real subprocess and
 writes a JSON whose numbers are consistent with its own pair count; bad options fail cleanly.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from conftest import device_params, warp_devices
 
-from kernels import reference
+from sweepengine.kernels import reference
 
 REPO = Path(__file__).resolve().parent.parent
 M = 12  # padded agents; systems hold 2..12 real agents
@@ -63,7 +63,7 @@ def _args(p):
 
 
 def test_numpy_baseline_one_step(systems):
-    from kernels.baselines import NumpyRK4
+    from sweepengine.kernels.baselines import NumpyRK4
 
     p, dt, ref, mask = systems
     b = NumpyRK4(*_args(p), dt=dt)
@@ -73,7 +73,7 @@ def test_numpy_baseline_one_step(systems):
 
 @pytest.mark.parametrize("device", device_params())
 def test_naive_warp_baseline_one_step(systems, device):
-    from kernels.baselines import NaiveWarpRK4
+    from sweepengine.kernels.baselines import NaiveWarpRK4
 
     p, dt, ref, mask = systems
     b = NaiveWarpRK4(*_args(p), dt=dt, device=device, graph_steps=1)
@@ -84,7 +84,7 @@ def test_naive_warp_baseline_one_step(systems, device):
 
 def test_torch_baselines_one_step(systems):
     pytest.importorskip("torch")
-    from kernels.baselines import TorchRK4
+    from sweepengine.kernels.baselines import TorchRK4
 
     p, dt, ref, mask = systems
     for compile_ in (False, True):
@@ -107,7 +107,7 @@ def test_fused_kernel_one_step(systems, device, layout, fast_math):
     """The production kernel, one system per block and three per block (lanes of no system
     included: 5 systems -> 2 blocks), capped at 64 registers (CUDA), accurate and fast-math
     builds, against the reference."""
-    import kernels.collide as kc
+    import sweepengine.kernels.collide as kc
 
     p, dt, ref, mask = systems
     S = p["x0"].shape[0]
@@ -136,7 +136,7 @@ def test_fused_kernel_one_step(systems, device, layout, fast_math):
 def test_cuda_launch_shapes_pack_small_systems():
     """Default CUDA layout: whole systems per block, warp multiples, never fewer lanes in use
     than one system per warp-rounded block (the old layout)."""
-    import kernels.collide as kc
+    import sweepengine.kernels.collide as kc
 
     for m in range(2, 513):
         spb, B = kc.cuda_launch_shape(m)
@@ -198,7 +198,7 @@ def test_bench_bad_options_fail_cleanly(tmp_path, bad):
 @pytest.mark.parametrize("device", [d for d in device_params() if d.id == "cuda:0"])
 def test_64k_systems_of_200_agents_run(device):
     """Memory: a 64k-system batch at 200 agents per system runs; sampled systems match the reference."""
-    import kernels.collide as kc
+    import sweepengine.kernels.collide as kc
     from sweepengine.bench import initial_state
 
     S, N = 65536, 100

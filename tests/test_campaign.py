@@ -73,7 +73,7 @@ def test_malformed_campaign_exit_status_from_a_real_process(tmp_path: Path):
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert proc.returncode == 2
-    assert proc.stderr.strip() == f"error: {bad}: [grid].lam: empty axis"
+    assert proc.stderr.strip() == f"sweepengine: error: {bad}: [grid].lam: empty axis"
     assert not (tmp_path / "x.zarr").exists()
 
 

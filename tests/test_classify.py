@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.classify import (
+from sweepengine.analysis.classify import (
     FLAG_EARLY_BREAKUP,
     FLAG_NO_COLLISION,
     ClassifierThresholds,

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import device_params
 
-from kernels.reference import agent_mask, integrate_reference, total_energy
 from sweepengine.engine import integrate, simulate
 from sweepengine.features import INDEX, feature_record, swarm_labels
+from sweepengine.kernels.reference import agent_mask, integrate_reference, total_energy
 from sweepengine.specs import CollisionBatch
 
 DEVICES = device_params()

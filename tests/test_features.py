@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import kernels.collide
+import sweepengine.kernels.collide
 from sweepengine.features import FEATURE_NAMES, INDEX, feature, feature_record, swarm_labels
 
 
 def test_kernel_mirrors_the_feature_names():
-    assert kernels.collide.FEATURE_NAMES == FEATURE_NAMES
-    assert kernels.collide.N_FEATURES == len(FEATURE_NAMES)
+    assert sweepengine.kernels.collide.FEATURE_NAMES == FEATURE_NAMES
+    assert sweepengine.kernels.collide.N_FEATURES == len(FEATURE_NAMES)
 
 
 def test_translating_flock():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.fits import collapse, collapse_spread, fit_power_law, lam_min_from_fractions, minimise_over
+from sweepengine.analysis.fits import collapse, collapse_spread, fit_power_law, lam_min_from_fractions, minimise_over
 
 
 def test_lam_min_interpolates_the_half_crossing():

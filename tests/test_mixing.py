@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.mixing import fit_slope, gamma, slope_over_time
+from sweepengine.analysis.mixing import fit_slope, gamma, slope_over_time
 
 rng = np.random.default_rng(7)
 

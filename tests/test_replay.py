@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.classify import Outcome, classify, window_statistics
-from analysis.replay import replay
+from sweepengine.analysis.classify import Outcome, classify, window_statistics
+from sweepengine.analysis.replay import replay
 from sweepengine.features import FEATURE_NAMES, INDEX
 
 DATA = Path(__file__).parent / "data" / "replay"
@@ -131,7 +131,7 @@ def test_gamma_slope_is_reported():
 
 def test_documented_sidecar_example_is_valid(tmp_path):
     """The sidecar example in docs/replay.md parses (the docs stay true to the reader)."""
-    from analysis.replay import load_sidecar
+    from sweepengine.analysis.replay import load_sidecar
 
     text = (Path(__file__).parents[1] / "docs" / "replay.md").read_text()
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]

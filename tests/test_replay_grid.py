@@ -8,7 +8,6 @@ against the engine's own features classified directly (not through the store).
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -17,9 +16,10 @@ import pytest
 import xarray as xr
 from conftest import warp_devices
 
-from analysis.classify import Outcome, classify
-from analysis.replay import add_replay_arguments, replay, run_replay
-from analysis.replay.compare import align_tracks, nearest_cells
+from sweepengine.analysis.classify import Outcome, classify
+from sweepengine.analysis.replay import replay
+from sweepengine.analysis.replay.compare import align_tracks, nearest_cells
+from sweepengine.cli import main
 from sweepengine.features import FEATURE_NAMES
 
 DATA = Path(__file__).parent / "data" / "replay"
@@ -105,18 +105,16 @@ def test_alignment_puts_experiment_in_grid_frame(grid):
 
 
 def test_cli_with_grid_writes_report(grid, tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    add_replay_arguments(parser)
     out = tmp_path / "rep"
-    args = parser.parse_args([str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
-                              "--grid", str(grid[0]), "--out", str(out)])  # fmt: skip
-    assert run_replay(args) == 0
+    args = ["replay", str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
+            "--grid", str(grid[0]), "--out", str(out)]  # fmt: skip
+    assert main(args) == 0
     report = json.loads((out / "report.json").read_text())
     assert report["outcome"] == "mill" and report["format"] == "vicon_csv"
     assert len(report["grid"]["cells"]) == 2
     assert sorted(Path(f).name for f in report["figures"]) == ["replay_com_tracks.pdf", "replay_com_tracks.png"]
     assert (out / "replay_com_tracks.png").stat().st_size > 10_000
     assert "grid: 2 nearest cell(s) predict" in capsys.readouterr().out
-    bad = parser.parse_args([str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
-                             "--grid", str(tmp_path / "missing.zarr")])  # fmt: skip
-    assert run_replay(bad) == 2
+    bad = ["replay", str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
+           "--grid", str(tmp_path / "missing.zarr")]  # fmt: skip
+    assert main(bad) == 2

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs
 
-from analysis.replay.kinematics import build_trajectory, flight_plane
-from analysis.replay.readers import AgentTrack, RawLog
+from sweepengine.analysis.replay.kinematics import build_trajectory, flight_plane
+from sweepengine.analysis.replay.tracks import AgentTrack, RawLog
 from sweepengine.features import INDEX, feature_record
 from sweepengine.units import Scales
 

@@ -1,12 +1,11 @@
 """Malformed logs and sidecars are rejected with one line naming the line or field, exit status 2.
 
 Each case edits a copy of a real fixture (tests/data/replay) in one way and runs the replay verb
-(``run_replay``, as ``sweepengine replay`` calls it); one case goes through a real subprocess.
+(``sweepengine.cli.main``, the ``sweepengine replay`` verb); one case goes through a real subprocess.
 """
 
 from __future__ import annotations
 
-import argparse
 import re
 import shutil
 import subprocess
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.replay import add_replay_arguments, run_replay
+from sweepengine.cli import main
 
 DATA = Path(__file__).parent / "data" / "replay"
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,9 +139,7 @@ CASES = [
 
 
 def _run(log: Path, meta: Path, *extra: str) -> int:
-    parser = argparse.ArgumentParser()
-    add_replay_arguments(parser)
-    return run_replay(parser.parse_args([str(log), "--meta", str(meta), *extra]))
+    return main(["replay", str(log), "--meta", str(meta), *extra])
 
 
 @pytest.mark.parametrize("name, make, pattern", CASES, ids=[c[0] for c in CASES])
@@ -152,7 +149,7 @@ def test_malformed_log_is_rejected(name, make, pattern, tmp_path, capsys):
     assert _run(log, meta, "--out", str(out)) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
-    assert err.startswith("sweepengine replay: error: ")
+    assert err.startswith("sweepengine: error: ")
     assert re.search(pattern, err), err
     assert not out.exists()  # nothing written for a rejected log
 
@@ -166,11 +163,9 @@ def test_valid_copy_is_accepted(tmp_path, capsys):
 
 def test_subprocess_exit_status(tmp_path):
     log, meta = long_csv(_swap_rows("cf4", 10))(tmp_path)
-    code = "import sys, argparse; from analysis.replay import add_replay_arguments, run_replay; " \
-        "p = argparse.ArgumentParser(); add_replay_arguments(p); sys.exit(run_replay(p.parse_args()))"  # fmt: skip
     proc = subprocess.run(
-        [sys.executable, "-c", code, str(log), "--meta", str(meta)],
+        [sys.executable, "-m", "sweepengine", "replay", str(log), "--meta", str(meta)],
         cwd=ROOT, capture_output=True, text=True, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
     )  # fmt: skip
     assert proc.returncode == 2
-    assert re.fullmatch(r"sweepengine replay: error: log\.csv: agent 'cf4', line \d+: time .*\n", proc.stderr)
+    assert re.fullmatch(r"sweepengine: error: log\.csv: agent 'cf4', line \d+: time .*\n", proc.stderr)

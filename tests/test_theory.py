@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.theory import (
+from sweepengine.analysis.theory import (
     asymmetric_threshold,
     disk_overlap,
     disk_potential,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kernels.reference import integrate_reference
+from sweepengine.kernels.reference import integrate_reference
 from sweepengine.units import DimensionalParameters, Scales, invariants, to_dimensional, to_dimensionless
 
 

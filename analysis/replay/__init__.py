@@ -2,11 +2,11 @@
 
 Physics notes §6. Readers (``readers``, ``rosbag``) -> ``kinematics`` (flight plane, gaps,
 Savitzky-Golay velocities, model units via ``sweepengine.units``) -> ``sweepengine.features`` and
-``analysis.classify`` -> ``compare`` (nearest campaign-grid cells). ``command`` holds the
-``sweepengine replay`` verb (``add_replay_arguments``, ``run_replay``). Never imports Warp.
+``sweepengine.analysis.classify`` -> ``compare`` (nearest campaign-grid cells). ``command.run_replay`` is
+what the ``sweepengine replay`` verb calls. Never imports Warp.
 """
 
-from analysis.replay.command import Replay, add_replay_arguments, replay, run_replay
-from analysis.replay.sidecar import ReplayError, load_sidecar
+from sweepengine.analysis.replay.command import Replay, replay, run_replay
+from sweepengine.analysis.replay.sidecar import ReplayError, load_sidecar
 
-__all__ = ["Replay", "ReplayError", "add_replay_arguments", "load_sidecar", "replay", "run_replay"]
+__all__ = ["Replay", "ReplayError", "load_sidecar", "replay", "run_replay"]

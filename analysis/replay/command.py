@@ -2,26 +2,24 @@
 
 Pipeline (physics notes §3, §5, §6): sidecar -> reader -> ``kinematics.build_trajectory`` (model
 units via ``sweepengine.units``) -> ``sweepengine.features.feature_record`` (the same observables
-as simulations) -> ``analysis.classify.classify`` (the same classifier) and the mixing metric
-gamma(r) with its log-log slope -> optionally ``compare.compare_with_grid``. Prints a short text
-report; with ``--out`` also writes ``report.json``, ``report.txt`` and the figures. A malformed
-log or sidecar prints one line ``sweepengine replay: error: ...`` on stderr and returns 2.
+as simulations) -> ``sweepengine.analysis.classify.classify`` (the same classifier) and the mixing metric
+gamma(r) with its log-log slope -> optionally ``compare.compare_with_grid``. ``run_replay`` returns
+the short text report and, given ``out``, also writes ``report.json``, ``report.txt`` and the
+figures. A malformed log or sidecar raises ``ReplayError`` with one line naming the file, line or key.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from analysis.classify import FLAG_NAMES, Outcome, classify, flags, window_statistics
-from analysis.replay.kinematics import Trajectory, build_trajectory, estimate_theta
-from analysis.replay.readers import read_log
-from analysis.replay.sidecar import ReplayError, Sidecar, load_sidecar
+from sweepengine.analysis.classify import FLAG_NAMES, Outcome, classify, flags, window_statistics
+from sweepengine.analysis.replay.kinematics import Trajectory, build_trajectory, estimate_theta
+from sweepengine.analysis.replay.readers import read_log
+from sweepengine.analysis.replay.sidecar import ReplayError, Sidecar, load_sidecar
 from sweepengine.features import INDEX, feature_record
 from sweepengine.units import invariants, to_dimensionless
 
@@ -39,11 +37,11 @@ class Replay:
 def gamma_slope(traj: Trajectory, late_fraction: float = 0.25, n_frames: int = 25, n_r: int = 40) -> dict:
     """Mixing metric gamma(r) and its log-log slope mu (physics notes §5) over the late window.
 
-    Uses ``analysis.mixing`` (the same definition as for simulations): mu is the mean of
+    Uses ``sweepengine.analysis.mixing`` (the same definition as for simulations): mu is the mean of
     ``fit_slope`` over up to ``n_frames`` late frames (their spread is the uncertainty); gamma is
     averaged over the same frames on a common log-spaced r grid.
     """
-    from analysis.mixing import cross_distances, fit_slope, gamma
+    from sweepengine.analysis.mixing import cross_distances, fit_slope, gamma
 
     k0 = int((1 - late_fraction) * len(traj.times))
     frames = np.unique(np.linspace(k0, len(traj.times) - 1, n_frames).astype(int))
@@ -113,7 +111,7 @@ def replay(log: str | Path, meta: str | Path, grid=None) -> Replay:
     if q.lam_b != q.lam or q.alpha_b != q.alpha:
         report["warnings"].append("swarms differ in lam or alpha; the grid is matched on swarm A's values")
     if grid is not None:
-        from analysis.replay.compare import compare_with_grid
+        from sweepengine.analysis.replay.compare import compare_with_grid
 
         point = {"theta": theta, "lam": q.lam, "C": q.C, "l": q.l, "alpha": q.alpha, "N": n_a, "N_B": n_b}
         point["alpha_B"] = q.alpha_b
@@ -164,51 +162,39 @@ def text_report(r: dict) -> str:
     return "\n".join(lines)
 
 
-def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``sweepengine replay``."""
-    parser.add_argument("log", help="recorded log: long CSV, Vicon CSV, or ROS 2 bag (folder, .mcap or .db3)")
-    parser.add_argument("--meta", required=True, help="sidecar TOML (agents, units, parameters; docs/replay.md)")
-    parser.add_argument("--grid", help="campaign store OUT.zarr to compare with")
-    parser.add_argument("--out", help="folder for report.json, report.txt and figures")
+def run_replay(log: str | Path, meta: str | Path, grid: str | Path | None = None, out: str | Path | None = None) -> str:
+    """Replay LOG (sidecar META), compared with the campaign store GRID if given; the text report.
 
+    With ``out``, also writes ``report.json``, ``report.txt`` and the figures there. Raises
+    ReplayError (one line naming the file, line or key) on a malformed log, sidecar or grid.
+    """
+    ds = None
+    if grid:
+        from sweepengine.store import StoreError, open_campaign
 
-def run_replay(args: argparse.Namespace) -> int:
-    """Run ``sweepengine replay``; 0 on success, 2 on a malformed log, sidecar or grid."""
-    try:
-        ds = None
-        if args.grid:
-            from sweepengine.store import StoreError, open_campaign
-
-            try:
-                ds = open_campaign(args.grid)
-            except StoreError as exc:
-                raise ReplayError(f"--grid: {exc}") from None
-        result = replay(args.log, args.meta, ds)
-    except ReplayError as exc:
-        print(f"sweepengine replay: error: {exc}", file=sys.stderr)
-        return 2
+        try:
+            ds = open_campaign(grid)
+        except StoreError as exc:
+            raise ReplayError(f"--grid: {exc}") from None
+    result = replay(log, meta, ds)
     text = text_report(result.report)
-    print(text)
-    if args.out:
-        out = Path(args.out)
+    if out:
+        out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         result.report["figures"] = _figures(result, ds, out)
         (out / "report.json").write_text(json.dumps(result.report, indent=2, default=float) + "\n")
         (out / "report.txt").write_text(text + "\n")
-    return 0
+    return text
 
 
 def _figures(result: Replay, ds, out: Path) -> list[str]:
     """The centre-of-mass figure (over the nearest cell's simulated tracks with a grid)."""
-    try:
-        from analysis.plots import replay_com_figure
-    except ImportError:  # the plotting module is optional for the report itself
-        print("note: analysis.plots.replay_com_figure not available; no figures written", file=sys.stderr)
-        return []
+    from sweepengine.analysis.plots import replay_com_figure
+
     aligned = None
     title = f"experiment ({result.report['outcome']})"
     if ds is not None and result.report["grid"]["cells"]:
-        from analysis.replay.compare import align_tracks
+        from sweepengine.analysis.replay.compare import align_tracks
 
         cell = result.report["grid"]["cells"][0]
         series = ds["series"].isel(cell["index"]).transpose("seed", "time", "feature").values

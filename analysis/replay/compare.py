@@ -4,7 +4,7 @@ The experiment's dimensionless parameters (``sweepengine.units``: C, l, alpha, l
 angle theta and agents per swarm N) pick the nearest grid cell on every axis (lam and C on a log
 scale); along theta and lam the two grid values that bracket the experiment are both kept, so up
 to four cells are reported. In each, the ``series`` variable of every seed is classified with the
-same classifier as the experiment (``analysis.classify.classify``; physics notes §3), giving the
+same classifier as the experiment (``sweepengine.analysis.classify.classify``; physics notes §3), giving the
 predicted outcome distribution over seeds, to set against the observed outcome.
 
 For the figure, the experiment's centre-of-mass tracks are put into the grid's geometry
@@ -19,7 +19,7 @@ import itertools
 
 import numpy as np
 
-from analysis.classify import DEFAULT_THRESHOLDS, ClassifierThresholds, Outcome, classify
+from sweepengine.analysis.classify import DEFAULT_THRESHOLDS, ClassifierThresholds, Outcome, classify
 from sweepengine.features import INDEX
 
 GRID_AXES = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B")

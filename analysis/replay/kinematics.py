@@ -31,8 +31,8 @@ from scipy.interpolate import CubicSpline
 from scipy.ndimage import minimum_filter1d
 from scipy.signal import savgol_filter
 
-from analysis.replay.readers import RawLog
-from analysis.replay.sidecar import ReplayError
+from sweepengine.analysis.replay.sidecar import ReplayError
+from sweepengine.analysis.replay.tracks import RawLog
 from sweepengine.units import Scales
 
 

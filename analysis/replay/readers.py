@@ -22,32 +22,13 @@ Formats (documented in ``docs/replay.md``):
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from analysis.replay.sidecar import LENGTH_UNITS, ReplayError, Sidecar, parse_swarm
-
-
-@dataclass(frozen=True)
-class AgentTrack:
-    """One agent's raw samples: times t [n] (s), positions xyz [n, 3] (m; NaN where lost)."""
-
-    name: str
-    swarm: int
-    real: bool
-    t: np.ndarray
-    xyz: np.ndarray
-
-
-@dataclass(frozen=True)
-class RawLog:
-    """A parsed recording: its tracks by agent name, the format and source file."""
-
-    source: str
-    format: str
-    tracks: dict[str, AgentTrack]
+from sweepengine.analysis.replay.rosbag import read_ros2_bag
+from sweepengine.analysis.replay.sidecar import LENGTH_UNITS, ReplayError, Sidecar, parse_swarm
+from sweepengine.analysis.replay.tracks import AgentTrack, RawLog, check_time_order
 
 
 def detect_format(path: Path, sidecar: Sidecar) -> str:
@@ -75,8 +56,6 @@ def read_log(path: str | Path, sidecar: Sidecar) -> RawLog:
     elif fmt == "vicon_csv":
         tracks = read_vicon_csv(path, sidecar)
     else:
-        from analysis.replay.rosbag import read_ros2_bag
-
         tracks = read_ros2_bag(path, sidecar)
     if sidecar.virtual_log:
         vpath = sidecar.resolve(sidecar.virtual_log)
@@ -115,16 +94,6 @@ def _check_span(name: str, tracks: dict[str, AgentTrack], sidecar: Sidecar) -> N
             f"{name}: wrong units? positions span {span:.4g} m (> {MAX_SPAN_M:g} m) with "
             f"log.length_unit = {sidecar.length_unit!r}"
         )
-
-
-def check_time_order(where: str, t: np.ndarray, lines: np.ndarray | None = None) -> None:
-    """ReplayError naming the first sample whose time is not after the previous one."""
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        k = bad[0] + 1
-        at = f"line {lines[k]}" if lines is not None else f"sample {k}"
-        prev = f"line {lines[k - 1]}" if lines is not None else f"sample {k - 1}"
-        raise ReplayError(f"{where} {at}: time {t[k]:.6g} is not after the previous sample's {t[k - 1]:.6g} ({prev})")
 
 
 def _cell_number(file: str, line: int, column: str, text: str, *, blank_ok: bool) -> float:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.replay.readers import AgentTrack, check_time_order
-from analysis.replay.sidecar import ReplayError, Sidecar
+from sweepengine.analysis.replay.sidecar import ReplayError, Sidecar
+from sweepengine.analysis.replay.tracks import AgentTrack, check_time_order
 
 POSE_TYPES = {
     "geometry_msgs/msg/PoseStamped": lambda m: m.pose.position,
