@@ -19,7 +19,7 @@ save times ``times [K]``: the campaign analysis maps it over dask chunks, and th
 recorded experiments applies it to features computed from measured positions.
 
 ``flags`` marks cells whose result is suspect: an isolated flock that did not stay a flock before
-the collision (physics notes §2, per-swarm polarization dropping during the approach), a window
+the collision (docs/physics.md §2, per-swarm polarization dropping during the approach), a window
 that is not settled (separation still shrinking fast, i.e. the collision is not over), or no
 collision at all (the swarms never came close).
 """
@@ -188,7 +188,7 @@ def flags(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThreshold
 
     FLAG_EARLY_BREAKUP: during the approach (before the separation first drops below
     ``approach_fraction`` x its initial value) a swarm's own polarization fell below
-    ``isolated_flock_polarization`` — its isolated flock did not stay a flock (physics notes §2).
+    ``isolated_flock_polarization`` — its isolated flock did not stay a flock (docs/physics.md §2).
     FLAG_UNSETTLED: a non-scatter cell whose separation still shrinks faster than
     ``scatter_trend`` x mean speed in the late window. FLAG_NO_COLLISION: the separation never
     dropped below ``contact_separation``.

@@ -1,4 +1,4 @@
-"""Mixing metric gamma(r) of Appendix A and its log-log slope (physics notes §5).
+"""Mixing metric gamma(r) of Appendix A and its log-log slope (docs/physics.md §5).
 
 gamma(r) = sum_{i in A} sum_{j in B} 1[|a_i - b_j| < r] counts the cross-swarm pairs closer than
 r. On log-log axes it has an inertial range where it is roughly a power law r^mu; the paper finds

@@ -1,4 +1,4 @@
-"""Constant-density theory of the mill threshold lam_min (physics notes §4).
+"""Constant-density theory of the mill threshold lam_min (docs/physics.md §4).
 
 After a collision the two swarms orbit each other as rigid bodies of constant density; each centre
 of mass R_k then obeys
@@ -15,7 +15,7 @@ a stable, inner, and an unstable, outer, cycle) and the orbit radius at lam_min 
 are integrated numerically for a batch of initial orbits and lam is bisected for the smallest
 value with a bound rotating orbit (``asymmetric_threshold``).
 
-Our choice (stated in physics notes §4): the disk radius of a relaxed flock is the radius of the
+Our choice (stated in docs/physics.md §4): the disk radius of a relaxed flock is the radius of the
 uniform disk with the same mean squared distance from the centre, R = sqrt(2 <|x - com|^2>)
 (``equivalent_radius``); where no flock shape is known, R_max from the notes' relaxed flocks is
 interpolated (``nominal_radius``). Pure NumPy.
@@ -131,7 +131,7 @@ def equivalent_radius(shape: np.ndarray) -> float:
 
 
 def nominal_radius(N: np.ndarray) -> np.ndarray:
-    """R_max of relaxed flocks (physics notes §2: 1.07 at N = 10, 1.32 at N = 100), log-interpolated in N.
+    """R_max of relaxed flocks (docs/physics.md §2: 1.07 at N = 10, 1.32 at N = 100), log-interpolated in N.
 
     Only for the default C = 10/9, l = 0.75; a fallback where no stored flock shape is available.
     """

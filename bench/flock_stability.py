@@ -1,6 +1,6 @@
 """Do relaxed flocks stay flocks? Isolated swarms (D huge) over a long run, N = 10 ... 200.
 
-physics.md §2: relaxing positions with velocities pinned to consensus should give flocks that stay
+docs/physics.md §2: relaxing positions with velocities pinned to consensus should give flocks that stay
 flocks (seen: N = 100 at lam = 0.05-0.13, P = 1.000 after T = 200). This runs that check through
 the engine and prints, per (N, lam), the relaxation residual, the relaxed radius and the smallest
 per-swarm polarization over the run.

@@ -10,7 +10,7 @@ several systems per block) and the baselines of ``sweepengine.kernels.baselines`
 (S, M, M) pair tensor, a naive thread-per-agent Warp kernel with one launch per RK4 stage, and
 batched PyTorch eager / ``torch.compile`` where torch imports). ``--agents`` counts agents per
 swarm; every system holds two full swarms, M = 2 N agents. The equations are those of
-physics notes section 1 (Hindes et al., Phys. Rev. E 103, 062602, 2021).
+docs/physics.md §1 (Hindes et al., Phys. Rev. E 103, 062602, 2021).
 
 Time per configuration is adaptive: one calibration step, then as many steps as fill
 ``--seconds``. The JSON records device, versions, git sha (``runner.code_version``) and the source digest of

@@ -1,6 +1,6 @@
 """Campaign files: TOML -> a frozen, validated ``CampaignSpec``.
 
-A campaign is a grid over the model's parameters (physics notes §1–2): collision angle theta
+A campaign is a grid over the model's parameters (docs/physics.md §1–2): collision angle theta
 (rad, 0 = head-on), coupling lam, Morse repulsion C and length l (attraction length 1),
 self-propulsion alpha, N agents per swarm, optional asymmetric axes N_B / alpha_B (swarm B's agent
 count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` replicas per cell.

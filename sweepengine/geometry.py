@@ -1,4 +1,4 @@
-"""Collision geometry (physics notes §2): where the two relaxed flocks start and how they move.
+"""Collision geometry (docs/physics.md §2): where the two relaxed flocks start and how they move.
 
 Swarm A's centre of mass starts at (-D/2, 0) heading +x; swarm B's at (D/2)(cos θ, sin θ) heading
 at the origin. The paths cross at the origin; θ = 0 is head-on. Every agent of a swarm starts at

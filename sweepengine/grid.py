@@ -6,7 +6,7 @@ every non-seed axis has chunk length 1 except ``lam``, and a chunk holds up to `
 cells (all replicas of a few lam values). Units are numbered in C order over the chunk grid; a
 unit holds a single (N, N_B), so one padded agent count M.
 
-Seeds (physics notes §2: each seed draws new flock shapes): a cell's engine seed is splitmix64
+Seeds (docs/physics.md §2: each seed draws new flock shapes): a cell's engine seed is splitmix64
 mixed from the campaign's canonical text and the cell's grid indices only — never from batching,
 worker count or order.
 """

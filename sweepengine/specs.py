@@ -1,6 +1,6 @@
 """Frozen, validated descriptions of work for the engine.
 
-``CollisionBatch`` describes S independent two-swarm collisions (physics notes §1–2): per-system
+``CollisionBatch`` describes S independent two-swarm collisions (docs/physics.md §1–2): per-system
 parameters as arrays of shape [S] (batch axis first), the time grid shared by the batch. It is
 validated on construction: a bad value raises ``ValueError`` naming the field.
 """

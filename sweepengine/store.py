@@ -1,6 +1,6 @@
 """Campaign stores: the Zarr v3 layout of a sweep's results (the ONLY module that imports zarr).
 
-A campaign store ``OUT.zarr`` holds one labelled grid (``/work/shared/design/architecture.md``):
+A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is built"):
 
 - dims: the grid axes ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed`` (always all of the
   symmetric ones, in this order), ``time`` (decimated save times, t = 0 included), ``feature``
@@ -8,7 +8,7 @@ A campaign store ``OUT.zarr`` holds one labelled grid (``/work/shared/design/arc
   with snapshots, ``snap_time``, ``agent``, ``xy``.
 - data: ``final [grid..., feature] float32`` (feature record at t = T), ``series [grid..., time,
   feature] float32``, ``diverged [grid...] bool``, ``relax_residual [grid..., swarm] float32``
-  (max |F| left in each relaxed flock, physics notes §2), ``cell_seed [grid...] uint64``, optional
+  (max |F| left in each relaxed flock, docs/physics.md §2), ``cell_seed [grid...] uint64``, optional
   ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
   completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
   ``unit_finished`` (Unix seconds).

@@ -1,6 +1,6 @@
-"""Dimensional <-> dimensionless parameters of the swarm model (physics notes §1, §6).
+"""Dimensional <-> dimensionless parameters of the swarm model (docs/physics.md §1, §6).
 
-Experiments (Crazyflie swarms with virtual agents, physics notes §6) write the model in SI units,
+Experiments (Crazyflie swarms with virtual agents, docs/physics.md §6) write the model in SI units,
 
     r_i'' = (a_i - b |r_i'|^2) r_i' - k_i sum_{j != i} grad_{r_i} U(|r_j - r_i|),
     U(r)  = c_r exp(-r / l_r) - c_a exp(-r / l_a),

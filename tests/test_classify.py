@@ -126,7 +126,7 @@ def test_flags_early_breakup_and_no_collision():
 def test_short_simulations_low_lam_scatters_high_lam_mills_or_flocks():
     """N = 10 per swarm: lam = 0.05 scatters (theory lam_min ~ 0.5). At lam = 3 and 20 an N = 10
     collision ends as a mill or a flock depending on the seed -- and on float rounding: the outcome
-    is chaotic there (physics notes §3), so no seed is pinned to an outcome. Instead every
+    is chaotic there (docs/physics.md §3), so no seed is pinned to an outcome. Instead every
     high-lam run whose late features are unambiguous (bound, and P < 0.5 or P > 0.95) must get the
     label those features say, and both outcomes must occur among them."""
     from sweepengine.engine import simulate

@@ -1,4 +1,4 @@
-"""Constant-density theory (physics notes §4) against analytic limits and independent estimates."""
+"""Constant-density theory (docs/physics.md §4) against analytic limits and independent estimates."""
 
 from __future__ import annotations
 

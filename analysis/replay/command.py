@@ -1,6 +1,6 @@
 """``sweepengine replay LOG --meta META.toml [--grid OUT.zarr] [--out DIR]``: replay one recording.
 
-Pipeline (physics notes §3, §5, §6): sidecar -> reader -> ``kinematics.build_trajectory`` (model
+Pipeline (docs/physics.md §3, §5, §6): sidecar -> reader -> ``kinematics.build_trajectory`` (model
 units via ``sweepengine.units``) -> ``sweepengine.features.feature_record`` (the same observables
 as simulations) -> ``sweepengine.analysis.classify.classify`` (the same classifier) and the mixing metric
 gamma(r) with its log-log slope -> optionally ``compare.compare_with_grid``. ``run_replay`` returns
@@ -35,7 +35,7 @@ class Replay:
 
 
 def gamma_slope(traj: Trajectory, late_fraction: float = 0.25, n_frames: int = 25, n_r: int = 40) -> dict:
-    """Mixing metric gamma(r) and its log-log slope mu (physics notes §5) over the late window.
+    """Mixing metric gamma(r) and its log-log slope mu (docs/physics.md §5) over the late window.
 
     Uses ``sweepengine.analysis.mixing`` (the same definition as for simulations): mu is the mean of
     ``fit_slope`` over up to ``n_frames`` late frames (their spread is the uncertainty); gamma is

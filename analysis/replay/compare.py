@@ -4,11 +4,11 @@ The experiment's dimensionless parameters (``sweepengine.units``: C, l, alpha, l
 angle theta and agents per swarm N) pick the nearest grid cell on every axis (lam and C on a log
 scale); along theta and lam the two grid values that bracket the experiment are both kept, so up
 to four cells are reported. In each, the ``series`` variable of every seed is classified with the
-same classifier as the experiment (``sweepengine.analysis.classify.classify``; physics notes §3), giving the
+same classifier as the experiment (``sweepengine.analysis.classify.classify``; docs/physics.md §3), giving the
 predicted outcome distribution over seeds, to set against the observed outcome.
 
 For the figure, the experiment's centre-of-mass tracks are put into the grid's geometry
-convention (physics notes §2: A starts at (-D/2, 0) heading +x): rotated so that A's initial
+convention (docs/physics.md §2: A starts at (-D/2, 0) heading +x): rotated so that A's initial
 heading is +x, shifted in time so that its initial separation matches the simulation's separation
 at the same moment, and translated so that the combined centre of mass coincides there.
 """

@@ -167,7 +167,7 @@ def _linear(grid: np.ndarray, t: np.ndarray, p: np.ndarray) -> np.ndarray:
 def estimate_theta(traj: Trajectory, features: np.ndarray, fraction: float = 0.1) -> float:
     """Collision angle (rad, >= 0) from the swarms' mean headings over the first ``fraction``.
 
-    Geometry convention (physics notes §2): B heads along -(cos theta, sin theta) in the frame
+    Geometry convention (docs/physics.md §2): B heads along -(cos theta, sin theta) in the frame
     where A heads along +x, so theta = |wrap(phi_B - phi_A - pi)|.
     """
     from sweepengine.features import INDEX

@@ -1,4 +1,4 @@
-"""Readers of recorded mixed-reality experiments (physics notes §6): long CSV, Vicon CSV, ROS 2 bags.
+"""Readers of recorded mixed-reality experiments (docs/physics.md §6): long CSV, Vicon CSV, ROS 2 bags.
 
 Every reader returns a ``RawLog``: per agent, its sample times (s) and 3-D positions (m, NaN rows
 where the tracker lost the agent), its swarm and whether it is real. Readers only parse and check;

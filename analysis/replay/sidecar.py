@@ -1,4 +1,4 @@
-"""The replay sidecar (TOML): what a recorded log lacks (physics notes §6).
+"""The replay sidecar (TOML): what a recorded log lacks (docs/physics.md §6).
 
 A motion-capture or ROS log holds positions and times only; the sidecar gives each agent's swarm
 (A or B) and whether it is a real robot or a virtual agent, the log's units, and the experiment's
