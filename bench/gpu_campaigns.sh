@@ -7,19 +7,20 @@
 #   $OUT/fig4-h100-dask1-fast.json; with FIGS=1 also $OUT/figs.tgz (analysis + figures of the
 #   accurate store; needs matplotlib on the machine, see bench/README.md).
 set -u
+source "$(dirname "$0")/gpu_env.sh"  # the sweepengine namespace without a pip install; python3 -P below
 OUT=${OUT:-bench/results}
 L=$OUT/campaigns.log
 mkdir -p "$OUT" /tmp/figs
 nvidia-smi --query-gpu=name --format=csv,noheader > "$L"
 step() { echo "== $* ($(date +%T))" >> "$L"; }
-fig4() { timeout "$1" python3 bench/fig4_timing.py --device cuda:0 "${@:2}" 2>&1 | grep -v "^Module" | tail -15 >> "$L"; }
+fig4() { timeout "$1" python3 -P bench/fig4_timing.py --device cuda:0 "${@:2}" 2>&1 | grep -v "^Module" | tail -15 >> "$L"; }
 step runner cuda tests
-timeout 40 python3 -m pytest -q -rs -p no:cacheprovider -m cuda tests/test_runner.py 2>&1 | tail -3 >> "$L"
+timeout 40 python3 -P -m pytest -q -rs -p no:cacheprovider -m cuda tests/test_runner.py 2>&1 | tail -3 >> "$L"
 step quickstart cold
-python3 -m sweepengine run campaigns/quickstart.toml --store /tmp/q1.zarr --device cuda:0 --no-progress >> "$L" 2>&1
+python3 -P -m sweepengine run campaigns/quickstart.toml --store /tmp/q1.zarr --device cuda:0 --no-progress >> "$L" 2>&1
 step quickstart warm
-python3 -m sweepengine run campaigns/quickstart.toml --store /tmp/q2.zarr --device cuda:0 --no-progress >> "$L" 2>&1
-python3 -m sweepengine status /tmp/q2.zarr >> "$L" 2>&1
+python3 -P -m sweepengine run campaigns/quickstart.toml --store /tmp/q2.zarr --device cuda:0 --no-progress >> "$L" 2>&1
+python3 -P -m sweepengine status /tmp/q2.zarr >> "$L" 2>&1
 step fig4 fast-math
 fig4 100 --fast-math --out "$OUT/fig4-h100-fast.json"
 step fig4 fast-math, Dask, one GPU worker
@@ -30,8 +31,8 @@ if [ "${ACCURATE:-1}" = 1 ]; then
 fi
 if [ "${FIGS:-0}" = 1 ]; then
   step fig4 analyze and plot
-  timeout 70 python3 -m sweepengine analyze /tmp/fig4.zarr > /tmp/figs/fig4-analyze.txt 2>&1
-  timeout 50 python3 -m sweepengine plot /tmp/fig4.zarr --out /tmp/figs/fig4 >> /tmp/figs/fig4-analyze.txt 2>&1
+  timeout 70 python3 -P -m sweepengine analyze /tmp/fig4.zarr > /tmp/figs/fig4-analyze.txt 2>&1
+  timeout 50 python3 -P -m sweepengine plot /tmp/fig4.zarr --out /tmp/figs/fig4 >> /tmp/figs/fig4-analyze.txt 2>&1
   cat /tmp/figs/fig4-analyze.txt >> "$L"
   tar -czf "$OUT/figs.tgz" -C /tmp figs
 fi

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Source this on a CUDA machine where the package cannot be pip-installed (no package index, no
+# build backend), after Warp, zarr and dask are importable:
+#     source bench/gpu_env.sh && python3 -P -m pytest -q tests/test_engine.py
+# It stages the one `sweepengine` namespace from this checkout (kernels/ -> sweepengine/kernels,
+# analysis/ -> sweepengine/analysis, as setup.py maps them) under /tmp/sweepengine-src and puts it
+# first on PYTHONPATH. Run Python with -P (no current directory on sys.path): otherwise the
+# checkout's own sweepengine/ folder, which lacks the two sub-packages, shadows the staged one.
+# Where pip works, `python3 -m pip install -e .` does the same properly.
+_se_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+_se_dst=/tmp/sweepengine-src/sweepengine
+rm -rf /tmp/sweepengine-src && mkdir -p "$_se_dst"
+cp -r "$_se_root"/sweepengine/. "$_se_dst"/
+cp -r "$_se_root"/kernels "$_se_dst"/kernels
+cp -r "$_se_root"/analysis "$_se_dst"/analysis
+find /tmp/sweepengine-src -name __pycache__ -prune -exec rm -rf {} +
+export PYTHONPATH=/tmp/sweepengine-src${PYTHONPATH:+:$PYTHONPATH}
+unset _se_root _se_dst
