@@ -1,6 +1,6 @@
 """lam_min from outcome fractions and the scaling collapse N lam_min / v^2 against C/l - 1.
 
-Physics notes §3-§4 (Hindes et al., Phys. Rev. E 103, 062602 (2021)): lam_min is the smallest
+docs/physics.md §3-§4 (Hindes et al., Phys. Rev. E 103, 062602 (2021)): lam_min is the smallest
 coupling at which a collision ends in a mill. Measured on a grid, it is where the mill fraction
 over replicas first reaches 1/2 as lam grows, linearly interpolated between the bracketing grid
 points; its uncertainty combines the grid spacing (the crossing is anywhere in the bracket:

@@ -110,7 +110,7 @@ def _flock_radii(ds: xr.Dataset, sel: dict) -> tuple[float, float, str]:
         if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
             how = "equivalent disks of the stored relaxed flocks (t = 0 snapshot), R = sqrt(2 <r^2>)"
             return theory.equivalent_radius(a), theory.equivalent_radius(b), how
-    how = "nominal R_max of docs/physics.md §2 (no snapshots stored; valid for C = 10/9, l = 0.75 only)"
+    how = "nominal R_max of docs/physics.md §4 (no snapshots stored; valid for C = 10/9, l = 0.75 only)"
     return float(theory.nominal_radius(n_a)), float(theory.nominal_radius(n_b)), how
 
 

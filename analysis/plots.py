@@ -1,6 +1,6 @@
 """The paper's diagrams from a campaign store and its analysis group (the ONLY matplotlib importer).
 
-Physics notes §3-§5 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Schwartz, Edwards, Hindes,
+docs/physics.md §3-§5 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Schwartz, Edwards, Hindes,
 "Interacting Swarm Sensing and Stabilization"): polarization over (theta, lam); the outcome map at
 small theta (scatter blue, mill red, flock green, fractions over replicas mixed as RGB); snapshots
 of the approach to a mill; the two centres of mass with the theory's limit cycle (radius d*/2);

@@ -1,6 +1,6 @@
 """Make the replay test fixtures: one engine run, degraded the way real mixed-reality logs are.
 
-Physics notes §6 (the paper's "8 real vs 8 virtual" case, scaled down): N = 5 agents per swarm,
+docs/physics.md §6 (the paper's "8 real vs 8 virtual" case, scaled down): N = 5 agents per swarm,
 swarm A = four Crazyflies tracked by motion capture (cf1..cf4) + one virtual agent (va5), swarm
 B = five virtual agents (vb1..vb5). The engine (``sweepengine.engine.simulate``) runs one
 collision that ends in a mill (alpha = 1, beta = 5, C = 10/9, l = 0.75, lam = 3, theta = 0.1,
