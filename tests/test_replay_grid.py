@@ -70,11 +70,18 @@ def test_nearest_cells_and_predicted_distribution(grid):
     for c in g["cells"]:
         want = np.bincount(truth[c["index"]["theta"], 1], minlength=4) / 2
         assert [c["fractions"][o.name.lower()] for o in Outcome] == pytest.approx(want.tolist())
-    pooled = np.bincount(truth[:, 1].ravel(), minlength=4) / truth[:, 1].size
-    assert [g["pooled_fractions"][o.name.lower()] for o in Outcome] == pytest.approx(pooled.tolist())
+    # linear weights along theta: the experiment's estimated theta between 0 and 0.25
+    theta = r.report["theta"]
+    weight = {c["coords"]["theta"]: c["weight"] for c in g["cells"]}
+    assert weight[0.25] == pytest.approx(theta / 0.25) and weight[0.0] == pytest.approx(1 - theta / 0.25)
+    want = sum(weight[t] * np.bincount(truth[k, 1], minlength=4) / 2 for k, t in enumerate(THETAS))
+    assert [g["fractions"][o.name.lower()] for o in Outcome] == pytest.approx(want.tolist())
+    assert g["replicas"] == 4 and 2.0 <= g["effective_replicas"] <= 4.0
     assert g["observed"] == "mill"
-    assert g["agrees"] == (int(np.argmax(pooled)) == Outcome.MILL)
-    assert r.report["warnings"] == []  # beta and N match the grid
+    assert g["agreement"] in ("agrees", "disagrees", "undecided")
+    assert g["agrees"] == (g["predicted"] == "mill")
+    assert all(c["inside"] for c in g["coverage"].values())
+    assert r.report["warnings"] == []  # beta and N match the grid, the units are right
 
 
 def test_nearest_lam_on_log_scale():
@@ -114,7 +121,8 @@ def test_cli_with_grid_writes_report(grid, tmp_path, capsys):
     assert len(report["grid"]["cells"]) == 2
     assert sorted(Path(f).name for f in report["figures"]) == ["replay_com_tracks.pdf", "replay_com_tracks.png"]
     assert (out / "replay_com_tracks.png").stat().st_size > 10_000
-    assert "grid: 2 nearest cell(s) predict" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "grid: 2 cell(s) (weights" in text and "replicas" in text and "grid distance: theta" in text
     bad = ["replay", str(DATA / "mill_vicon.csv"), "--meta", str(DATA / "mill_vicon.toml"),
            "--grid", str(tmp_path / "missing.zarr")]  # fmt: skip
     assert main(bad) == 2

@@ -9,10 +9,12 @@ the model is 2-D and its velocities come from the positions. Steps:
    normal x that (so a horizontal plane keeps the lab's x, y). The rms out-of-plane distance is
    reported.
 2. model units (``sweepengine.units.Scales``): x~ = x / l_a, t~ = t / tau.
-3. resampling onto a uniform grid of step ``sample_interval`` (default: the median sample spacing)
+3. resampling onto a uniform grid of step ``sample_interval`` (default ``default_sample_interval``:
+   the median over agents of each agent's interval, dropouts not counted as longer steps)
    by cubic-spline interpolation of each agent's samples (not-a-knot; linear below 4 samples); a
    grid point inside a gap (between two kept samples more than 1.5 steps apart) is *interpolated*
-   when the gap is at most ``max_gap``
+   when the gap is at most ``max_gap`` (compared with a 1e-6-step tolerance, so a gap of exactly
+   ``max_gap`` is interpolated)
    (default 5 steps) and *masked* (agent absent, swarm label -1) otherwise; counts are reported.
 4. velocities: Savitzky-Golay differentiation (cubic, window ``smoothing_window``, default 7
    steps): for white noise sigma on samples h apart, the derivative's noise is about
@@ -32,7 +34,7 @@ from scipy.ndimage import minimum_filter1d
 from scipy.signal import savgol_filter
 
 from sweepengine.analysis.replay.sidecar import ReplayError
-from sweepengine.analysis.replay.tracks import RawLog
+from sweepengine.analysis.replay.tracks import AgentTrack, RawLog
 from sweepengine.units import Scales
 
 
@@ -94,9 +96,9 @@ def build_trajectory(
         raise ReplayError(f"{raw.source}: agent(s) {', '.join(short)} have fewer than two valid samples")
     points = np.concatenate([tr.xyz[k] for tr, k in zip(tracks, kept, strict=True)])
     basis, normal, rms = flight_plane(points)
-    spacing = [np.median(np.diff(tr.t[k])) for tr, k in zip(tracks, kept, strict=True)]
-    h = float(sample_interval) if sample_interval else float(np.median(spacing))
+    h = float(sample_interval) if sample_interval else default_sample_interval(tracks, kept)
     gap_max = float(max_gap) if max_gap else 5.0 * h
+    gap_tol = gap_max + 1e-6 * h  # a gap of exactly max_gap is kept: 0.2 * 5 may come out as 0.99999999999
     t0 = min(tr.t[k][0] for tr, k in zip(tracks, kept, strict=True))
     t1 = max(tr.t[k][-1] for tr, k in zip(tracks, kept, strict=True))
     K = int(np.floor((t1 - t0) / h + 1e-9)) + 1
@@ -114,7 +116,7 @@ def build_trajectory(
         j = np.clip(np.searchsorted(t, grid), 1, len(t) - 1)
         width = t[j] - t[j - 1]
         in_gap = inside & (width > 1.5 * h)
-        valid[:, m] = inside & (width <= gap_max)
+        valid[:, m] = inside & (width <= gap_tol)
         gaps[names[m]] = {
             "samples": int(len(tr.t)),
             "lost_samples": int((~k).sum()),
@@ -160,20 +162,25 @@ def build_trajectory(
     )
 
 
+def default_sample_interval(tracks: list[AgentTrack], kept: list[np.ndarray]) -> float:
+    """The default resampling step (s): the median over agents of each agent's own interval.
+
+    An agent's interval is its time span divided by the number of sampling intervals it covers,
+    where a spacing of about n times the agent's median spacing counts as n intervals (lost
+    samples and outages do not lengthen the step; jittered stamps average out). Lost samples
+    that kept their time stamp (blank cells) count as samples.
+    """
+    per_agent = []
+    for tr, k in zip(tracks, kept, strict=True):
+        t = tr.t if np.all(np.isfinite(tr.t)) else tr.t[k]
+        d = np.diff(t)
+        d = d[d > 0]
+        if d.size == 0:
+            continue
+        n = np.maximum(1.0, np.round(d / np.median(d)))
+        per_agent.append(float(d.sum() / n.sum()))
+    return float(np.median(per_agent))
+
+
 def _linear(grid: np.ndarray, t: np.ndarray, p: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(grid, t, p[:, 0]), np.interp(grid, t, p[:, 1])], axis=-1)
-
-
-def estimate_theta(traj: Trajectory, features: np.ndarray, fraction: float = 0.1) -> float:
-    """Collision angle (rad, >= 0) from the swarms' mean headings over the first ``fraction``.
-
-    Geometry convention (docs/physics.md §2): B heads along -(cos theta, sin theta) in the frame
-    where A heads along +x, so theta = |wrap(phi_B - phi_A - pi)|.
-    """
-    from sweepengine.features import INDEX
-
-    k = max(2, int(fraction * len(traj.times)))
-    va = features[:k, [INDEX["vel_a_x"], INDEX["vel_a_y"]]].mean(axis=0)
-    vb = features[:k, [INDEX["vel_b_x"], INDEX["vel_b_y"]]].mean(axis=0)
-    d = np.arctan2(vb[1], vb[0]) - np.arctan2(va[1], va[0]) - np.pi
-    return float(abs(np.angle(np.exp(1j * d))))
