@@ -368,6 +368,8 @@ def replay_com_figure(
 ) -> list[Path]:
     """A recorded experiment's centre-of-mass tracks, over the nearest grid cell's simulated ones.
 
+    The axes' limits follow the experiment (``replay_limits``), not the simulated seeds.
+
     times [K] model time; series [K, F] the experiment's feature record. ``aligned`` (from
     ``sweepengine.analysis.replay.compare.align_tracks``) holds the experiment's tracks in the grid's frame
     (``times``, ``com_a``, ``com_b`` [K, 2]) and the simulated ones (``sim_times`` [K_sim],
@@ -390,15 +392,81 @@ def replay_com_figure(
     ax.plot(com_b[:, 0], com_b[:, 1], color="tab:orange", lw=2.2, label="experiment, swarm B")
     ax.plot(*com_a[0], "o", color="tab:blue")
     ax.plot(*com_b[0], "o", color="tab:orange")
-    ax.set_aspect("equal", adjustable="datalim")
+    (x0, x1), (y0, y1) = replay_limits(com_a, com_b)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)  # the experiment's extent: a simulated seed that ran off is clipped, not followed
+    ax.set_aspect("equal", adjustable="box")
     ax.set_xlabel(f"x {LENGTH}")
     ax.set_ylabel(f"y {LENGTH}")
     ax.legend(fontsize=8, loc="best")
-    bx.plot(t, np.linalg.norm(com_a - com_b, axis=-1), color="k", lw=2.0, label="experiment")
+    sep = np.linalg.norm(com_a - com_b, axis=-1)
+    bx.plot(t, sep, color="k", lw=2.0, label="experiment")
     bx.set_yscale("log")
+    ok = sep[np.isfinite(sep) & (sep > 0)]
+    if ok.size:
+        bx.set_ylim(ok.min() / 3, ok.max() * 3)
+        bx.set_xlim(float(np.nanmin(t)), float(np.nanmax(t)))
     bx.set_xlabel("time (model units)")
     bx.set_ylabel(f"separation of the centres of mass {LENGTH}")
     bx.legend(fontsize=8, loc="best")
     if title:
         fig.suptitle(title, fontsize=10)
+    return _save(fig, Path(out_dir), name)
+
+
+def replay_limits(com_a: np.ndarray, com_b: np.ndarray, margin: float = 0.15) -> tuple[tuple, tuple]:
+    """(x0, x1), (y0, y1): the experiment's tracks' extent, padded by ``margin`` of the span (at least 1 l_a)."""
+    pts = np.concatenate([np.asarray(com_a), np.asarray(com_b)])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = np.maximum(margin * (hi - lo), 1.0)
+    return (float(lo[0] - pad[0]), float(hi[0] + pad[0])), (float(lo[1] - pad[1]), float(hi[1] + pad[1]))
+
+
+def replay_grid_map(
+    theta: np.ndarray,
+    lam: np.ndarray,
+    fractions: np.ndarray,
+    experiments: list[dict],
+    out_dir: str | Path,
+    *,
+    name: str = "replay_grid_map",
+    title: str = "",
+) -> list[Path]:
+    """Recorded experiments placed on a grid's outcome map over (lam, theta).
+
+    fractions [T, L, 4]: outcome fractions over seeds of the grid slice (``Outcome`` order; mixed
+    as RGB like ``outcome_map``: scatter blue, mill red, flock green, diverged grey). Each
+    experiment (dict: label, lam, theta, observed, agreement, on_slice) is a marker at its
+    (lam, theta), filled with its observed outcome's colour; the marker says the agreement with
+    the grid (o agrees, X disagrees, s undecided); hollow when its nearest cell lies on another
+    slice of the grid's other axes (named in the title).
+    """
+    fr = np.asarray(fractions, dtype=float)
+    img = np.zeros(fr.shape[:2] + (3,))
+    for o, rgb in RGB.items():
+        img += fr[..., int(o), None] * np.array(rgb)
+    img += fr[..., int(Outcome.DIVERGED), None] * 0.5
+    lam, theta = np.asarray(lam, dtype=float), np.asarray(theta, dtype=float)
+    log = bool(np.all(lam > 0) and len(lam) > 1 and lam[-1] / lam[0] > 3)
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.pcolormesh(_edges(lam, log), _edges(theta), img, shading="flat")
+    if log:
+        _log_lam_axis(ax, lam)
+    markers = {"agrees": "o", "disagrees": "X", "undecided": "s"}
+    colour = {o.name.lower(): RGB.get(o, (0.5, 0.5, 0.5)) for o in Outcome}
+    for e in experiments:
+        c = colour.get(e["observed"], (0.5, 0.5, 0.5))
+        face = c if e.get("on_slice", True) else "none"
+        ax.scatter([e["lam"]], [e["theta"]], s=70, marker=markers.get(e["agreement"], "o"), facecolors=[face],
+                   edgecolors="k" if face != "none" else [c], linewidths=1.3, zorder=3)  # fmt: skip
+        ax.annotate(e["label"], (e["lam"], e["theta"]), textcoords="offset points", xytext=(5, 4), fontsize=6)
+    handles = [Patch(color=RGB[o], label=f"grid: {o.name.lower()}") for o in RGB]
+    handles += [
+        plt.Line2D([], [], ls="", marker=m, color="k", mfc="w", label=f"experiment {a}") for a, m in markers.items()
+    ]
+    ax.legend(handles=handles, fontsize=6, loc="best", framealpha=0.9)
+    ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
+    ax.set_ylabel(r"collision angle $\theta$ (rad)")
+    ax.set_title(f"Experiments on the grid's outcome map (marker fill: observed outcome)\n{title}", fontsize=8)
     return _save(fig, Path(out_dir), name)

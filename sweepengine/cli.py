@@ -229,20 +229,42 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _replay_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", help="recorded log: long CSV, Vicon CSV, or ROS 2 bag (folder, .mcap or .db3)")
-    p.add_argument("--meta", required=True, help="sidecar TOML (agents, units, parameters; docs/replay.md)")
+    p.add_argument(
+        "log",
+        nargs="+",
+        help="recorded log(s): long CSV, Vicon CSV, ROS 2 bag (folder, .mcap or .db3), or a folder of logs",
+    )
+    p.add_argument(
+        "--meta",
+        help="sidecar TOML for every log (agents, units, parameters; docs/replay.md); default: LOG.toml beside each",
+    )
     p.add_argument("--grid", help="campaign store OUT.zarr to compare with")
-    p.add_argument("--out", help="folder for report.json, report.txt and figures")
+    p.add_argument("--out", help="folder for report.json, report.txt and figures (per log with several)")
+    p.add_argument("--table", help="CSV with one row per log (and, with --grid, OUT_map.png placing them on the grid)")
+    p.add_argument(
+        "--strict", action="store_true", help="exit 2 on a failed unit/scale check or an experiment outside the grid"
+    )
 
 
 def _replay(args: argparse.Namespace) -> int:
     from sweepengine.analysis.replay import ReplayError, run_replay
+    from sweepengine.analysis.replay.batch import is_bag, run_replay_many, sidecar_of
 
+    single = len(args.log) == 1 and not args.table and (not Path(args.log[0]).is_dir() or is_bag(Path(args.log[0])))
     try:
-        print(run_replay(args.log, args.meta, grid=args.grid, out=args.out))
+        if single:
+            meta = args.meta or sidecar_of(Path(args.log[0]))
+            if not args.meta and not Path(meta).exists():
+                return _error(f"{Path(args.log[0]).name}: no sidecar: give --meta, or put {Path(meta).name} beside it")
+            print(run_replay(args.log[0], meta, grid=args.grid, out=args.out, strict=args.strict))
+            return 0
+        text, errors = run_replay_many(args.log, args.meta, args.grid, args.table, args.out, strict=args.strict)
     except ReplayError as exc:
         return _error(str(exc))
-    return 0
+    print(text)
+    for message in errors:
+        log.error(message)
+    return EXIT_USAGE if errors else 0
 
 
 VERBS: list[Verb] = [

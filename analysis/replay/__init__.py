@@ -1,6 +1,6 @@
 """Replay of recorded mixed-reality experiments through the same features and classifier as simulations.
 
-Physics notes §6. Readers (``readers``, ``rosbag``) -> ``kinematics`` (flight plane, gaps,
+docs/physics.md §6. Readers (``readers``, ``rosbag``) -> ``kinematics`` (flight plane, gaps,
 Savitzky-Golay velocities, model units via ``sweepengine.units``) -> ``sweepengine.features`` and
 ``sweepengine.analysis.classify`` -> ``compare`` (nearest campaign-grid cells). ``command.run_replay`` is
 what the ``sweepengine replay`` verb calls. Never imports Warp.

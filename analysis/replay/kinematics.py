@@ -1,6 +1,6 @@
 """From raw recorded tracks to model-unit positions and velocities on one time grid.
 
-Physics notes §6: real robots come from motion capture (noise ~1 mm, irregular time stamps,
+docs/physics.md §6: real robots come from motion capture (noise ~1 mm, irregular time stamps,
 dropped frames, 3-D with near-constant height), virtual agents from the ground station (exact);
 the model is 2-D and its velocities come from the positions. Steps:
 

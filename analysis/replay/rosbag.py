@@ -5,7 +5,9 @@ agent each: the sidecar's ``agents.NAME.topic``, else the first namespace of the
 (``/cf1/pose`` -> ``cf1``). ``tf2_msgs/msg/TFMessage`` topics give one agent per
 ``child_frame_id``. Times are header stamps (``log.time_source = "header"``) or the bag's record
 times (``"bag"``), in s; positions in the sidecar's ``log.length_unit`` (ROS convention: m).
-Physics notes §6: real robots from motion capture, virtual agents from the ground station.
+docs/physics.md §6: real robots from motion capture, virtual agents from the ground station.
+``rosbags`` is a core dependency; where it cannot be imported, reading a bag is a ReplayError
+naming ``pip install rosbags`` (one line, exit 2), not a traceback.
 """
 
 from __future__ import annotations
@@ -39,10 +41,12 @@ def _stamp(header) -> float:
 
 def read_ros2_bag(path: Path, sidecar: Sidecar) -> dict[str, AgentTrack]:
     """Tracks of a ROS 2 bag folder (or its .mcap / .db3 file's folder)."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
     file = path.name
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise ReplayError(f"{file}: reading a ROS 2 bag needs the rosbags package: pip install rosbags") from None
     bag = path if path.is_dir() else path.parent
     samples: dict[str, list[tuple[float, float, float, float]]] = {}
     where_of: dict[str, str] = {}
