@@ -98,7 +98,9 @@ def _suggest(units: dict[str, float], declared: str, true_scale: float) -> str |
 
 
 def _times(r: float) -> str:
-    return f"{r:.3g}x too large" if r > 1 else f"{1 / r:.3g}x too small"
+    """'1000× too small': the factor to two significant digits."""
+    f = r if r > 1 else 1 / r
+    return f"{float(f'{f:.2g}'):g}× too {'large' if r > 1 else 'small'}"
 
 
 def unit_check(
