@@ -115,7 +115,8 @@ def build_trajectory(
         xy[:, m] = CubicSpline(t, p, axis=0)(np.clip(grid, t[0], t[-1])) if len(t) > 3 else _linear(grid, t, p)
         j = np.clip(np.searchsorted(t, grid), 1, len(t) - 1)
         width = t[j] - t[j - 1]
-        in_gap = inside & (width > 1.5 * h)
+        on_sample = np.abs(t[j] - grid) <= 1e-6 * h  # the sample that ends a gap is measured, not interpolated
+        in_gap = inside & (width > 1.5 * h) & ~on_sample
         valid[:, m] = inside & (width <= gap_tol)
         gaps[names[m]] = {
             "samples": int(len(tr.t)),
