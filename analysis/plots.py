@@ -455,12 +455,15 @@ def replay_grid_map(
         _log_lam_axis(ax, lam)
     markers = {"agrees": "o", "disagrees": "X", "undecided": "s"}
     colour = {o.name.lower(): RGB.get(o, (0.5, 0.5, 0.5)) for o in Outcome}
+    stacked: dict[tuple, int] = {}
     for e in experiments:
         c = colour.get(e["observed"], (0.5, 0.5, 0.5))
+        at = (round(float(e["lam"]), 6), round(float(e["theta"]), 3))
+        row = stacked[at] = stacked.get(at, -1) + 1  # labels of experiments at one point are stacked
         face = c if e.get("on_slice", True) else "none"
         ax.scatter([e["lam"]], [e["theta"]], s=70, marker=markers.get(e["agreement"], "o"), facecolors=[face],
                    edgecolors="k" if face != "none" else [c], linewidths=1.3, zorder=3)  # fmt: skip
-        ax.annotate(e["label"], (e["lam"], e["theta"]), textcoords="offset points", xytext=(5, 4), fontsize=6)
+        ax.annotate(e["label"], (e["lam"], e["theta"]), textcoords="offset points", xytext=(6, 4 + 7 * row), fontsize=6)
     handles = [Patch(color=RGB[o], label=f"grid: {o.name.lower()}") for o in RGB]
     handles += [
         plt.Line2D([], [], ls="", marker=m, color="k", mfc="w", label=f"experiment {a}") for a, m in markers.items()
