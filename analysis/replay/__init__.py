@@ -2,8 +2,11 @@
 
 docs/physics.md §6. Readers (``readers``, ``rosbag``) -> ``kinematics`` (flight plane, gaps,
 Savitzky-Golay velocities, model units via ``sweepengine.units``) -> ``sweepengine.features`` and
-``sweepengine.analysis.classify`` -> ``compare`` (nearest campaign-grid cells). ``command.run_replay`` is
-what the ``sweepengine replay`` verb calls. Never imports Warp.
+``sweepengine.analysis.classify`` -> ``approach`` (the approach window: theta, the alignment),
+``sanity`` (units and scales against sqrt(alpha/beta) and the relaxed flock's spacing) ->
+``compare`` (weighted campaign-grid cells, coverage, 'undecided'). ``command.run_replay`` (one
+log) and ``batch.run_replay_many`` (several logs, ``--table``) are what the ``sweepengine replay``
+verb calls. Never imports Warp.
 """
 
 from sweepengine.analysis.replay.command import Replay, replay, run_replay

@@ -112,7 +112,7 @@ def _approach(traj: Trajectory, series: np.ndarray, q, n_a: int, n_b: int) -> Ap
     return approach_window(traj.times, series, dist, r_int)
 
 
-def _scale_check(traj: Trajectory, series: np.ndarray, q, window: ApproachWindow, sidecar: Sidecar):
+def _scale_check(traj: Trajectory, series: np.ndarray, q, window: ApproachWindow, sidecar: Sidecar, log_format: str):
     sl = slice(window.start, window.stop)
     speed = float(np.nanmean(series[sl, INDEX["mean_speed"]]))
     n_a, n_b = traj.n_per_swarm
@@ -124,6 +124,7 @@ def _scale_check(traj: Trajectory, series: np.ndarray, q, window: ApproachWindow
         float(np.mean(eq)) if eq else None,
         sidecar.length_unit,
         sidecar.time_unit,
+        log_format,
     )
 
 
@@ -150,7 +151,7 @@ def replay(log: str | Path, meta: str | Path, grid=None, strict: bool = False) -
     n_a, n_b = traj.n_per_swarm
     window = _approach(traj, series, q, n_a, n_b)
     theta = sidecar.theta if sidecar.theta is not None else theta_from_window(series, window)
-    units, unit_warnings = _scale_check(traj, series, q, window, sidecar)
+    units, unit_warnings = _scale_check(traj, series, q, window, sidecar, raw.format)
     k0 = initial_frame(traj)
     name = Outcome(outcome).name.lower()
     report = {

@@ -110,8 +110,14 @@ def unit_check(
     model_spacing: float | None,
     length_unit: str,
     time_unit: str,
+    log_format: str = "long_csv",
 ) -> tuple[dict, list[str]]:
-    """The scale comparison (report's ``unit_check``) and the warnings it raises (see module docstring)."""
+    """The scale comparison (report's ``unit_check``) and the warnings it raises (see module docstring).
+
+    For a Vicon export the lengths' unit is its units row and the time its frame rate, which the
+    warning names instead of the sidecar keys.
+    """
+    vicon = log_format == "vicon_csv"
     rv = speed / model_speed if speed and model_speed > 0 else None
     rd = spacing / model_spacing if spacing and model_spacing else None
     report = {
@@ -133,16 +139,17 @@ def unit_check(
     if off_d and (rv is None or abs(math.log(rv / rd)) <= math.log(FACTOR)):
         unit = _suggest(LENGTH_UNITS, length_unit, LENGTH_UNITS[length_unit] / rd)
         hint = f" (the data look like '{unit}')" if unit else ""
-        warnings.append(
-            f"lengths look {_times(rd)} ({what}, model units): is log.length_unit '{length_unit}' right{hint}? "
-            "(or params.l_a)"
-        )
+        key = "the Vicon units row" if vicon else f"log.length_unit '{length_unit}'"
+        hint = "" if vicon else hint
+        warnings.append(f"lengths look {_times(rd)} ({what}, model units): is {key} right{hint}? (or params.l_a)")
     elif off_v and not off_d:
         unit = _suggest(TIME_UNITS, time_unit, TIME_UNITS[time_unit] * rv)
         hint = f" (the data look like '{unit}')" if unit else ""
+        key = "the Vicon frame rate" if vicon else f"log.time_unit '{time_unit}'"
+        hint = "" if vicon else hint
         warnings.append(
-            f"speeds look {_times(rv)} with the spacing right ({what}, model units): is log.time_unit "
-            f"'{time_unit}' right{hint}? (or params.alpha, params.beta, replay.tau)"
+            f"speeds look {_times(rv)} with the spacing right ({what}, model units): is {key} right{hint}? "
+            "(or params.alpha, params.beta, replay.tau)"
         )
     elif off_v or off_d:
         warnings.append(f"speed and spacing are both off, by different factors ({what}, model units): check the units "
