@@ -108,3 +108,19 @@ def test_alignment_uses_the_approach_window(long_run):
     assert abs(np.arctan2(step[1], step[0])) < 0.01
     # the default window (no distances) also stops before the late record
     assert approach_window(r.trajectory.times, r.series).stop < len(r.trajectory.times) // 4
+
+
+def test_hover_before_the_approach_is_skipped(long_run):
+    """Drones hovering for 8 time units before they fly: the window starts when both swarms fly."""
+    tmp, times, x = long_run
+    hover = np.arange(0.0, 8.0, 0.2)
+    t2 = np.concatenate([hover, times + 8.0])
+    x2 = np.concatenate([np.repeat(x[:1], len(hover), axis=0), x])
+    log = write_log(tmp / "hover.csv", t2, x2, t_max=200.0)
+    r = replay(log, log.with_suffix(".toml"))
+    ref = write_log(tmp / "nohover.csv", times, x, t_max=192.0)
+    want = replay(ref, ref.with_suffix(".toml")).report["theta"]
+    ap = r.report["approach"]
+    assert ap["t_start"] >= 8.0 - 0.6 and not ap["mid_collision"] and ap["ended_by"] == "interaction range"
+    assert r.report["theta"] == pytest.approx(want, abs=0.003)
+    assert r.report["unit_check"]["ok"]  # the speed is measured in flight, not in the hover
