@@ -235,7 +235,9 @@ def compare_with_grid(
     }
 
 
-def outcome_fraction_map(ds, cell: dict[str, int], thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS):
+def outcome_fraction_map(
+    ds, cell: dict[str, int], thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """theta [T], lam [L] and outcome fractions [T, L, O] of the grid slice through ``cell`` (other axes fixed)."""
     fixed = {a: i for a, i in cell.items() if a not in ("theta", "lam")}
     sub = ds.isel(fixed)
