@@ -30,6 +30,7 @@ interpolation of its saved (x, v) (error ~1e-6 model lengths). Run from the repo
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -47,6 +48,9 @@ NAMES = ["cf1", "cf2", "cf3", "cf4", "va5", "vb1", "vb2", "vb3", "vb4", "vb5"]
 REAL = np.array([True] * 4 + [False] * 6)
 SWARM = np.array([0] * 5 + [1] * 5)
 HEIGHT, NOISE, FRAME = 0.6, 1e-3, 0.1  # m, m, s
+
+
+FLOCK_LAM = 8.0  # the flock run's coupling (its sidecar declares the same)
 
 
 def run_engine(lam: float = LAM, seed: int = SEED):
@@ -193,8 +197,8 @@ lam = {p.lam!r}
 {agents}"""
 
 
-def sidecar(fmt: str, extra: str = "", topics: bool = False) -> str:
-    p = to_dimensional(MODEL, SCALES)
+def sidecar(fmt: str, extra: str = "", topics: bool = False, lam: float = LAM) -> str:
+    p = to_dimensional(dataclasses.replace(MODEL, lam=lam, lam_b=lam), SCALES)
     agents = []
     for m, name in enumerate(NAMES):
         line = f'[agents.{name}]\nswarm = "{"AB"[SWARM[m]]}"\nreal = {"true" if REAL[m] else "false"}\n'
@@ -206,7 +210,7 @@ def sidecar(fmt: str, extra: str = "", topics: bool = False) -> str:
 
 def write_flock(rng: np.random.Generator) -> None:
     """The flock run: 2-D long CSV in mm and ms, agents' swarm and kind only in the sidecar."""
-    result = run_engine(lam=8.0, seed=7)
+    result = run_engine(lam=FLOCK_LAM, seed=7)
     np.savez_compressed(HERE / "flock_expected.npz", times=result.times, features=result.features[0])
     t = np.arange(0.0, T * SCALES.time + 1e-9, 0.2)
     xyz = lab_positions(result, t, rng)
@@ -220,7 +224,7 @@ def write_flock(rng: np.random.Generator) -> None:
                 cells = f"{1000 * xyz[k, m, 0]:.4f},{1000 * xyz[k, m, 1]:.4f}"
             lines.append(f"{1000 * t[k]:.0f},{name},{cells}")
     (HERE / "flock_long.csv").write_text("\n".join(lines) + "\n")
-    text = sidecar("long_csv", 'length_unit = "mm"\ntime_unit = "ms"\n').replace(
+    text = sidecar("long_csv", 'length_unit = "mm"\ntime_unit = "ms"\n', lam=FLOCK_LAM).replace(
         "sample_interval = 0.1  # s: the loggers' nominal frame interval",
         "sample_interval = 0.2  # s: 5 Hz frames\nsmoothing_window = 1.0  # s: 5 frames",
     )
