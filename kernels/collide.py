@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from sweepengine.kernels.exit import SETTLE_TOLERANCE, agent_spread, rigid_translation, swarms_decided
+
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
 wp.config.enable_cpu_blocks = True
@@ -132,19 +134,26 @@ def _make_integrate(fast: bool):
         snapshot_stride: int,
         n_systems: int,
         slot_size: int,
+        early_exit: int,
+        exit_distance: wp.array(dtype=float),
+        settle_tol: float,
         systems_per_block: int,
         features: wp.array3d(dtype=float),
         snap_x: wp.array3d(dtype=wp.vec2),
         snap_v: wp.array3d(dtype=wp.vec2),
         x_out: wp.array2d(dtype=wp.vec2),
         v_out: wp.array2d(dtype=wp.vec2),
+        exit_index: wp.array(dtype=int),
     ):
         """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
         Lane ``lane`` of block ``b`` is agent i = lane % slot_size of system
         s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count). Lanes
         of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
-        in the block-wide tile gathers but compute and write nothing.
+        in the block-wide tile gathers but compute and write nothing. With early_exit != 0 a decided
+        system (kernels/exit.py) stops integrating, its later records follow the rigid-translation
+        continuation, exit_index[s] is its exit save point (-1: never), and a block stops stepping
+        once none of its systems integrates; with early_exit = 0 nothing of this runs.
         """
         b, lane = wp.tid()
         g = lane / slot_size
@@ -178,11 +187,15 @@ def _make_integrate(fast: bool):
         if valid:
             slot = snapshot_slot[sr]
         alive = int(1)
+        exited = int(-1)  # save point at which this system exited (early exit), -1 while integrating
+        busy = int(1)  # some system of this block still integrates (block-uniform)
+        x_exit = wp.vec2(0.0, 0.0)
+        v_swarm = wp.vec2(0.0, 0.0)
         for k in range(n_saves):
             # With one system per block ``alive`` is uniform over the block and a diverged system
             # stops early; with several, every lane keeps joining the gathers and only the update
             # is masked (a barrier must be reached by the whole block).
-            if k > 0 and (alive == 1 or systems_per_block > 1):
+            if k > 0 and busy == 1 and (alive == 1 or systems_per_block > 1):
                 for _step in range(save_every):
                     # classical RK4; stage positions gathered into a block-wide tile at each stage
                     # (one barrier-synchronised gather per stage, nothing else leaves registers).
@@ -215,9 +228,12 @@ def _make_integrate(fast: bool):
                         sum_kv += weight * kv
                         xk = x + (c * h) * kx
                         vk = v + (c * h) * kv
-                    if i < n and alive == 1:
+                    if i < n and alive == 1 and exited < 0:
                         x = x + (h / 6.0) * sum_kx
                         v = v + (h / 6.0) * sum_kv
+
+            if exited >= 0 and i < n:
+                x = rigid_translation(x_exit, v_swarm, float(k - exited) * (float(save_every) * h))
 
             # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
             # Every lane of a system reduces its system's agents from the gathered tiles (so all of
@@ -287,6 +303,28 @@ def _make_integrate(fast: bool):
                 features[s, k, 16] = finite
             if finite == 0.0:
                 alive = 0
+            if early_exit != 0:
+                # conditions (a)-(c) of kernels/exit.py from this record's reductions (+1 gather)
+                fa1 = wp.max(fa, 1.0)
+                fb1 = wp.max(fb, 1.0)
+                spread_i = wp.vec3(0.0, 0.0, 0.0)
+                if i < n:
+                    com_own = wp.where(i < na, sxa / fa1, sxb / fb1)
+                    spread_i = agent_spread(x, v, com_own, i < na, a_i, bs)
+                st = wp.tile(spread_i, preserve_type=True)
+                spread = wp.vec3(0.0, 0.0, 0.0)
+                for j in range(n):
+                    e = wp.tile_extract(st, base + j)
+                    spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
+                if valid and k > 0 and exited < 0 and alive == 1:
+                    if swarms_decided(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, exit_distance[sr], settle_tol):
+                        exited = k
+                        x_exit = x
+                        v_swarm = wp.where(i < na, sva / fa1, svb / fb1)
+                still = float(0.0)
+                if valid and alive == 1 and exited < 0:
+                    still = 1.0
+                busy = wp.where(wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
             if slot >= 0 and i < n:
                 if k % snapshot_stride == 0:
                     snap_x[slot, k / snapshot_stride, i] = x
@@ -294,6 +332,8 @@ def _make_integrate(fast: bool):
         if i < n:
             x_out[s, i] = x
             v_out[s, i] = v
+        if valid and i == 0:
+            exit_index[s] = exited
 
     return _integrate_collisions
 
@@ -444,10 +484,11 @@ def cuda_launch_shape(M: int) -> tuple[int, int]:
 def bytes_per_system(M: int, n_saves: int) -> int:
     """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
 
-    x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; seven per-system scalars;
-    features [S, n_saves, N_FEATURES] float32. Nothing scales with M^2 (pairs live in registers).
+    x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; nine per-system scalars
+    (with exit_distance, exit_index); features [S, n_saves, N_FEATURES] float32. Nothing scales
+    with M^2 (pairs live in registers).
     """
-    return 4 * (M * (4 * 2 + 2) + 7 + n_saves * N_FEATURES)
+    return 4 * (M * (4 * 2 + 2) + 9 + n_saves * N_FEATURES)
 
 
 def integrate(
@@ -473,6 +514,8 @@ def integrate(
     block_dim: int | None = None,
     arrays: bool = False,
     max_registers: int | None = None,
+    exit_distance: np.ndarray | None = None,
+    settle_tol: float = SETTLE_TOLERANCE,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -484,7 +527,9 @@ def integrate(
     Warp device arrays instead of NumPy copies, without synchronising, and under ``"launch"`` the
     ``wp.launch_tiled`` keyword arguments, to launch again on the resident inputs (benchmarks;
     ``launch["inputs"][SAVE_EVERY_ARG]`` is save_every). ``max_registers`` caps registers per
-    thread on CUDA (``integrate_kernel``).
+    thread on CUDA (``integrate_kernel``). ``exit_distance`` [S] (kernels/exit.py's
+    ``interaction_cutoff``) turns early exit on with tolerance ``settle_tol``; None integrates every
+    system to the end. ``exit_index`` [S] is each system's exit save point (-1: never).
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
@@ -500,6 +545,8 @@ def integrate(
         snap_v = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
         x_out = wp.zeros((S, M), dtype=wp.vec2)
         v_out = wp.zeros((S, M), dtype=wp.vec2)
+        exit_index = wp.full(S, -1, dtype=int)
+        cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(f32).max)
         launch = dict(
             kernel=kernel,
             dim=[-(-S // spb)],
@@ -521,15 +568,19 @@ def integrate(
                 int(snapshot_stride),
                 int(S),
                 int(M),
-                int(spb),
+                int(exit_distance is not None),
+                arr(cutoff),
+                float(settle_tol),
+                int(spb),  # last: benchmarks read it back as inputs[-1]
             ],
-            outputs=[features, snap_x, snap_v, x_out, v_out],
+            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index],
             block_dim=B,
             device=device,
         )
         wp.launch_tiled(**launch)
         if arrays:
             out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
+            out["exit_index"] = exit_index
             return {**out, "launch": launch}
         return {
             "features": features.numpy(),
@@ -537,6 +588,7 @@ def integrate(
             "snap_v": snap_v.numpy(),
             "x": x_out.numpy(),
             "v": v_out.numpy(),
+            "exit_index": exit_index.numpy(),
         }
 
 

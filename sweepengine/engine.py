@@ -66,7 +66,9 @@ class BatchResult:
     features [S, K, F] float32 (columns ``FEATURE_NAMES``); times [K]; diverged [S] bool (a save
     point was not finite or exceeded the speed limit; later records repeat the frozen state);
     x, v [S, M, 2] final state; snapshot_x, snapshot_v [len(snapshot_systems), K_snap, M, 2] at
-    snapshot_times; relax_residual [S, 2] max |F| left in each swarm's relaxed flock.
+    snapshot_times; relax_residual [S, 2] max |F| left in each swarm's relaxed flock; exit_time [S]
+    when an early-exited system stopped integrating (NaN: integrated to the end; records at later
+    times are the rigid-translation continuation, kernels/exit.py).
     """
 
     features: np.ndarray
@@ -79,6 +81,7 @@ class BatchResult:
     snapshot_x: np.ndarray
     snapshot_v: np.ndarray
     relax_residual: np.ndarray
+    exit_time: np.ndarray
 
     def feature(self, name: str) -> np.ndarray:
         """Time series [S, K] of one feature."""
@@ -145,6 +148,7 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         snapshot_stride=batch.snapshot_stride,
         device=batch.device,
         fast_math=batch.fast_math,
+        early_exit=batch.early_exit,
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual})
 
@@ -168,12 +172,14 @@ def integrate(
     snapshot_stride: int = 1,
     device: str = "cpu",
     fast_math: bool = False,
+    early_exit: bool = True,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
+    early_exit stops decided systems (kernels/exit.py); False gives the plain integration.
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -205,6 +211,9 @@ def integrate(
     steps_of(float(snapshot_stride), 1.0, "snapshot_stride")
     slot = np.full(S, -1, dtype=np.int32)
     slot[list(snapshot_systems)] = np.arange(len(snapshot_systems))
+    exit_distance = None
+    if early_exit:
+        exit_distance = exit_cutoffs(alpha, lam, n_a, n_b, per_sys["beta"], per_sys["C"], per_sys["l"])
     out = _kernels().integrate(
         x0,
         v0,
@@ -223,6 +232,7 @@ def integrate(
         snapshot_stride=snapshot_stride,
         device=resolve_device(device),
         fast_math=bool(fast_math),
+        exit_distance=exit_distance,
     )
     features = out["features"]
     n_snap = len(snapshot_systems)
@@ -238,4 +248,16 @@ def integrate(
         snapshot_x=out["snap_x"][:n_snap],
         snapshot_v=out["snap_v"][:n_snap],
         relax_residual=np.zeros((S, 2), dtype=np.float32),
+        exit_time=np.where(out["exit_index"] >= 0, out["exit_index"] * save_every * dt, np.nan),
     )
+
+
+def exit_cutoffs(alpha, lam, n_a, n_b, beta, C, l) -> np.ndarray:  # noqa: E741
+    """Per-system r_cut [S] of early exit's condition (a) (kernels/exit.py): largest lam and
+    swarm, smallest alpha over the system's real agents."""
+    from sweepengine.kernels.exit import interaction_cutoff
+
+    real = np.arange(np.shape(alpha)[1])[None, :] < (n_a + n_b)[:, None]
+    lam_max = np.where(real, lam, -np.inf).max(axis=1)
+    alpha_min = np.where(real, alpha, np.inf).min(axis=1)
+    return interaction_cutoff(lam_max, np.maximum(n_a, n_b), C, l, alpha_min, beta)

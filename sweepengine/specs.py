@@ -58,7 +58,9 @@ class CollisionBatch:
     save_interval between feature records (all in model time units; T and save_interval whole
     multiples of dt, T a whole multiple of save_interval). fast_math: integrate with the
     kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
-    accuracy against the NumPy reference is in bench/README.md).
+    accuracy against the NumPy reference is in bench/README.md). early_exit: a system whose swarms
+    can no longer interact stops integrating and its remaining records follow the rigid-translation
+    continuation (kernels/exit.py, docs/physics.md §3); False integrates every system to T.
     """
 
     n_a: np.ndarray
@@ -82,6 +84,7 @@ class CollisionBatch:
     relax_iterations: int = 3000
     speed_limit_factor: float = 10.0
     fast_math: bool = False
+    early_exit: bool = True
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -119,6 +122,8 @@ class CollisionBatch:
         check_device(self.device)
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
+        if not isinstance(self.early_exit, bool):
+            raise ValueError(f"early_exit must be True or False, got {self.early_exit!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:
             raise ValueError(f"relax_iterations must be a non-negative integer, got {self.relax_iterations!r}")
         snaps = tuple(int(k) for k in self.snapshot_systems)

@@ -1,0 +1,118 @@
+"""Early exit of decided collisions: when two swarms can no longer interact (docs/physics.md §3).
+
+A system stops integrating at a save point where all three of these hold:
+
+(a) **out of range.** A lower bound on the smallest inter-swarm distance,
+    ``separation - R_a - R_b`` (R = the largest distance of a swarm's agents from its centre of
+    mass), exceeds the cutoff ``interaction_cutoff`` below, beyond which the whole pull of one
+    swarm on any agent of the other is below float32 resolution of that agent's self-propulsion
+    term. Derivation (docs/physics.md §1, U(r) = C e^{-r/l} - e^{-r}): per pair
+    |U'(r)| = |-(C/l) e^{-r/l} + e^{-r}| <= (1 + C/l) e^{-r/L} with L = max(1, l), so the
+    interaction force on agent i from the n_o agents of the other swarm is at most
+    lam_i n_o (1 + C/l) e^{-d_min/L}. The self-propulsion terms alpha v and beta |v|^2 v have
+    magnitude alpha v0 at the free-flock speed v0 = sqrt(alpha/beta); their float32 rounding
+    unit is eps alpha v0 (eps = 2^-23). The force is below it for
+
+        d_min > r_cut = L ln( lam n_o (1 + C/l) / (eps alpha v0) )
+
+    (largest lam and n_o, smallest alpha v0 of the system). For the paper's parameters
+    (C = 10/9, l = 0.75, alpha = 1, beta = 5, lam = 1, N = 100) r_cut = 22.3.
+(b) **separating.** (c_a - c_b) . (V_a - V_b) > 0 for the centres of mass c and mean velocities V.
+    Under the continuation below the centre separation then grows for ever, and with it the
+    bound of (a), so the swarms stay out of range.
+(c) **settled.** Each swarm is a free flock to ``SETTLE_TOLERANCE``: its own polarization is at
+    least 1 - tol and every agent's speed is within tol v0_i of v0_i = sqrt(alpha_i/beta).
+
+Continuation: from the exit save point on, each swarm translates rigidly at its mean (exit)
+velocity V, x_i(t) = x_i(t_e) + V_swarm(i) (t - t_e), and every agent keeps its exit velocity;
+the feature records of the remaining save points are the same reductions of this state (so the
+velocity columns keep their exit values and the centres of mass move at V). It is accurate to
+the tolerance of (c): a settled free flock moves rigidly at V up to O(tol) velocity spread.
+Records after ``exit_time`` are continued; the record at ``exit_time`` itself is integrated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+#: relative tolerance of "settled" (condition c): 1 - polarization and |speed - v0| / v0
+SETTLE_TOLERANCE = 1.0e-2
+#: float32 resolution (unit roundoff of one ulp at 1) used for the cutoff of condition (a)
+FLOAT32_RESOLUTION = float(np.finfo(np.float32).eps)
+
+
+def interaction_cutoff(
+    lam_max: np.ndarray,
+    n_other: np.ndarray,
+    C: np.ndarray,
+    l: np.ndarray,  # noqa: E741 - the paper's name for the repulsion length
+    alpha_min: np.ndarray,
+    beta: np.ndarray,
+) -> np.ndarray:
+    """r_cut [S] of condition (a): beyond it lam n_o |U'| < eps alpha v0 (see the module doc).
+
+    lam_max: largest coupling of the system's agents; n_other: the larger swarm's agent count;
+    alpha_min: smallest self-propulsion; beta > 0 friction (beta = 0 has no free-flock speed).
+    No coupling gives 0; no self-propulsion scale (alpha = 0, beta = 0) gives inf (never exits).
+    """
+    lam_max, n_other, C, l, alpha_min, beta = np.broadcast_arrays(
+        *(np.asarray(a, dtype=np.float64) for a in (lam_max, n_other, C, l, alpha_min, beta))
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = alpha_min * np.sqrt(alpha_min / beta)  # alpha v0
+        ratio = lam_max * n_other * (1.0 + C / l) / (FLOAT32_RESOLUTION * scale)
+        r_cut = np.maximum(1.0, l) * np.log(ratio)
+    r_cut = np.where(np.isnan(r_cut) | (beta <= 0), np.inf, np.maximum(r_cut, 0.0))  # no scale: never
+    return np.where(lam_max > 0, r_cut, 0.0)
+
+
+@wp.func
+def speed_deviation(v: wp.vec2, alpha: float, beta: float):
+    """| |v| - v0 | / v0 with v0 = sqrt(alpha/beta), the free-flock speed (condition c)."""
+    v0 = wp.sqrt(alpha / beta)
+    return wp.abs(wp.length(v) - v0) / v0
+
+
+@wp.func
+def swarms_decided(
+    sum_xa: wp.vec2,
+    sum_xb: wp.vec2,
+    sum_va: wp.vec2,
+    sum_vb: wp.vec2,
+    speed_a: float,
+    speed_b: float,
+    n_a: float,
+    n_b: float,
+    spread: wp.vec3,
+    cutoff: float,
+    tol: float,
+):
+    """Conditions (a)-(c) of the module doc from one save point's reductions of a system.
+
+    sum_x*, sum_v*: sums of positions and velocities per swarm; speed_*: sums of speeds;
+    spread: (R_a, R_b, largest speed deviation) over the system's agents.
+    """
+    dc = sum_xa / n_a - sum_xb / n_b
+    out_of_range = wp.length(dc) - spread[0] - spread[1] > cutoff
+    separating = wp.dot(dc, sum_va / n_a - sum_vb / n_b) > 0.0
+    settled = (
+        wp.length(sum_va) >= (1.0 - tol) * speed_a and wp.length(sum_vb) >= (1.0 - tol) * speed_b and spread[2] <= tol
+    )
+    return out_of_range and separating and settled
+
+
+@wp.func
+def agent_spread(x: wp.vec2, v: wp.vec2, com_own: wp.vec2, in_a: bool, alpha: float, beta: float):
+    """This agent's share of ``swarms_decided``'s spread: (|x - c| in A or 0, in B or 0, deviation)."""
+    rho = wp.length(x - com_own)
+    dev = speed_deviation(v, alpha, beta)
+    if in_a:
+        return wp.vec3(rho, 0.0, dev)
+    return wp.vec3(0.0, rho, dev)
+
+
+@wp.func
+def rigid_translation(x_exit: wp.vec2, velocity: wp.vec2, elapsed: float):
+    """The continuation: position of an agent whose swarm translates rigidly at ``velocity``."""
+    return x_exit + elapsed * velocity

@@ -1,0 +1,122 @@
+"""Early exit of decided collisions (kernels/exit.py): same answers, continued records, switch off = old kernel."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from conftest import device_params
+from early_exit_case import FIXTURE, scatter_and_mill_kwargs
+
+from sweepengine.analysis.classify import Outcome, classify, window_statistics
+from sweepengine.engine import exit_cutoffs, per_agent, prepare_initial_state, simulate
+from sweepengine.features import feature_record, swarm_labels
+from sweepengine.kernels.exit import FLOAT32_RESOLUTION, interaction_cutoff
+from sweepengine.kernels.reference import morse_derivative
+from sweepengine.specs import CollisionBatch
+
+DEVICES = device_params()
+T_LONG = 300.0
+
+
+@functools.cache
+def long_runs(device: str) -> dict[bool, object]:
+    """The scatter-and-mill batch to T = 300 with and without early exit, snapshots at every save."""
+    kw = scatter_and_mill_kwargs(device, T=T_LONG) | {"snapshot_systems": tuple(range(10)), "snapshot_interval": 1.0}
+    return {ee: simulate(CollisionBatch(**kw, early_exit=ee)) for ee in (False, True)}
+
+
+def test_cutoff_puts_the_cross_swarm_force_below_float32_resolution_of_self_propulsion():
+    """lam n_o |U'(r)| < eps alpha v0 for r >= r_cut (NumPy reference U'), and not just below it."""
+    lam, n, C, l, alpha, beta = 1.0, 100, 10 / 9, 0.75, 1.0, 5.0
+    r_cut = float(interaction_cutoff(lam, n, C, l, alpha, beta))
+    assert 20.0 < r_cut < 25.0  # the docstring's 22.3 for the paper's parameters
+    resolution = FLOAT32_RESOLUTION * alpha * np.sqrt(alpha / beta)
+    r = np.linspace(r_cut, r_cut + 30, 200)
+    assert np.all(lam * n * np.abs(morse_derivative(r, C, l)) < resolution)
+    # tight to within the bound's factor (1 + C/l): half the cutoff is far inside the range
+    assert lam * n * np.abs(morse_derivative(0.9 * r_cut, C, l)) > resolution
+    # a long repulsive tail (l > 1) sets the scale; no coupling never interacts
+    r_long = float(interaction_cutoff(lam, n, C, 1.5, alpha, beta))
+    assert np.all(lam * n * np.abs(morse_derivative(np.linspace(r_long, r_long + 30, 200), C, 1.5)) < resolution)
+    assert interaction_cutoff(0.0, n, C, l, alpha, beta) == 0.0
+
+
+@pytest.mark.parametrize("device", [p for p in DEVICES if p.id == "cpu"])
+def test_early_exit_off_is_bit_identical_to_the_kernel_before_it(device):
+    ref = np.load(FIXTURE)
+    r = simulate(CollisionBatch(**scatter_and_mill_kwargs(device), early_exit=False))
+    assert np.array_equal(r.features, ref["features"])
+    assert np.array_equal(r.x, ref["x"]) and np.array_equal(r.v, ref["v"])
+    assert np.all(np.isnan(r.exit_time))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_outcomes_and_late_window_features_agree_with_and_without_early_exit(device):
+    runs = long_runs(device)
+    off, on = runs[False], runs[True]
+    outcome_off, outcome_on = classify(off.features, off.times), classify(on.features, on.times)
+    np.testing.assert_array_equal(outcome_on, outcome_off)
+    # the batch spans scatter and capture; the scatters exit well before T, the captures never
+    assert set(outcome_off[:6]) == {Outcome.SCATTER} and Outcome.SCATTER not in set(outcome_off[6:])
+    exited = np.isfinite(on.exit_time)
+    assert exited[:6].all() and not exited[6:].any()
+    assert np.all(on.exit_time[exited] < T_LONG) and np.all(on.exit_time[exited] > 0)
+    assert np.all(np.isnan(off.exit_time))
+    stats_off, stats_on = window_statistics(off.features, off.times), window_statistics(on.features, on.times)
+    for key in ("separation", "separation_min", "separation_trend", "speed"):
+        np.testing.assert_allclose(stats_on[key], stats_off[key], rtol=1e-2, err_msg=key)
+    for key in ("polarization", "polarization_swarms", "angular_momentum"):
+        np.testing.assert_allclose(stats_on[key], stats_off[key], atol=1e-2, err_msg=key)
+    # records up to the exit are the integration itself
+    for s in np.flatnonzero(exited):
+        k = int(round(on.exit_time[s]))
+        np.testing.assert_array_equal(on.features[s, : k + 1], off.features[s, : k + 1])
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_continued_records_equal_the_rigid_translation_of_the_exit_state(device):
+    """After exit_time: x_i = x_i(t_e) + V_swarm (t - t_e), v_i = v_i(t_e), recorded by features.feature_record."""
+    on = long_runs(device)[True]
+    labels = swarm_labels(10, 10)
+    checked = 0
+    for s in np.flatnonzero(np.isfinite(on.exit_time)):
+        k = int(round(on.exit_time[s] / 1.0))
+        x_e, v_e = on.snapshot_x[s, k].astype(np.float64), on.snapshot_v[s, k].astype(np.float64)
+        velocity = np.where(labels[:, None] == 0, v_e[labels == 0].mean(0), v_e[labels == 1].mean(0))
+        elapsed = on.times[k:] - on.times[k]
+        x_cont = x_e[None] + elapsed[:, None, None] * velocity[None]
+        v_cont = np.broadcast_to(v_e, x_cont.shape)
+        np.testing.assert_allclose(on.snapshot_x[s, k:], x_cont, atol=2e-4 * (1 + np.abs(x_cont)).max(), rtol=0)
+        np.testing.assert_array_equal(on.snapshot_v[s, k:], v_cont)
+        expected = feature_record(x_cont, v_cont, labels)
+        np.testing.assert_allclose(on.features[s, k:], expected, rtol=1e-4, atol=1e-4)
+        checked += 1
+    assert checked >= 4
+
+
+def test_a_block_of_several_systems_exits_with_its_last_system():
+    """CPU, four systems per block: the same exits and records as one system per block."""
+    import sweepengine.kernels.collide as collide
+
+    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
+    x0, v0, _ = prepare_initial_state(batch)
+    M = x0.shape[1]
+    alpha = per_agent(batch.alpha_a, batch.alpha_b, batch.n_a, M)
+    lam = per_agent(batch.lam_a, batch.lam_b, batch.n_a, M)
+    args = (x0, v0, alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l, np.full(batch.size, 1e30))
+    kw = dict(
+        dt=batch.dt,
+        n_saves=batch.n_saves,
+        save_every=batch.save_every,
+        snapshot_slot=np.full(batch.size, -1, np.int32),
+        snapshot_stride=1,
+        exit_distance=exit_cutoffs(alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l),
+    )
+    one = collide.integrate(*args, **kw, systems_per_block=1)
+    four = collide.integrate(*args, **kw, systems_per_block=4)
+    assert (one["exit_index"][:6] > 0).all() and (one["exit_index"][6:] == -1).all()
+    np.testing.assert_array_equal(four["exit_index"], one["exit_index"])
+    np.testing.assert_array_equal(four["features"], one["features"])
+    np.testing.assert_array_equal(four["x"], one["x"])
