@@ -6,7 +6,8 @@ self-propulsion alpha, N agents per swarm, optional asymmetric axes N_B / alpha_
 count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` replicas per cell.
 ``[fixed]`` holds what all cells share (friction beta, initial distance D, duration T, step dt,
 save_interval of the decimated series, optional snapshot_interval); ``[run]`` holds how to run it
-(device, systems_per_batch, cells_per_unit, optional fast_math).
+(device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
+decided collisions stop integrating, kernels/exit.py).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
 e.g. ``campaign.toml: [grid].lam: empty axis``. ``CampaignSpec.canonical`` is the campaign's
@@ -53,7 +54,7 @@ FIXED_KEYS = {
     "relax_iterations": "optional",
     "speed_limit_factor": "optional",
 }
-RUN_KEYS = ("device", "systems_per_batch", "cells_per_unit", "fast_math")
+RUN_KEYS = ("device", "systems_per_batch", "cells_per_unit", "fast_math", "early_exit")
 TOP_KEYS = ("name", "description", "grid", "fixed", "run")
 
 
@@ -68,7 +69,7 @@ class CampaignSpec:
     axes: grid axis -> values in campaign order (theta rad, lam, C, l, alpha floats; N, N_B int
     agents); seeds: replicas per cell; beta, D, T, dt, save_interval, snapshot_interval,
     relax_iterations, speed_limit_factor: the [fixed] table in model units; device,
-    systems_per_batch, cells_per_unit, fast_math: the [run] table.
+    systems_per_batch, cells_per_unit, fast_math, early_exit: the [run] table.
     """
 
     axes: dict[str, tuple]
@@ -85,6 +86,7 @@ class CampaignSpec:
     systems_per_batch: int = 256
     cells_per_unit: int = 16
     fast_math: bool | None = None
+    early_exit: bool = True
     name: str = ""
     description: str = ""
     source: str = field(default="", repr=False, compare=False)
@@ -134,8 +136,11 @@ class CampaignSpec:
         for k, v in self.fixed.items():
             if v is not None:
                 lines.append(f"{k} = {_num(v)}")
-        if self.fast_math is not None:
-            lines += ["", "[run]", f"fast_math = {'true' if self.fast_math else 'false'}"]
+        run = [] if self.fast_math is None else [f"fast_math = {'true' if self.fast_math else 'false'}"]
+        if not self.early_exit:  # on (the default) adds nothing: stores made with it keep their hash
+            run.append("early_exit = false")
+        if run:
+            lines += ["", "[run]", *run]
         return "\n".join(lines) + "\n"
 
     @property
@@ -263,10 +268,11 @@ def parse_campaign(text: str, source: str = "campaign.toml") -> CampaignSpec:
     for key in ("systems_per_batch", "cells_per_unit"):
         if key in run:
             r[key] = _int(run[key], lambda p, k=key: fail(f"[run].{k}", p), low=1)
-    if "fast_math" in run:
-        if not isinstance(run["fast_math"], bool):
-            raise fail("[run].fast_math", f"must be true or false, got {_type(run['fast_math'])}")
-        r["fast_math"] = run["fast_math"]
+    for key in ("fast_math", "early_exit"):
+        if key in run:
+            if not isinstance(run[key], bool):
+                raise fail(f"[run].{key}", f"must be true or false, got {_type(run[key])}")
+            r[key] = run[key]
     return CampaignSpec(
         axes=axes,
         seeds=seeds,

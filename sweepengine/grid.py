@@ -118,4 +118,5 @@ def batch_kwargs(spec: CampaignSpec, flat: np.ndarray, seeds: np.ndarray) -> dic
         snapshot_interval=spec.snapshot_interval,
         relax_iterations=spec.relax_iterations,
         speed_limit_factor=spec.speed_limit_factor,
+        early_exit=spec.early_exit,
     )

@@ -69,6 +69,7 @@ def compute_task(task: Task) -> dict[str, np.ndarray | float]:
         "series": result.features,
         "diverged": result.diverged,
         "relax_residual": result.relax_residual,
+        "exit_time": result.exit_time,
         "started": started,
         "finished": time.time(),
     }

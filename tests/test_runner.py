@@ -20,7 +20,7 @@ from sweepengine.runner import estimate, make_tasks, run_campaign
 
 DATA = Path(__file__).parent / "data" / "campaigns"
 TINY = DATA / "tiny.toml"
-RESULTS = ("final", "series", "diverged", "relax_residual", "cell_seed")
+RESULTS = ("final", "series", "diverged", "relax_residual", "exit_time", "cell_seed")
 
 
 def assert_same_cells(a: Path, b: Path) -> None:
@@ -124,6 +124,29 @@ def test_fast_math_is_part_of_the_physics_and_reaches_the_engine():
         assert "fast_math" not in task.kwargs
     (task,) = make_tasks(plain, make_grid(plain), [0], np.zeros(plain.shape, dtype=np.uint64))
     assert "fast_math" not in task.kwargs
+
+
+def test_early_exit_is_on_by_default_reaches_the_engine_and_is_stored(in_process):
+    from sweepengine.campaign import CampaignError
+    from sweepengine.specs import CollisionBatch
+
+    plain = load_campaign(TINY)
+    off = parse_campaign(TINY.read_text().replace("[run]", "[run]\nearly_exit = false"))
+    on = parse_campaign(TINY.read_text().replace("[run]", "[run]\nearly_exit = true"))
+    assert plain.early_exit and on.early_exit and not off.early_exit
+    # on is the default and adds nothing to the identity; off is other numbers, so another store
+    assert on.campaign_hash == plain.campaign_hash and "early_exit" not in plain.canonical
+    assert off.campaign_hash != plain.campaign_hash and "early_exit = false" in off.canonical
+    assert parse_campaign(off.canonical).early_exit is False
+    for spec in (plain, off):
+        (task,) = make_tasks(spec, make_grid(spec), [0], np.zeros(spec.shape, dtype=np.uint64))
+        assert CollisionBatch(**task.kwargs).early_exit is spec.early_exit
+    with pytest.raises(CampaignError, match=r"\[run\]\.early_exit: must be true or false"):
+        parse_campaign(TINY.read_text().replace("[run]", "[run]\nearly_exit = 1"))
+    exit_time = xr.open_zarr(in_process).exit_time
+    assert exit_time.dims == xr.open_zarr(in_process).diverged.dims
+    t = exit_time.values
+    assert np.all(np.isnan(t) | ((t > 0) & (t < plain.T)))
 
 
 @pytest.mark.cuda
