@@ -1,0 +1,178 @@
+"""Time early exit (issue 13): the same collisions with and without it, and a lam_min search.
+
+    python bench/early_exit.py cpu --out bench/results/early-exit-cpu.json          # CPU batch
+    python bench/early_exit.py fig4 --device cuda:0 --out bench/results/early-exit-h100.json
+
+``cpu``: one engine batch (``engine.simulate``, no store) of scatter-heavy collisions sized for a
+CPU (N = 20 per swarm, 8 angles x 4 couplings, T = 400, dt = 0.02), run with early_exit off and
+on after a compile warm-up; records both wall times, the speed-up, outcomes of both runs, how
+many systems exited and when.
+
+``fig4`` (for the GPU): ``campaigns/fig4_timing.toml`` (64 theta x 64 lam x 4 seeds, N = 100,
+T = 400, stored) end to end through ``runner.run_campaign`` into fresh stores, dense with
+early_exit off and on, then the lam_min(theta) search over the same cell (``[search]``, rel_tol
+1 %, 4 replicas, ``sweepengine.search``) unless ``--no-search``; kernel compilation is done
+before the clock starts. ``--smoke`` shrinks everything (N = 5, 4 x 4 x 1, T = 40) to check the
+script on a CPU. The JSON holds every wall time, the outcome agreement of the two dense runs,
+the search's collision count and its lam_min per theta, and the environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from sweepengine.bench import environment  # noqa: E402
+from sweepengine.campaign import parse_campaign  # noqa: E402
+
+PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
+
+
+def warm_up(device: str, N: int) -> float:
+    """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    t0 = time.time()
+    for ee in (False, True):
+        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee)
+        simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
+    return time.time() - t0
+
+
+def cpu_batch(device: str) -> dict:
+    from sweepengine.analysis.classify import Outcome, classify
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    N = 20
+    theta, lam = np.meshgrid(np.linspace(0.0, 0.6, 8), np.geomspace(0.02, 0.4, 4), indexing="ij")
+    kw = PAPER | dict(n_a=N, n_b=N, lam_a=lam.ravel(), lam_b=lam.ravel(), theta=theta.ravel())
+    kw |= dict(seed=np.arange(theta.size) + 1, T=400.0, dt=0.02, save_interval=1.0, device=device)
+    compile_s = warm_up(device, N)
+    out: dict = {"systems": int(theta.size), "N": N, "T": 400.0, "dt": 0.02, "compile_seconds": compile_s}
+    outcomes = {}
+    for ee in (False, True):
+        t0 = time.perf_counter()
+        r = simulate(CollisionBatch(**kw, early_exit=ee))
+        wall = time.perf_counter() - t0
+        outcomes[ee] = classify(r.features, r.times)
+        key = "early_exit" if ee else "no_early_exit"
+        out[f"{key}_seconds"] = wall
+        out[f"{key}_outcomes"] = {o.name.lower(): int((outcomes[ee] == o).sum()) for o in Outcome}
+        if ee:
+            t_exit = r.exit_time[np.isfinite(r.exit_time)]
+            out["exited"] = int(t_exit.size)
+            out["mean_exit_time"] = float(t_exit.mean()) if t_exit.size else None
+            # integrated fraction of the batch's work (each system is the same cost per step)
+            out["integrated_fraction"] = float(
+                np.where(np.isfinite(r.exit_time), r.exit_time, 400.0).sum() / 400.0 / r.exit_time.size
+            )
+    out["speedup"] = out["no_early_exit_seconds"] / out["early_exit_seconds"]
+    out["outcomes_agree"] = bool(np.array_equal(outcomes[False], outcomes[True]))
+    return out
+
+
+def fig4_text(smoke: bool, device: str, early_exit: bool) -> str:
+    text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
+    text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
+    if smoke:
+        text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [5]").replace("seeds = 4", "seeds = 1")
+        text = text.replace("T = 400.0", "T = 40.0")
+    if not early_exit:
+        text = text.replace("[run]", "[run]\nearly_exit = false")
+    return text
+
+
+def search_text(dense: str, rel_tol: float, replicas: int) -> str:
+    """The dense campaign with its lam axis replaced by a search over the same range."""
+    text = re.sub(r"^lam = .*$", "", dense, flags=re.M)
+    text = re.sub(r"^seeds = .*$", "", text, flags=re.M)
+    low, high = re.search(r"lam = \{start = ([\d.e-]+), stop = ([\d.e-]+)", dense).groups()
+    return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n"
+
+
+def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
+    from sweepengine.analysis.classify import classify
+    from sweepengine.runner import run_campaign
+    from sweepengine.store import open_campaign
+
+    work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
+    N = 5 if smoke else 100
+    out: dict = {"compile_seconds": warm_up(device, N), "smoke": smoke}
+    outcomes = {}
+    for ee in (False, True):
+        spec = parse_campaign(fig4_text(smoke, device, ee), source="fig4_timing.toml")
+        store = work / f"dense-{'on' if ee else 'off'}.zarr"
+        shutil.rmtree(store, ignore_errors=True)
+        t0 = time.perf_counter()
+        run_campaign(spec, store, progress=False, log=lambda s: None)
+        key = "dense_early_exit" if ee else "dense_no_early_exit"
+        out[f"{key}_seconds"] = time.perf_counter() - t0
+        ds = open_campaign(store)
+        outcomes[ee] = classify(ds.series.values, ds.time.values)
+        if ee:
+            t = ds.exit_time.values
+            out["dense_exited_fraction"] = float(np.isfinite(t).mean())
+    out["collisions_dense"] = int(outcomes[True].size)
+    out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
+    out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
+    if search:
+        from sweepengine.analysis.classify import classify as classify_fn
+        from sweepengine.search import load_search, run_search
+
+        text = search_text(fig4_text(smoke, device, True), rel_tol=0.01, replicas=1 if smoke else 4)
+        path = work / "search.toml"
+        path.write_text(text)
+        sspec = load_search(path)
+        store = work / "search.zarr"
+        shutil.rmtree(store, ignore_errors=True)
+        t0 = time.perf_counter()
+        report = run_search(sspec, store, classify_fn, log=lambda s: None)
+        out["search_seconds"] = time.perf_counter() - t0
+        out["search_collisions"] = int(report.collisions)
+        out["search_rounds"] = int(report.rounds)
+        out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]
+    if keep is None:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("what", choices=("cpu", "fig4"))
+    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
+    p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
+    p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
+    args = p.parse_args(argv)
+    if args.what == "cpu":
+        result = cpu_batch(args.device)
+    else:
+        result = fig4(args.device, args.smoke, not args.no_search, args.keep)
+    record = {
+        "benchmark": f"early_exit {args.what}",
+        "device": args.device,
+        **result,
+        "environment": environment(args.device),
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
+    print(json.dumps({k: v for k, v in record.items() if k != "environment"}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
