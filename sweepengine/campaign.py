@@ -177,14 +177,25 @@ def load_campaign(path: str | Path) -> CampaignSpec:
 
 def parse_campaign(text: str, source: str = "campaign.toml") -> CampaignSpec:
     """Validate campaign TOML ``text``; ``source`` names it in error messages."""
+    return campaign_from_doc(load_toml(text, source), text, source)
+
+
+def load_toml(text: str, source: str) -> dict:
+    """The TOML document ``text`` (CampaignError naming ``source`` on a syntax error)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{source}: TOML syntax error: {exc}") from None
+
+
+def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
+    """Validate a parsed campaign document (``parse_campaign`` after TOML; search campaigns reuse it)."""
 
     def fail(key: str, problem: str) -> CampaignError:
         return CampaignError(f"{source}: {key}: {problem}")
 
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{source}: TOML syntax error: {exc}") from None
+    if "search" in doc:
+        raise fail("[search]", "a search campaign: run it with `sweepengine run` (sweepengine.search), not as a grid")
     _no_unknown(doc, TOP_KEYS, "", fail)
     for key in ("name", "description"):
         if key in doc and not isinstance(doc[key], str):

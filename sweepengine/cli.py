@@ -106,6 +106,17 @@ def _run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from sweepengine import search
+
+    if args.campaign and search.is_search_campaign(args.campaign):  # lam_min search (sweepengine.search)
+        from sweepengine.analysis.classify import classify
+        from sweepengine.analysis.theory import symmetric_threshold
+
+        try:
+            search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
+        except (CampaignError, StoreError, ValueError) as exc:
+            return _error(str(exc))
+        return 0
     try:
         spec = load_campaign(args.campaign) if args.campaign else default_campaign()
     except CampaignError as exc:
@@ -185,6 +196,14 @@ def _analyze(args: argparse.Namespace) -> int:
     from sweepengine.analysis.classify import ClassifierThresholds
 
     kw = {k: getattr(args, k) for k in ("late_fraction", "flock_polarization") if getattr(args, k) is not None}
+    from sweepengine import search, store
+
+    if store.is_search_store(args.store):  # lam_min per cell of a search (sweepengine.search)
+        try:
+            print(search.analyze_store(args.store, group=args.group))
+        except (StoreError, ValueError) as exc:
+            return _error(str(exc))
+        return 0
     try:
         an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group)
     except (StoreError, ValueError) as exc:

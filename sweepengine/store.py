@@ -184,8 +184,8 @@ def read_attrs(path: str | os.PathLike) -> dict:
 
 def open_campaign(path: str | os.PathLike) -> xr.Dataset:
     """The campaign store at ``path`` as a lazy, dask-backed Dataset (layout in the module doc)."""
-    if not is_campaign(path):
-        raise StoreError(f"{path}: not a sweepengine campaign store")
+    if not is_campaign(path) or is_search_store(path):
+        raise StoreError(f"{path}: not a sweepengine campaign store" + (" (a search store)" * is_search_store(path)))
     with _quiet():
         return xr.open_zarr(path, consolidated=True)
 
@@ -226,8 +226,9 @@ class CampaignWriter:
 
     def __init__(self, path: str | os.PathLike, mode: str = "r+") -> None:
         self.path = Path(path)
-        if not is_campaign(self.path):
-            raise StoreError(f"{self.path}: not a sweepengine campaign store")
+        if not is_campaign(self.path) or is_search_store(self.path):
+            search = " (a search store: `sweepengine analyze` shows it)" * is_search_store(self.path)
+            raise StoreError(f"{self.path}: not a sweepengine campaign store{search}")
         with _quiet():
             self._group = zarr.open_group(self.path, mode=mode)
         self.attrs = dict(self._group.attrs)
@@ -277,3 +278,66 @@ class CampaignWriter:
         self.array("unit_started")[unit] = started
         self.array("unit_finished")[unit] = finished
         self.array("unit_done")[unit] = True
+
+
+# ---- search stores (sweepengine.search): one self-contained Zarr group per finished round ----
+#
+# ``OUT.zarr`` is a Zarr group whose attrs hold the search campaign (``kind = "search"``,
+# ``campaign``, ``campaign_hash``, the cell grid, provenance); each finished round r is the group
+# ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``), built beside its
+# place and renamed into it, so a SIGKILL leaves whole rounds only (stray ``.NNNN.creating``
+# folders are removed by ``read_search_rounds``). Analysis goes to ``write_analysis`` as usual.
+
+
+def create_search_store(path: str | os.PathLike, attrs: Mapping[str, object]) -> None:
+    """Create an empty search store at ``path`` atomically (fails if ``path`` exists)."""
+    path = Path(path)
+    if path.exists():
+        raise StoreError(f"{path}: already exists")
+    staging = path.with_name(f".{path.name}.creating")
+    shutil.rmtree(staging, ignore_errors=True)
+    with _quiet():
+        group = zarr.open_group(staging, mode="w", zarr_format=3)
+        group.attrs.update(dict(attrs) | {"kind": "search"})
+        group.create_group("rounds")
+    os.rename(staging, path)
+
+
+def is_search_store(path: str | os.PathLike) -> bool:
+    """Whether ``path`` holds a search store (``create_search_store``)."""
+    try:
+        return read_attrs(path).get("kind") == "search"
+    except StoreError:
+        return False
+
+
+def write_search_round(
+    path: str | os.PathLike, index: int, data: Mapping[str, tuple[tuple[str, ...], np.ndarray]], attrs: Mapping
+) -> None:
+    """Write round ``index`` (``data``: name -> (dims, array)) as ``rounds/NNNN``, whole or not at all."""
+    rounds = Path(path) / "rounds"
+    target = rounds / f"{index:04d}"
+    if target.exists():
+        raise StoreError(f"{target}: round {index} is already stored")
+    staging = rounds / f".{index:04d}.creating"
+    shutil.rmtree(staging, ignore_errors=True)
+    ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
+    with _quiet():
+        ds.to_zarr(staging, zarr_format=3, consolidated=False)
+    os.rename(staging, target)
+
+
+def read_search_rounds(path: str | os.PathLike) -> list[xr.Dataset]:
+    """Every finished round of the search store at ``path``, in order (loaded into memory)."""
+    if not is_search_store(path):
+        raise StoreError(f"{path}: not a sweepengine search store")
+    rounds = Path(path) / "rounds"
+    for stray in rounds.glob(".*.creating"):
+        shutil.rmtree(stray, ignore_errors=True)
+    out = []
+    for k, d in enumerate(sorted(p for p in rounds.iterdir() if p.name.isdigit())):
+        if int(d.name) != k:
+            raise StoreError(f"{path}: round {k} is missing (found {d.name})")
+        with _quiet():
+            out.append(xr.open_zarr(d, consolidated=False).load())
+    return out

@@ -1,0 +1,490 @@
+"""Search campaigns: lam_min per cell by parallel k-section instead of a dense lam grid.
+
+A search campaign is a grid campaign whose ``lam`` axis is replaced by
+
+    [search]
+    lam = {low = 0.01, high = 1.0, rel_tol = 0.01}
+    replicas = 4          # collisions per (cell, lam), the grid's ``seeds``
+    max_rounds = 12       # optional
+    points_per_round = 3  # optional: k; default chosen for the device (``choose_points``)
+    theory_seed = true    # optional: seed round 0's brackets from the constant-density theory
+
+Every other axis, ``[fixed]`` and ``[run]`` are as in a grid campaign (sweepengine.campaign).
+A cell is one point of the other axes; its capture fraction f(lam) is the fraction of its
+non-diverged replicas whose outcome is not SCATTER (mill or flock, docs/physics.md §3), and
+lam_min is where f first reaches 1/2 from below. Each round runs, for every open cell, k lam
+values x R replicas in one engine batch: k interior points log-spaced in the cell's bracket (and
+in round 0 the bracket ends themselves); the new bracket is the pair of neighbouring evaluated
+lam around the first f >= 1/2. A cell closes when (hi - lo) / sqrt(lo hi) <= rel_tol
+(``converged``), when the whole range lies on one side (``captures_at_low`` /
+``scatters_at_high``: reported, never clipped to the range), or at ``max_rounds`` (``round_limit``).
+Brackets may be seeded by a ``seed_bracket`` callable (the CLI passes the constant-density theory
+lower bound, analysis/theory.py): round 0 then evaluates [lam_th, 2 lam_th] within the range, and a
+seed on the wrong side widens to the range's end in the next round.
+
+Replica r of a cell has the same engine seed, so the same relaxed flocks, at every lam (common
+random numbers: flock shapes do not depend on lam, docs/physics.md §2): f(lam) changes only where
+a replica's outcome does, which makes the 1/2 crossing sharp with few replicas. The seeds are the
+grid campaign's ``cell_seeds`` of the cell at its lam index 0.
+
+Layering: this is core (no analysis import). The outcome comes from a ``classify(series, times)``
+callable (the CLI passes ``sweepengine.analysis.classify.classify``). Every collision is stored
+(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, series) and the state
+of every cell is recomputed from the stored rounds, so a killed search resumes at its last whole
+round. The result, lam_min with the final bracket as its interval, is ``search_result``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc, load_toml
+from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.specs import CollisionBatch
+
+SEARCH_KEYS = ("lam", "replicas", "max_rounds", "points_per_round", "theory_seed")
+LAM_KEYS = ("low", "high", "rel_tol")
+MAX_ROUNDS = 12
+SCATTER, DIVERGED = 0, 3  # sweepengine.analysis.classify.Outcome codes (the stored int8 values)
+STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit")
+
+Classify = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class SearchSpec:
+    """A validated search campaign: the grid campaign ``base`` (lam = (low,), seeds = replicas)
+    and the search over lam."""
+
+    base: CampaignSpec
+    low: float
+    high: float
+    rel_tol: float
+    replicas: int
+    max_rounds: int = MAX_ROUNDS
+    points_per_round: int | None = None
+    theory_seed: bool = True
+    source: str = field(default="", repr=False, compare=False)
+
+    @property
+    def cell_axes(self) -> tuple[str, ...]:
+        """The axes of a cell: the grid's, without lam and seed."""
+        return tuple(a for a in self.base.grid_axes if a not in ("lam", "seed"))
+
+    @property
+    def cell_shape(self) -> tuple[int, ...]:
+        return tuple(len(self.base.axes[a]) for a in self.cell_axes)
+
+    @property
+    def n_cells(self) -> int:
+        return int(np.prod(self.cell_shape))
+
+    @property
+    def canonical(self) -> str:
+        drop = ("lam = ", "seeds = ")  # replaced by [search].lam and .replicas
+        lines = [ln for ln in self.base.canonical.splitlines() if not ln.startswith(drop)]
+        lines += ["", "[search]", f"lam = {{low = {self.low!r}, high = {self.high!r}, rel_tol = {self.rel_tol!r}}}"]
+        lines += [f"replicas = {self.replicas}", f"max_rounds = {self.max_rounds}"]
+        return "\n".join(lines) + "\n"
+
+    @property
+    def campaign_hash(self) -> str:
+        import hashlib
+
+        return hashlib.sha256(self.canonical.encode()).hexdigest()
+
+
+def is_search_campaign(path: str | Path) -> bool:
+    """Whether the campaign file at ``path`` has a ``[search]`` table (False if unreadable)."""
+    try:
+        return "search" in load_toml(Path(path).read_text(), str(path))
+    except (OSError, UnicodeDecodeError, CampaignError):
+        return False
+
+
+def load_search(path: str | Path) -> SearchSpec:
+    try:
+        text = Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CampaignError(f"{path}: cannot read campaign file ({exc})") from None
+    return parse_search(text, source=str(path))
+
+
+def parse_search(text: str, source: str = "campaign.toml") -> SearchSpec:
+    """Validate a search campaign (CampaignError, one line naming the key, on any problem)."""
+
+    def fail(key: str, problem: str) -> CampaignError:
+        return CampaignError(f"{source}: {key}: {problem}")
+
+    doc = load_toml(text, source)
+    search = doc.pop("search", None)
+    if not isinstance(search, dict):
+        raise fail("[search]", "missing table" if search is None else "must be a table")
+    for key in search:
+        if key not in SEARCH_KEYS:
+            raise fail(f"[search].{key}", f"unknown key (known: {', '.join(SEARCH_KEYS)})")
+    grid = doc.get("grid")
+    if isinstance(grid, dict):
+        if "lam" in grid:
+            raise fail("[grid].lam", "a campaign has a lam grid or a [search] over lam, not both")
+        if "seeds" in grid:
+            raise fail("[grid].seeds", "a search campaign gives its replicas as [search].replicas")
+    lam = search.get("lam")
+    if not isinstance(lam, dict):
+        raise fail("[search].lam", "missing table {low, high, rel_tol}" if lam is None else "must be a table")
+    for key in lam:
+        if key not in LAM_KEYS:
+            raise fail(f"[search].lam.{key}", f"unknown key (known: {', '.join(LAM_KEYS)})")
+    values = {}
+    for key in LAM_KEYS:
+        if key not in lam:
+            raise fail(f"[search].lam.{key}", "missing")
+        v = lam[key]
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise fail(f"[search].lam.{key}", f"must be a finite number, got {v!r}")
+        values[key] = float(v)
+    low, high, rel_tol = values["low"], values["high"], values["rel_tol"]
+    if low <= 0:
+        raise fail("[search].lam.low", f"must be > 0 (the search is in log lam), got {low!r}")
+    if low >= high:
+        raise fail("[search].lam", f"low = {low!r} must be below high = {high!r}")
+    if not 0 < rel_tol < 0.5:
+        raise fail("[search].lam.rel_tol", f"must be in (0, 0.5), got {rel_tol!r}")
+    ints = {}
+    for key, low_int, required in (("replicas", 1, True), ("max_rounds", 1, False), ("points_per_round", 1, False)):
+        if key not in search:
+            if required:
+                raise fail(f"[search].{key}", "missing (collisions per cell and lam)")
+            continue
+        v = search[key]
+        if not isinstance(v, int) or isinstance(v, bool) or v < low_int:
+            raise fail(f"[search].{key}", f"must be a whole number >= {low_int}, got {v!r}")
+        ints[key] = v
+    theory_seed = search.get("theory_seed", True)
+    if not isinstance(theory_seed, bool):
+        raise fail("[search].theory_seed", f"must be true or false, got {theory_seed!r}")
+    if isinstance(grid, dict):
+        doc["grid"] = dict(grid) | {"lam": [low], "seeds": ints["replicas"]}
+    base = campaign_from_doc(doc, text, source)
+    return SearchSpec(base=base, low=low, high=high, rel_tol=rel_tol, theory_seed=theory_seed, source=text, **ints)
+
+
+def choose_points(spec: SearchSpec, device: str, systems_per_point: int) -> int:
+    """k, lam values per open cell and round: as many as run at once on the device.
+
+    On a CPU (one system at a time per core) nothing is free: k = 1, bisection, the fewest
+    collisions. On CUDA a round costs about the same until the device's resident threads are
+    full: k = resident systems / (R x open cells), at least 1 and at most 15.
+    """
+    if spec.points_per_round is not None:
+        return spec.points_per_round
+    if not device.startswith("cuda"):
+        return 1
+    import warp as wp
+
+    M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
+    resident = wp.get_device(device).sm_count * 2048 // max(M, 1)  # 2048 threads per SM (sm_80/90)
+    return int(min(15, max(1, resident // max(systems_per_point, 1))))
+
+
+@dataclass
+class CellState:
+    """Evaluated lam of one cell: lam -> (captured, valid) replica counts."""
+
+    points: dict[float, list[int]] = field(default_factory=dict)
+
+    def add(self, lam: float, captured: bool, valid: bool) -> None:
+        c = self.points.setdefault(float(lam), [0, 0])
+        c[0] += int(captured)
+        c[1] += int(valid)
+
+    def fractions(self) -> tuple[np.ndarray, np.ndarray]:
+        lam = np.array(sorted(self.points))
+        f = np.array([self.points[x][0] / self.points[x][1] if self.points[x][1] else 0.0 for x in lam])
+        return lam, f
+
+
+def bracket(state: CellState, spec: SearchSpec) -> tuple[str, float, float, list[float]]:
+    """(status, lo, hi, lam to evaluate next) of a cell from its evaluated points."""
+    lam, f = state.fractions()
+    up = np.flatnonzero(f >= 0.5)
+    if up.size and up[0] > 0:
+        lo, hi = float(lam[up[0] - 1]), float(lam[up[0]])
+        if (hi - lo) / math.sqrt(lo * hi) <= spec.rel_tol:
+            return "converged", lo, hi, []
+        return "open", lo, hi, []
+    if up.size:  # the lowest evaluated lam already captures
+        if lam[0] <= spec.low:
+            return "captures_at_low", spec.low, float(lam[0]), []
+        return "open", spec.low, float(lam[0]), [spec.low]
+    if lam[-1] >= spec.high:
+        return "scatters_at_high", float(lam[-1]), spec.high, []
+    return "open", float(lam[-1]), spec.high, [spec.high]
+
+
+def interior(lo: float, hi: float, k: int) -> list[float]:
+    """k points log-spaced strictly inside (lo, hi)."""
+    return [float(lo * (hi / lo) ** (j / (k + 1))) for j in range(1, k + 1)]
+
+
+@dataclass(frozen=True)
+class SearchReport:
+    """A search's result per cell (arrays of the cell grid's shape) and its cost."""
+
+    status: np.ndarray  # str
+    lam_min: np.ndarray  # geometric midpoint of the final bracket (NaN where no crossing)
+    lam_lo: np.ndarray
+    lam_hi: np.ndarray
+    collisions_per_cell: np.ndarray
+    collisions: int
+    rounds: int
+    seconds: float
+
+
+def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
+    """Every cell's evaluated points, from the stored rounds."""
+    states = [CellState() for _ in range(spec.n_cells)]
+    for ds in rounds:
+        outcome = ds["outcome"].values
+        for c, lam, o in zip(ds["cell"].values, ds["lam"].values, outcome, strict=True):
+            states[int(c)].add(lam, o != SCATTER and o != DIVERGED, o != DIVERGED)
+    return states
+
+
+def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) -> list[tuple[int, float]]:
+    """(cell, lam) pairs of the next round (each to run with every replica); [] when all are closed."""
+    plan = []
+    for c, st in enumerate(states):
+        if not st.points:
+            lo, hi = spec.low, spec.high
+            if seed_bracket is not None:
+                th = seed_bracket(c)
+                if th is not None and math.isfinite(th) and spec.low < th < spec.high:
+                    lo, hi = th, min(spec.high, 2.0 * th)
+            plan += [(c, x) for x in [lo, *interior(lo, hi, k), hi]]
+            continue
+        status, lo, hi, ends = bracket(st, spec)
+        if status == "open":
+            plan += [(c, x) for x in ends + interior(lo, hi, k)]
+    return plan
+
+
+def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, classify: Classify) -> dict:
+    """Simulate one round's (cell, lam) x replicas in one engine batch; arrays for the store."""
+    from sweepengine.engine import simulate
+
+    base = spec.base
+    R = spec.replicas
+    cells = np.repeat([c for c, _ in plan], R).astype(np.int64)
+    lam = np.repeat([x for _, x in plan], R).astype(np.float64)
+    replica = np.tile(np.arange(R), len(plan)).astype(np.int64)
+    # the base grid has lam = (low,) at index 0: the cell's grid index with lam 0 and seed = replica
+    cell_idx = np.unravel_index(cells, spec.cell_shape)
+    idx = dict(zip(spec.cell_axes, cell_idx, strict=True)) | {"lam": np.zeros_like(cells), "seed": replica}
+    flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
+    seeds = cell_seeds(base).reshape(-1)[flat]
+    kwargs = batch_kwargs(base, flat, seeds) | {"lam_a": lam, "lam_b": lam}
+    if base.fast_math is not None:
+        kwargs["fast_math"] = base.fast_math
+    started = time.time()
+    result = simulate(CollisionBatch(**kwargs))
+    outcome = np.asarray(classify(result.features, result.times), dtype=np.int8)
+    data = {
+        "cell": (("run",), cells),
+        "lam": (("run",), lam),
+        "replica": (("run",), replica),
+        "seed": (("run",), seeds.astype(np.uint64)),
+        "outcome": (("run",), outcome),
+        "diverged": (("run",), result.diverged),
+        "exit_time": (("run",), result.exit_time.astype(np.float32)),
+        "series": (("run", "time", "feature"), result.features.astype(np.float32)),
+        "time": (("time",), result.times),
+    }
+    return {"data": data, "attrs": {"round": index, "started": started, "finished": time.time()}}
+
+
+def store_attrs(spec: SearchSpec, device: str) -> dict:
+    from sweepengine.features import FEATURE_NAMES
+    from sweepengine.runner import code_version, source_digest
+
+    return {
+        "campaign": spec.canonical,
+        "campaign_hash": spec.campaign_hash,
+        "campaign_name": spec.base.name,
+        "campaign_source": spec.source,
+        "cell_axes": list(spec.cell_axes),
+        "cell_coords": {a: [float(v) for v in spec.base.axes[a]] for a in spec.cell_axes},
+        "fixed": spec.base.fixed,
+        "device": device,
+        "code_version": code_version(),
+        "source_digest": source_digest(),
+        "feature_names": list(FEATURE_NAMES),
+    }
+
+
+def run_search(
+    spec: SearchSpec,
+    store: str | Path,
+    classify: Classify,
+    *,
+    seed_bracket: Callable[[int], float | None] | None = None,
+    max_new_rounds: int | None = None,
+    log: Callable[[str], None] = print,
+) -> SearchReport:
+    """Run (or resume) the search ``spec`` into ``store``; returns ``search_result`` of the store.
+
+    ``seed_bracket(cell) -> lam`` (or None) seeds round 0's brackets; ``max_new_rounds`` stops
+    after that many rounds (a resumable partial run, as a kill would leave it).
+    """
+    from sweepengine.store import StoreError, create_search_store, read_attrs, read_search_rounds, write_search_round
+
+    store = Path(store)
+    t0 = time.time()
+    if store.exists():
+        attrs = read_attrs(store)
+        if attrs.get("kind") != "search" or attrs.get("campaign_hash") != spec.campaign_hash:
+            raise StoreError(
+                f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
+            )
+    else:
+        create_search_store(store, store_attrs(spec, spec.base.device))
+    rounds = read_search_rounds(store)
+    if rounds:
+        log(f"{store}: resuming after {len(rounds)} stored round(s)")
+    new = 0
+    while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
+        states = cell_states(spec, rounds)
+        open_cells = sum(1 for st in states if not st.points or bracket(st, spec)[0] == "open")
+        k = choose_points(spec, spec.base.device, spec.replicas * max(open_cells, 1))
+        plan = plan_round(spec, states, k, seed_bracket if not rounds else None)
+        if not plan:
+            break
+        out = run_round(spec, plan, len(rounds), classify)
+        write_search_round(store, len(rounds), out["data"], out["attrs"])
+        rounds = read_search_rounds(store)
+        new += 1
+        log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k}")
+    report = search_result(spec, rounds)
+    return SearchReport(**{**report.__dict__, "seconds": time.time() - t0})
+
+
+def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
+    """lam_min per cell with its interval [lam_lo, lam_hi] (the final bracket) from stored rounds."""
+    states = cell_states(spec, rounds)
+    shape = spec.cell_shape
+    status = np.full(spec.n_cells, "open", dtype=object)
+    lo = np.full(spec.n_cells, np.nan)
+    hi = np.full(spec.n_cells, np.nan)
+    for c, st in enumerate(states):
+        if st.points:
+            status[c], lo[c], hi[c], _ = bracket(st, spec)
+    if len(rounds) >= spec.max_rounds:
+        status[status == "open"] = "round_limit"
+    crossing = np.isin(status, ["converged", "round_limit", "open"]) & np.isfinite(lo)
+    lam_min = np.where(crossing, np.sqrt(lo * hi), np.nan)
+    counts = np.zeros(spec.n_cells, dtype=np.int64)
+    for ds in rounds:
+        np.add.at(counts, ds["cell"].values.astype(np.int64), 1)
+    return SearchReport(
+        status=status.reshape(shape).astype(str),
+        lam_min=lam_min.reshape(shape),
+        lam_lo=lo.reshape(shape),
+        lam_hi=hi.reshape(shape),
+        collisions_per_cell=counts.reshape(shape),
+        collisions=int(counts.sum()),
+        rounds=len(rounds),
+        seconds=0.0,
+    )
+
+
+def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float | None]:
+    """``seed_bracket`` for ``run_search`` from ``threshold(N, alpha, beta, C, l).lam_min`` (the
+    constant-density theory, analysis/theory.py ``symmetric_threshold``), for symmetric cells."""
+    coords = {a: np.asarray(spec.base.axes[a]) for a in spec.cell_axes}
+
+    def seed(cell: int) -> float | None:
+        p = {a: coords[a][i] for a, i in zip(spec.cell_axes, np.unravel_index(cell, spec.cell_shape), strict=True)}
+        if p.get("N_B", p["N"]) != p["N"] or p.get("alpha_B", p["alpha"]) != p["alpha"]:
+            return None
+        try:
+            return float(
+                threshold(int(p["N"]), float(p["alpha"]), spec.base.beta, float(p["C"]), float(p["l"])).lam_min
+            )
+        except (ValueError, RuntimeError):
+            return None
+
+    return seed
+
+
+def run_search_file(
+    path: str | Path, store: str | Path, classify: Classify, threshold: Callable | None, device: str | None = None
+) -> SearchReport:
+    """``sweepengine run SEARCH.toml``: validate everything, then run or resume (CampaignError,
+    StoreError or ValueError, one line, before anything is stored)."""
+    from dataclasses import replace
+
+    from sweepengine.engine import resolve_device
+    from sweepengine.store import StoreError, read_attrs
+
+    spec = load_search(path)
+    if device is not None:
+        spec = replace(spec, base=spec.base.with_device(device))
+    resolve_device(spec.base.device)
+    store = Path(store)
+    if store.exists():
+        attrs = read_attrs(store)
+        if attrs.get("kind") != "search" or attrs.get("campaign_hash") != spec.campaign_hash:
+            raise StoreError(
+                f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
+            )
+    seed = theory_seeds(spec, threshold) if spec.theory_seed and threshold is not None else None
+    report = run_search(spec, store, classify, seed_bracket=seed, log=print)
+    print(format_report(spec, report))
+    return report
+
+
+def format_report(spec: SearchSpec, report: SearchReport) -> str:
+    """One line per cell: its parameters, lam_min [lo, hi] and status, then the totals."""
+    lines = []
+    for idx in np.ndindex(*spec.cell_shape):
+        where = " ".join(f"{a}={spec.base.axes[a][i]:g}" for a, i in zip(spec.cell_axes, idx, strict=True))
+        lo, hi, status = report.lam_lo[idx], report.lam_hi[idx], report.status[idx]
+        value = (
+            f"lam_min = {report.lam_min[idx]:.4g} in [{lo:.4g}, {hi:.4g}]"
+            if np.isfinite(report.lam_min[idx])
+            else (f"no crossing in [{spec.low:g}, {spec.high:g}]")
+        )
+        lines.append(f"{where}: {value} ({status}, {report.collisions_per_cell[idx]} collisions)")
+    lines.append(f"{report.collisions} collisions in {report.rounds} rounds")
+    return "\n".join(lines)
+
+
+def analyze_store(path: str | Path, group: str = "analysis") -> str:
+    """``sweepengine analyze`` of a search store: lam_min per cell to ``group``, and the summary."""
+    import xarray as xr
+
+    from sweepengine.store import read_attrs, read_search_rounds, write_analysis
+
+    spec = parse_search(read_attrs(path)["campaign"], source=f"{path} (stored campaign)")
+    report = search_result(spec, read_search_rounds(path))
+    dims = spec.cell_axes
+    coords = {a: np.asarray(spec.base.axes[a]) for a in dims}
+    ds = xr.Dataset(
+        {
+            "lam_min": (dims, report.lam_min),
+            "lam_min_lo": (dims, report.lam_lo),
+            "lam_min_hi": (dims, report.lam_hi),
+            "status": (dims, report.status.astype("U16")),
+            "collisions": (dims, report.collisions_per_cell),
+        },
+        coords=coords,
+        attrs={"rounds": report.rounds, "rel_tol": spec.rel_tol, "replicas": spec.replicas},
+    )
+    write_analysis(path, ds, group=group)
+    return format_report(spec, report)
