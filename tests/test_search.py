@@ -1,0 +1,180 @@
+"""Search campaigns (sweepengine.search): lam_min by k-section against a dense lam grid, bad input, resume."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sweepengine.analysis.classify import Outcome, classify
+from sweepengine.cli import main
+from sweepengine.engine import simulate
+from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.search import parse_search, run_search
+from sweepengine.specs import CollisionBatch
+from sweepengine.store import read_search_rounds
+
+SEARCH = """\
+name = "search-test"
+[grid]
+theta = [0.1]
+C = [1.1111111111111112]
+l = [0.75]
+alpha = [1.0]
+N = [10]
+
+[search]
+lam = {low = 0.1, high = 3.0, rel_tol = 0.1}
+replicas = 4
+theory_seed = false
+
+[fixed]
+beta = 5.0
+D = 25.0
+T = 100.0
+dt = 0.02
+save_interval = 1.0
+
+[run]
+device = "cpu"
+"""
+DENSE_LAM = np.geomspace(0.1, 3.0, 48)
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+def dense_capture_fraction(spec) -> np.ndarray:
+    """The same cell on a dense lam grid, replica r with the search's seed for r at every lam."""
+    base = spec.base
+    R = spec.replicas
+    flat = np.tile(np.arange(R), len(DENSE_LAM))  # grid index: theta, lam, C, l, alpha, N all 0; seed r
+    kwargs = batch_kwargs(base, flat, cell_seeds(base).reshape(-1)[flat])
+    lam = np.repeat(DENSE_LAM, R)
+    r = simulate(CollisionBatch(**kwargs | {"lam_a": lam, "lam_b": lam}))
+    outcome = classify(r.features, r.times).reshape(len(DENSE_LAM), R)
+    valid = outcome != Outcome.DIVERGED
+    captured = valid & (outcome != Outcome.SCATTER)
+    return captured.sum(1) / np.maximum(valid.sum(1), 1)
+
+
+def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
+    spec = parse_search(SEARCH)
+    report = run_search(spec, tmp_path / "s.zarr", classify, log=quiet)
+    assert report.status.ravel()[0] == "converged"
+    lo, hi = float(report.lam_lo.ravel()[0]), float(report.lam_hi.ravel()[0])
+    assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
+    f = dense_capture_fraction(spec)
+    j = int(np.flatnonzero(f >= 0.5)[0])
+    assert j > 0, "the dense grid must scatter at its low end"
+    dense_lo, dense_hi = DENSE_LAM[j - 1], DENSE_LAM[j]
+    # the dense grid's crossing interval and the search's interval overlap ...
+    assert dense_lo <= hi and lo <= dense_hi, (dense_lo, dense_hi, lo, hi)
+    # ... so the dense lam_min (its interval's midpoint) is the search's to within a grid step
+    step = DENSE_LAM[1] / DENSE_LAM[0]
+    assert lo / step <= np.sqrt(dense_lo * dense_hi) <= hi * step
+    dense_collisions = DENSE_LAM.size * spec.replicas
+    assert report.collisions * 5 <= dense_collisions, (report.collisions, dense_collisions)
+    # every collision is stored with its lam, round and outcome
+    rounds = read_search_rounds(tmp_path / "s.zarr")
+    assert sum(ds.sizes["run"] for ds in rounds) == report.collisions
+    assert [ds.attrs["round"] for ds in rounds] == list(range(report.rounds))
+    assert set(np.concatenate([ds["outcome"].values for ds in rounds])) <= {int(o) for o in Outcome}
+    np.testing.assert_array_equal(
+        np.concatenate([ds["outcome"].values for ds in rounds]),
+        np.concatenate([classify(ds["series"].values, ds["time"].values) for ds in rounds]),
+    )
+
+
+@pytest.mark.parametrize("outcome, status", [(Outcome.SCATTER, "scatters_at_high"), (Outcome.MILL, "captures_at_low")])
+def test_cells_without_a_crossing_are_reported_not_clipped(tmp_path, outcome, status):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 2.0"))
+
+    def always(series, times):
+        return np.full(series.shape[0], outcome, dtype=np.int8)
+
+    report = run_search(spec, tmp_path / "s.zarr", always, log=quiet)
+    assert report.status.ravel()[0] == status
+    assert np.all(np.isnan(report.lam_min))  # no lam_min at the range's end
+    assert report.rounds == 1 and report.collisions == 3 * spec.replicas
+
+
+def test_search_resumes_after_a_kill_at_round_granularity(tmp_path):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0"))
+    whole = run_search(spec, tmp_path / "whole.zarr", classify, log=quiet)
+    part = tmp_path / "part.zarr"
+    run_search(spec, part, classify, max_new_rounds=2, log=quiet)
+    # a kill during the next round's write leaves its staging folder: it is discarded
+    shutil.copytree(part / "rounds" / "0001", part / "rounds" / ".0002.creating")
+    resumed = run_search(spec, part, classify, log=quiet)
+    assert resumed.rounds == whole.rounds and resumed.collisions == whole.collisions
+    np.testing.assert_array_equal(resumed.lam_lo, whole.lam_lo)
+    np.testing.assert_array_equal(resumed.lam_hi, whole.lam_hi)
+    a, b = read_search_rounds(part), read_search_rounds(tmp_path / "whole.zarr")
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x["series"].values, y["series"].values)
+        np.testing.assert_array_equal(x["lam"].values, y["lam"].values)
+
+
+def test_canonical_text_parses_back_to_the_same_search():
+    spec = parse_search(SEARCH)
+    again = parse_search(spec.canonical)
+    assert again.campaign_hash == spec.campaign_hash
+    assert (again.low, again.high, again.rel_tol, again.replicas) == (0.1, 3.0, 0.1, 4)
+
+
+def tree_digest(path: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest() for p in path.rglob("*") if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("search")
+    good = folder / "good.toml"
+    good.write_text(SEARCH.replace("T = 100.0", "T = 2.0"))
+    store = folder / "s.zarr"
+    assert main(["run", str(good), "--store", str(store)]) == 0
+    return folder, store
+
+
+BAD = {
+    "low >= high": ("lam = {low = 0.1, high = 3.0,", "lam = {low = 3.0, high = 3.0,", "[search].lam: low = 3.0"),
+    "rel_tol 0": ("rel_tol = 0.1}", "rel_tol = 0.0}", "[search].lam.rel_tol: must be in (0, 0.5)"),
+    "rel_tol 0.5": ("rel_tol = 0.1}", "rel_tol = 0.5}", "[search].lam.rel_tol: must be in (0, 0.5)"),
+    "lam grid and search": ("N = [10]", "N = [10]\nlam = [0.5, 1.0]", "[grid].lam: a campaign has a lam grid or"),
+    "no replicas": ("replicas = 4\n", "", "[search].replicas: missing"),
+    "unknown key": ("replicas = 4", "replicas = 4\ntolerance = 0.1", "[search].tolerance: unknown key"),
+    "unknown lam key": ("rel_tol = 0.1}", "rel_tol = 0.1, step = 2}", "[search].lam.step: unknown key"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_search_input_is_one_line_exit_2_and_changes_nothing_stored(stored, case, capsys):
+    folder, store = stored
+    old, new, message = BAD[case]
+    text = SEARCH.replace("T = 100.0", "T = 2.0")
+    assert old in text
+    bad = folder / "bad.toml"
+    bad.write_text(text.replace(old, new))
+    before = tree_digest(store)
+    capsys.readouterr()
+    for target in (store, folder / "absent.zarr"):
+        assert main(["run", str(bad), "--store", str(target)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert tree_digest(store) == before
+    assert not (folder / "absent.zarr").exists()
+
+
+def test_analyze_shows_lam_min_per_cell(stored, capsys):
+    _, store = stored
+    capsys.readouterr()
+    assert main(["analyze", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "theta=0.1" in out and "collisions in" in out
