@@ -51,7 +51,7 @@ def warm_up(device: str, N: int) -> float:
     return time.time() - t0
 
 
-def cpu_batch(device: str) -> dict:
+def cpu_batch(device: str, repeats: int = 2) -> dict:
     from sweepengine.analysis.classify import Outcome, classify
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
@@ -62,23 +62,29 @@ def cpu_batch(device: str) -> dict:
     kw |= dict(seed=np.arange(theta.size) + 1, T=400.0, dt=0.02, save_interval=1.0, device=device)
     compile_s = warm_up(device, N)
     out: dict = {"systems": int(theta.size), "N": N, "T": 400.0, "dt": 0.02, "compile_seconds": compile_s}
+    out["repeats"] = repeats
     outcomes = {}
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(repeats):  # interleaved, so that a change in the host's load hits both alike
+        for ee in (False, True):
+            t0 = time.perf_counter()
+            r = simulate(CollisionBatch(**kw, early_exit=ee))
+            walls[ee].append(time.perf_counter() - t0)
+            outcomes[ee] = classify(r.features, r.times)
+            if ee:
+                exit_time = r.exit_time
     for ee in (False, True):
-        t0 = time.perf_counter()
-        r = simulate(CollisionBatch(**kw, early_exit=ee))
-        wall = time.perf_counter() - t0
-        outcomes[ee] = classify(r.features, r.times)
         key = "early_exit" if ee else "no_early_exit"
-        out[f"{key}_seconds"] = wall
+        out[f"{key}_seconds"] = min(walls[ee])
+        out[f"{key}_seconds_all"] = walls[ee]
         out[f"{key}_outcomes"] = {o.name.lower(): int((outcomes[ee] == o).sum()) for o in Outcome}
-        if ee:
-            t_exit = r.exit_time[np.isfinite(r.exit_time)]
-            out["exited"] = int(t_exit.size)
-            out["mean_exit_time"] = float(t_exit.mean()) if t_exit.size else None
-            # integrated fraction of the batch's work (each system is the same cost per step)
-            out["integrated_fraction"] = float(
-                np.where(np.isfinite(r.exit_time), r.exit_time, 400.0).sum() / 400.0 / r.exit_time.size
-            )
+    t_exit = exit_time[np.isfinite(exit_time)]
+    out["exited"] = int(t_exit.size)
+    out["mean_exit_time"] = float(t_exit.mean()) if t_exit.size else None
+    out["exit_time"] = [None if not np.isfinite(t) else float(t) for t in exit_time]
+    out["theta"], out["lam"] = theta.ravel().tolist(), lam.ravel().tolist()
+    # integrated fraction of the batch's steps (every system costs the same per step)
+    out["integrated_fraction"] = float(np.where(np.isfinite(exit_time), exit_time, 400.0).mean() / 400.0)
     out["speedup"] = out["no_early_exit_seconds"] / out["early_exit_seconds"]
     out["outcomes_agree"] = bool(np.array_equal(outcomes[False], outcomes[True]))
     return out
@@ -157,17 +163,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
     p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
     p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
+    p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
+    env = environment(args.device)
     if args.what == "cpu":
-        result = cpu_batch(args.device)
+        result = cpu_batch(args.device, args.repeats)
     else:
         result = fig4(args.device, args.smoke, not args.no_search, args.keep)
-    record = {
-        "benchmark": f"early_exit {args.what}",
-        "device": args.device,
-        **result,
-        "environment": environment(args.device),
-    }
+    record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
+    record["loadavg_after"] = environment(args.device)["loadavg"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
     print(json.dumps({k: v for k, v in record.items() if k != "environment"}, indent=2))
