@@ -112,6 +112,11 @@ def _run(args: argparse.Namespace) -> int:
         from sweepengine.analysis.classify import classify
         from sweepengine.analysis.theory import symmetric_threshold
 
+        unsupported = [
+            f"--{k.replace('_', '-')}" for k in ("workers", "scheduler", "dry_run", "max_units") if getattr(args, k)
+        ]
+        if unsupported:
+            return _error(f"{', '.join(unsupported)}: not available for a search campaign (it runs in-process)")
         try:
             search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
         except (CampaignError, StoreError, ValueError) as exc:

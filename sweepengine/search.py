@@ -175,12 +175,13 @@ def parse_search(text: str, source: str = "campaign.toml") -> SearchSpec:
     return SearchSpec(base=base, low=low, high=high, rel_tol=rel_tol, theory_seed=theory_seed, source=text, **ints)
 
 
-def choose_points(spec: SearchSpec, device: str, systems_per_point: int) -> int:
+def choose_points(spec: SearchSpec, device: str, systems_per_point: int, widest: float) -> int:
     """k, lam values per open cell and round: as many as run at once on the device.
 
     On a CPU (one system at a time per core) nothing is free: k = 1, bisection, the fewest
     collisions. On CUDA a round costs about the same until the device's resident threads are
-    full: k = resident systems / (R x open cells), at least 1 and at most 15.
+    full: k = resident systems / (R x open cells), at least 1 and at most 15, and no more than
+    the widest open bracket (hi/lo = ``widest``) needs to reach rel_tol in this round.
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
@@ -190,7 +191,8 @@ def choose_points(spec: SearchSpec, device: str, systems_per_point: int) -> int:
 
     M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
     resident = wp.get_device(device).sm_count * 2048 // max(M, 1)  # 2048 threads per SM (sm_80/90)
-    return int(min(15, max(1, resident // max(systems_per_point, 1))))
+    needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(spec.rel_tol)) - 1
+    return int(min(15, needed, max(1, resident // max(systems_per_point, 1))) if needed > 1 else 1)
 
 
 @dataclass
@@ -360,8 +362,10 @@ def run_search(
     new = 0
     while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
         states = cell_states(spec, rounds)
-        open_cells = sum(1 for st in states if not st.points or bracket(st, spec)[0] == "open")
-        k = choose_points(spec, spec.base.device, spec.replicas * max(open_cells, 1))
+        brackets = [bracket(st, spec) if st.points else ("open", spec.low, spec.high, []) for st in states]
+        open_cells = sum(1 for b in brackets if b[0] == "open")
+        widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
+        k = choose_points(spec, spec.base.device, spec.replicas * max(open_cells, 1), widest)
         plan = plan_round(spec, states, k, seed_bracket if not rounds else None)
         if not plan:
             break

@@ -13,7 +13,7 @@ from sweepengine.analysis.classify import Outcome, classify
 from sweepengine.cli import main
 from sweepengine.engine import simulate
 from sweepengine.grid import batch_kwargs, cell_seeds
-from sweepengine.search import parse_search, run_search
+from sweepengine.search import CellState, bracket, parse_search, plan_round, run_search
 from sweepengine.specs import CollisionBatch
 from sweepengine.store import read_search_rounds
 
@@ -178,3 +178,22 @@ def test_analyze_shows_lam_min_per_cell(stored, capsys):
     assert main(["analyze", str(store)]) == 0
     out = capsys.readouterr().out
     assert "theta=0.1" in out and "collisions in" in out
+
+
+@pytest.mark.parametrize("k", [1, 3, 7])
+@pytest.mark.parametrize("lam_star", [0.13, 0.9, 2.7])
+def test_k_section_brackets_a_sharp_threshold_to_rel_tol(k, lam_star):
+    """The bracket logic alone (no engine): f(lam) = [lam >= lam_star] for every replica."""
+    spec = parse_search(SEARCH.replace("rel_tol = 0.1", "rel_tol = 0.01"))
+    states = [CellState()]
+    rounds = 0
+    while plan := plan_round(spec, states, k, None):
+        for _, lam in plan:
+            for _ in range(spec.replicas):
+                states[0].add(lam, lam >= lam_star, True)
+        rounds += 1
+    status, lo, hi, _ = bracket(states[0], spec)
+    assert status == "converged" and lo < lam_star <= hi
+    assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
+    # each round shrinks log(hi/lo) by k + 1: ln(30) / ln(1.01) = 342 -> rounds = ceil(log_{k+1} 342)
+    assert rounds == int(np.ceil(np.log(np.log(30) / np.log1p(0.01)) / np.log(k + 1)))
