@@ -12,7 +12,7 @@ many systems exited and when.
 T = 400, stored) end to end through ``runner.run_campaign`` into fresh stores, dense with
 early_exit off and on, then the lam_min(theta) search over the same cell (``[search]``, rel_tol
 1 %, 4 replicas, ``sweepengine.search``) unless ``--no-search``; kernel compilation is done
-before the clock starts. ``--smoke`` shrinks everything (N = 5, 4 x 4 x 1, T = 40) to check the
+before the clock starts. ``--smoke`` shrinks everything (N = 10, 4 x 4 x 1, lam up to 3, T = 100) to check the
 script on a CPU. The JSON holds every wall time, the outcome agreement of the two dense runs,
 the search's collision count and its lam_min per theta, and the environment.
 """
@@ -94,8 +94,8 @@ def fig4_text(smoke: bool, device: str, early_exit: bool) -> str:
     text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
     text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
     if smoke:
-        text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [5]").replace("seeds = 4", "seeds = 1")
-        text = text.replace("T = 400.0", "T = 40.0")
+        text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [10]").replace("seeds = 4", "seeds = 1")
+        text = text.replace("T = 400.0", "T = 100.0").replace("stop = 1.0, num = 4", "stop = 3.0, num = 4")
     if not early_exit:
         text = text.replace("[run]", "[run]\nearly_exit = false")
     return text
@@ -115,7 +115,7 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
     from sweepengine.store import open_campaign
 
     work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
-    N = 5 if smoke else 100
+    N = 10 if smoke else 100
     out: dict = {"compile_seconds": warm_up(device, N), "smoke": smoke}
     outcomes = {}
     for ee in (False, True):
@@ -131,6 +131,15 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())
+            # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first capture >= 1/2
+            o = outcomes[ee].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
+            valid = o != 3
+            f = ((o != 0) & valid).sum(-1) / np.maximum(valid.sum(-1), 1)
+            lam = ds.lam.values
+            out["dense_lam_min_interval"] = [
+                [float(lam[j - 1]), float(lam[j])] if j > 0 else None
+                for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
+            ]
     out["collisions_dense"] = int(outcomes[True].size)
     out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
     out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
@@ -150,6 +159,11 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
         out["search_collisions"] = int(report.collisions)
         out["search_rounds"] = int(report.rounds)
         out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]
+        out["search_lam_min_interval"] = [
+            [float(a), float(b)] for a, b in zip(report.lam_lo.ravel(), report.lam_hi.ravel(), strict=True)
+        ]
+        out["search_status"] = [str(x) for x in report.status.ravel()]
+        out["search_fewer_collisions"] = out["collisions_dense"] / max(report.collisions, 1)
     if keep is None:
         shutil.rmtree(work, ignore_errors=True)
     return out
