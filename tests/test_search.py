@@ -197,3 +197,21 @@ def test_k_section_brackets_a_sharp_threshold_to_rel_tol(k, lam_star):
     assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
     # each round shrinks log(hi/lo) by k + 1: ln(30) / ln(1.01) = 342 -> rounds = ceil(log_{k+1} 342)
     assert rounds == int(np.ceil(np.log(np.log(30) / np.log1p(0.01)) / np.log(k + 1)))
+
+
+def test_round_limit_reports_the_open_bracket(tmp_path):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0").replace("replicas = 4", "replicas = 2\nmax_rounds = 2"))
+    report = run_search(spec, tmp_path / "s.zarr", classify, log=quiet)
+    assert report.rounds == 2 and report.status.ravel()[0] == "round_limit"
+    lo, hi = report.lam_lo.ravel()[0], report.lam_hi.ravel()[0]
+    assert lo < report.lam_min.ravel()[0] < hi and (hi - lo) / np.sqrt(lo * hi) > spec.rel_tol
+
+
+def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
+    from sweepengine.analysis.theory import symmetric_threshold
+    from sweepengine.search import load_search, theory_seeds
+
+    spec = load_search(Path(__file__).parent.parent / "campaigns" / "fig4_search.toml")
+    assert spec.n_cells == 64 and spec.replicas == 4 and spec.rel_tol == 0.01
+    lam_th = theory_seeds(spec, symmetric_threshold)(0)
+    assert spec.low < lam_th < spec.high  # docs/physics.md §4: about 0.07 for N = 100
