@@ -53,6 +53,7 @@ LAM_KEYS = ("low", "high", "rel_tol")
 MAX_ROUNDS = 12
 SCATTER, DIVERGED = 0, 3  # sweepengine.analysis.classify.Outcome codes (the stored int8 values)
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit")
+STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
 Classify = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -344,6 +345,8 @@ def run_search(
     ``seed_bracket(cell) -> lam`` (or None) seeds round 0's brackets; ``max_new_rounds`` stops
     after that many rounds (a resumable partial run, as a kill would leave it).
     """
+    import xarray as xr
+
     from sweepengine.store import StoreError, create_search_store, read_attrs, read_search_rounds, write_search_round
 
     store = Path(store)
@@ -356,7 +359,7 @@ def run_search(
             )
     else:
         create_search_store(store, store_attrs(spec, spec.base.device))
-    rounds = read_search_rounds(store)
+    rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
     if rounds:
         log(f"{store}: resuming after {len(rounds)} stored round(s)")
     new = 0
@@ -371,7 +374,7 @@ def run_search(
             break
         out = run_round(spec, plan, len(rounds), classify)
         write_search_round(store, len(rounds), out["data"], out["attrs"])
-        rounds = read_search_rounds(store)
+        rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
         new += 1
         log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k}")
     report = search_result(spec, rounds)
@@ -476,7 +479,7 @@ def analyze_store(path: str | Path, group: str = "analysis") -> str:
     from sweepengine.store import read_attrs, read_search_rounds, write_analysis
 
     spec = parse_search(read_attrs(path)["campaign"], source=f"{path} (stored campaign)")
-    report = search_result(spec, read_search_rounds(path))
+    report = search_result(spec, read_search_rounds(path, STATE_VARIABLES))
     dims = spec.cell_axes
     coords = {a: np.asarray(spec.base.axes[a]) for a in dims}
     ds = xr.Dataset(

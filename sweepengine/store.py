@@ -327,8 +327,9 @@ def write_search_round(
     os.rename(staging, target)
 
 
-def read_search_rounds(path: str | os.PathLike) -> list[xr.Dataset]:
-    """Every finished round of the search store at ``path``, in order (loaded into memory)."""
+def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None = None) -> list[xr.Dataset]:
+    """Every finished round of the search store at ``path``, in order, loaded into memory
+    (only ``variables`` when given, e.g. the bracket state's ``cell, lam, outcome``)."""
     if not is_search_store(path):
         raise StoreError(f"{path}: not a sweepengine search store")
     rounds = Path(path) / "rounds"
@@ -339,5 +340,6 @@ def read_search_rounds(path: str | os.PathLike) -> list[xr.Dataset]:
         if int(d.name) != k:
             raise StoreError(f"{path}: round {k} is missing (found {d.name})")
         with _quiet():
-            out.append(xr.open_zarr(d, consolidated=False).load())
+            ds = xr.open_zarr(d, consolidated=False)
+            out.append((ds if variables is None else ds[list(variables)]).load())
     return out
