@@ -215,3 +215,34 @@ def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
     assert spec.n_cells == 64 and spec.replicas == 4 and spec.rel_tol == 0.01
     lam_th = theory_seeds(spec, symmetric_threshold)(0)
     assert spec.low < lam_th < spec.high  # docs/physics.md §4: about 0.07 for N = 100
+
+
+def test_search_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path):
+    """``sweepengine run`` in a subprocess, SIGKILLed once its first round is stored, then rerun."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    text = SEARCH.replace("T = 100.0", "T = 60.0")
+    campaign = tmp_path / "search.toml"
+    campaign.write_text(text)
+    whole = run_search(parse_search(text, source=str(campaign)), tmp_path / "whole.zarr", classify, log=quiet)
+    store = tmp_path / "killed.zarr"
+    cmd = [sys.executable, "-m", "sweepengine", "run", str(campaign), "--store", str(store)]
+    env = os.environ | {"PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (store / "rounds" / "0000").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    stored = len(read_search_rounds(store))
+    assert 1 <= stored < whole.rounds, "killed after its first round and before its last"
+    assert main(["run", str(campaign), "--store", str(store)]) == 0
+    rounds, reference = read_search_rounds(store), read_search_rounds(tmp_path / "whole.zarr")
+    assert len(rounds) == len(reference)
+    for x, y in zip(rounds, reference, strict=True):
+        for name in ("cell", "lam", "replica", "seed", "outcome", "series"):
+            np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
