@@ -90,9 +90,11 @@ def cpu_batch(device: str, repeats: int = 2) -> dict:
     return out
 
 
-def fig4_text(smoke: bool, device: str, early_exit: bool) -> str:
+def fig4_text(smoke: bool, device: str, early_exit: bool, fast_math: bool = False) -> str:
     text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
     text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
+    if fast_math:
+        text = text.replace("[run]\n", "[run]\nfast_math = true\n")
     if smoke:
         text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [10]").replace("seeds = 4", "seeds = 1")
         text = text.replace("T = 400.0", "T = 100.0").replace("stop = 1.0, num = 4", "stop = 3.0, num = 4")
@@ -109,21 +111,23 @@ def search_text(dense: str, rel_tol: float, replicas: int) -> str:
     return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n"
 
 
-def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
+def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False) -> dict:
     from sweepengine.analysis.classify import classify
     from sweepengine.runner import run_campaign
+    from sweepengine.scheduling import Pipelined
     from sweepengine.store import open_campaign
 
     work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
     N = 10 if smoke else 100
-    out: dict = {"compile_seconds": warm_up(device, N), "smoke": smoke}
+    out: dict = {"compile_seconds": warm_up(device, N), "smoke": smoke, "fast_math": fast_math}
     outcomes = {}
     for ee in (False, True):
-        spec = parse_campaign(fig4_text(smoke, device, ee), source="fig4_timing.toml")
+        spec = parse_campaign(fig4_text(smoke, device, ee, fast_math), source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}.zarr"
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
-        run_campaign(spec, store, progress=False, log=lambda s: None)
+        # as bench/fig4_timing.py: the next batch computes while the driver writes the last
+        run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
         key = "dense_early_exit" if ee else "dense_no_early_exit"
         out[f"{key}_seconds"] = time.perf_counter() - t0
         ds = open_campaign(store)
@@ -147,7 +151,7 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None) -> dict:
         from sweepengine.analysis.classify import classify as classify_fn
         from sweepengine.search import load_search, run_search
 
-        text = search_text(fig4_text(smoke, device, True), rel_tol=0.01, replicas=1 if smoke else 4)
+        text = search_text(fig4_text(smoke, device, True, fast_math), rel_tol=0.01, replicas=1 if smoke else 4)
         path = work / "search.toml"
         path.write_text(text)
         sspec = load_search(path)
@@ -177,13 +181,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
     p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
     p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
+    p.add_argument(
+        "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
+    )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
     if args.what == "cpu":
         result = cpu_batch(args.device, args.repeats)
     else:
-        result = fig4(args.device, args.smoke, not args.no_search, args.keep)
+        result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math)
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -144,6 +144,14 @@ class CampaignSpec:
         return "\n".join(lines) + "\n"
 
     @property
+    def seed_text(self) -> str:
+        """The canonical text that seeds the cells (``grid.cell_seeds``): early_exit left out, so
+        that a campaign with and without it runs the same collisions (its stores still differ)."""
+        if self.early_exit:
+            return self.canonical
+        return CampaignSpec(**{f: getattr(self, f) for f in self.__dataclass_fields__} | {"early_exit": True}).canonical
+
+    @property
     def campaign_hash(self) -> str:
         """sha256 of the canonical text (hex)."""
         return hashlib.sha256(self.canonical.encode()).hexdigest()

@@ -7,8 +7,8 @@ cells (all replicas of a few lam values). Units are numbered in C order over the
 unit holds a single (N, N_B), so one padded agent count M.
 
 Seeds (docs/physics.md §2: each seed draws new flock shapes): a cell's engine seed is splitmix64
-mixed from the campaign's canonical text and the cell's grid indices only — never from batching,
-worker count or order.
+mixed from the campaign's canonical text (``seed_text``: without early_exit) and the cell's grid
+indices only — never from batching, worker count or order.
 """
 
 from __future__ import annotations
@@ -73,7 +73,7 @@ def make_grid(spec: CampaignSpec, chunks: dict[str, int] | None = None) -> Grid:
 
 def cell_seeds(spec: CampaignSpec) -> np.ndarray:
     """Engine seed of every cell [grid shape] uint64, a function of the campaign text and the cell."""
-    z = splitmix64(np.uint64(text_seed(spec.canonical)))
+    z = splitmix64(np.uint64(text_seed(spec.seed_text)))
     shape = spec.shape
     for k, n in enumerate(shape):
         index = np.arange(n, dtype=np.uint64) + (np.uint64(k + 1) << np.uint64(48))

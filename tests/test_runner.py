@@ -15,7 +15,7 @@ import xarray as xr
 
 from sweepengine.campaign import load_campaign, parse_campaign
 from sweepengine.cli import VERBS, build_parser, main
-from sweepengine.grid import make_grid
+from sweepengine.grid import cell_seeds, make_grid
 from sweepengine.runner import estimate, make_tasks, run_campaign
 
 DATA = Path(__file__).parent / "data" / "campaigns"
@@ -138,6 +138,8 @@ def test_early_exit_is_on_by_default_reaches_the_engine_and_is_stored(in_process
     assert on.campaign_hash == plain.campaign_hash and "early_exit" not in plain.canonical
     assert off.campaign_hash != plain.campaign_hash and "early_exit = false" in off.canonical
     assert parse_campaign(off.canonical).early_exit is False
+    # ... but the same collisions: the cells' seeds leave early_exit out
+    np.testing.assert_array_equal(cell_seeds(off), cell_seeds(plain))
     for spec in (plain, off):
         (task,) = make_tasks(spec, make_grid(spec), [0], np.zeros(spec.shape, dtype=np.uint64))
         assert CollisionBatch(**task.kwargs).early_exit is spec.early_exit
