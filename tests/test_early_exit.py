@@ -120,3 +120,58 @@ def test_a_block_of_several_systems_exits_with_its_last_system():
     np.testing.assert_array_equal(four["exit_index"], one["exit_index"])
     np.testing.assert_array_equal(four["features"], one["features"])
     np.testing.assert_array_equal(four["x"], one["x"])
+
+
+CAMPAIGN = """\
+name = "early-exit"
+[grid]
+theta = [0.1, 0.3]
+lam = [0.15, 0.6, 3.0]
+C = 1.1111111111111112
+l = 0.75
+alpha = 1.0
+N = 10
+seeds = 2
+
+[fixed]
+beta = 5.0
+D = 25.0
+T = 150.0
+dt = 0.02
+save_interval = 1.0
+
+[run]
+systems_per_batch = 12
+"""
+
+
+def test_a_campaign_with_and_without_early_exit_stores_the_same_outcomes(tmp_path):
+    """CPU campaign spanning scatter and mill: [run] early_exit (default) against early_exit = false."""
+    from sweepengine.campaign import parse_campaign
+    from sweepengine.runner import run_campaign
+    from sweepengine.store import open_campaign
+
+    stores = {}
+    for on in (True, False):
+        spec = parse_campaign(CAMPAIGN if on else CAMPAIGN.replace("[run]", "[run]\nearly_exit = false"))
+        assert spec.early_exit is on
+        stores[on] = tmp_path / f"{on}.zarr"
+        run_campaign(spec, stores[on], progress=False, log=lambda s: None)
+    on, off = open_campaign(stores[True]).load(), open_campaign(stores[False]).load()
+    outcome_on = classify(on.series.values, on.time.values)
+    outcome_off = classify(off.series.values, off.time.values)
+    np.testing.assert_array_equal(outcome_on, outcome_off)
+    assert Outcome.SCATTER in outcome_off and (outcome_off != Outcome.SCATTER).any()
+    exit_time = on.exit_time.values
+    exited = np.isfinite(exit_time)
+    assert exited.any() and np.all(exit_time[exited] < 150.0)
+    assert np.all(outcome_on[exited] == Outcome.SCATTER)  # only decided scatters exit
+    assert np.all(np.isnan(off.exit_time.values))
+    series_on, series_off = on.series.values, off.series.values
+    for idx in zip(*np.nonzero(exited), strict=True):
+        k = int(round(exit_time[idx]))
+        np.testing.assert_array_equal(series_on[idx][: k + 1], series_off[idx][: k + 1])
+    np.testing.assert_array_equal(series_on[~exited], series_off[~exited])
+    late_on, late_off = window_statistics(series_on, on.time.values), window_statistics(series_off, off.time.values)
+    np.testing.assert_allclose(late_on["separation"], late_off["separation"], rtol=1e-2)
+    np.testing.assert_allclose(late_on["separation_trend"], late_off["separation_trend"], rtol=1e-2, atol=1e-3)
