@@ -244,6 +244,9 @@ class SearchReport:
     lam_min: np.ndarray  # geometric midpoint of the final bracket (NaN where no crossing)
     lam_lo: np.ndarray
     lam_hi: np.ndarray
+    ci_lo: np.ndarray  # largest evaluated lam where no replica captured (NaN: none)
+    ci_hi: np.ndarray  # smallest evaluated lam where every replica captured (NaN: none)
+    ci_level: float  # coverage of [ci_lo, ci_hi] for the median threshold: 1 - 2^(1 - R)
     collisions_per_cell: np.ndarray
     collisions: int
     rounds: int
@@ -382,7 +385,16 @@ def run_search(
 
 
 def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
-    """lam_min per cell with its interval [lam_lo, lam_hi] (the final bracket) from stored rounds."""
+    """lam_min per cell with its interval [lam_lo, lam_hi] (the final bracket) from stored rounds,
+    and a confidence interval [ci_lo, ci_hi] over the replicas' flock shapes.
+
+    [lam_lo, lam_hi] is where the R-replica capture fraction crosses 1/2 (the search's resolution).
+    The replicas are draws of flock shapes, each with its own threshold lam_r (it captures above
+    it, with common random numbers); lam_min estimates their median. [ci_lo, ci_hi] contains
+    [min lam_r, max lam_r] where each replica captures monotonically in lam, so it covers the
+    population median with probability >= 1 - 2^(1 - R) (distribution-free order statistics:
+    87.5 % for R = 4).
+    """
     states = cell_states(spec, rounds)
     shape = spec.cell_shape
     status = np.full(spec.n_cells, "open", dtype=object)
@@ -395,6 +407,13 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
         status[status == "open"] = "round_limit"
     crossing = np.isin(status, ["converged", "round_limit", "open"]) & np.isfinite(lo)
     lam_min = np.where(crossing, np.sqrt(lo * hi), np.nan)
+    ci_lo = np.full(spec.n_cells, np.nan)
+    ci_hi = np.full(spec.n_cells, np.nan)
+    for c, st in enumerate(states):
+        none = [x for x, (cap, valid) in st.points.items() if valid and cap == 0 and x <= lo[c]]
+        every = [x for x, (cap, valid) in st.points.items() if valid and cap == valid and x >= hi[c]]
+        if crossing[c] and none and every:
+            ci_lo[c], ci_hi[c] = max(none), min(every)
     counts = np.zeros(spec.n_cells, dtype=np.int64)
     for ds in rounds:
         np.add.at(counts, ds["cell"].values.astype(np.int64), 1)
@@ -403,6 +422,9 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
         lam_min=lam_min.reshape(shape),
         lam_lo=lo.reshape(shape),
         lam_hi=hi.reshape(shape),
+        ci_lo=ci_lo.reshape(shape),
+        ci_hi=ci_hi.reshape(shape),
+        ci_level=1.0 - 2.0 ** (1 - spec.replicas),
         collisions_per_cell=counts.reshape(shape),
         collisions=int(counts.sum()),
         rounds=len(rounds),
@@ -463,7 +485,8 @@ def format_report(spec: SearchSpec, report: SearchReport) -> str:
         where = " ".join(f"{a}={spec.base.axes[a][i]:g}" for a, i in zip(spec.cell_axes, idx, strict=True))
         lo, hi, status = report.lam_lo[idx], report.lam_hi[idx], report.status[idx]
         value = (
-            f"lam_min = {report.lam_min[idx]:.4g} in [{lo:.4g}, {hi:.4g}]"
+            f"lam_min = {report.lam_min[idx]:.4g} in [{lo:.4g}, {hi:.4g}], "
+            f"{100 * report.ci_level:.1f} % CI [{report.ci_lo[idx]:.4g}, {report.ci_hi[idx]:.4g}]"
             if np.isfinite(report.lam_min[idx])
             else (f"no crossing in [{spec.low:g}, {spec.high:g}]")
         )
@@ -487,11 +510,18 @@ def analyze_store(path: str | Path, group: str = "analysis") -> str:
             "lam_min": (dims, report.lam_min),
             "lam_min_lo": (dims, report.lam_lo),
             "lam_min_hi": (dims, report.lam_hi),
+            "lam_min_ci_lo": (dims, report.ci_lo),
+            "lam_min_ci_hi": (dims, report.ci_hi),
             "status": (dims, report.status.astype("U16")),
             "collisions": (dims, report.collisions_per_cell),
         },
         coords=coords,
-        attrs={"rounds": report.rounds, "rel_tol": spec.rel_tol, "replicas": spec.replicas},
+        attrs={
+            "rounds": report.rounds,
+            "rel_tol": spec.rel_tol,
+            "replicas": spec.replicas,
+            "ci_level": report.ci_level,
+        },
     )
     write_analysis(path, ds, group=group)
     return format_report(spec, report)

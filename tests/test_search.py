@@ -48,8 +48,9 @@ def quiet(_: str) -> None:
     pass
 
 
-def dense_capture_fraction(spec) -> np.ndarray:
-    """The same cell on a dense lam grid, replica r with the search's seed for r at every lam."""
+def dense_capture(spec) -> np.ndarray:
+    """The same cell on a dense lam grid, replica r with the search's seed for r at every lam:
+    captured [lam, replica] bool (no run of this cell diverges)."""
     base = spec.base
     R = spec.replicas
     flat = np.tile(np.arange(R), len(DENSE_LAM))  # grid index: theta, lam, C, l, alpha, N all 0; seed r
@@ -57,9 +58,8 @@ def dense_capture_fraction(spec) -> np.ndarray:
     lam = np.repeat(DENSE_LAM, R)
     r = simulate(CollisionBatch(**kwargs | {"lam_a": lam, "lam_b": lam}))
     outcome = classify(r.features, r.times).reshape(len(DENSE_LAM), R)
-    valid = outcome != Outcome.DIVERGED
-    captured = valid & (outcome != Outcome.SCATTER)
-    return captured.sum(1) / np.maximum(valid.sum(1), 1)
+    assert not (outcome == Outcome.DIVERGED).any()
+    return outcome != Outcome.SCATTER
 
 
 def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
@@ -68,7 +68,8 @@ def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
     assert report.status.ravel()[0] == "converged"
     lo, hi = float(report.lam_lo.ravel()[0]), float(report.lam_hi.ravel()[0])
     assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
-    f = dense_capture_fraction(spec)
+    captured = dense_capture(spec)
+    f = captured.mean(1)
     j = int(np.flatnonzero(f >= 0.5)[0])
     assert j > 0, "the dense grid must scatter at its low end"
     dense_lo, dense_hi = DENSE_LAM[j - 1], DENSE_LAM[j]
@@ -77,6 +78,11 @@ def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
     # ... so the dense lam_min (its interval's midpoint) is the search's to within a grid step
     step = DENSE_LAM[1] / DENSE_LAM[0]
     assert lo / step <= np.sqrt(dense_lo * dense_hi) <= hi * step
+    # the replica CI holds every replica's own first capture on the dense grid (to a grid step)
+    ci_lo, ci_hi = float(report.ci_lo.ravel()[0]), float(report.ci_hi.ravel()[0])
+    first = DENSE_LAM[np.argmax(captured, axis=0)]
+    assert report.ci_level == 1 - 2.0 ** (1 - spec.replicas)
+    assert ci_lo <= lo <= hi <= ci_hi and np.all((ci_lo < first) & (first <= ci_hi * step)), (ci_lo, ci_hi, first)
     dense_collisions = DENSE_LAM.size * spec.replicas
     assert report.collisions * 5 <= dense_collisions, (report.collisions, dense_collisions)
     # every collision is stored with its lam, round and outcome
