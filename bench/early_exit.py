@@ -39,14 +39,14 @@ from sweepengine.campaign import parse_campaign  # noqa: E402
 PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
-def warm_up(device: str, N: int) -> float:
+def warm_up(device: str, N: int, fast_math: bool = False) -> float:
     """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
     for ee in (False, True):
-        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee)
+        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math)
         simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -119,7 +119,7 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
 
     work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
     N = 10 if smoke else 100
-    out: dict = {"compile_seconds": warm_up(device, N), "smoke": smoke, "fast_math": fast_math}
+    out: dict = {"compile_seconds": warm_up(device, N, fast_math), "smoke": smoke, "fast_math": fast_math}
     outcomes = {}
     for ee in (False, True):
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math), source="fig4_timing.toml")
