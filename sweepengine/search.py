@@ -304,6 +304,7 @@ def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, class
     data = {
         "cell": (("run",), cells),
         "lam": (("run",), lam),
+        "round": (("run",), np.full(cells.size, index, dtype=np.int64)),
         "replica": (("run",), replica),
         "seed": (("run",), seeds.astype(np.uint64)),
         "outcome": (("run",), outcome),

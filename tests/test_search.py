@@ -89,6 +89,7 @@ def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
     rounds = read_search_rounds(tmp_path / "s.zarr")
     assert sum(ds.sizes["run"] for ds in rounds) == report.collisions
     assert [ds.attrs["round"] for ds in rounds] == list(range(report.rounds))
+    assert all(np.all(ds["round"].values == k) for k, ds in enumerate(rounds))
     assert set(np.concatenate([ds["outcome"].values for ds in rounds])) <= {int(o) for o in Outcome}
     np.testing.assert_array_equal(
         np.concatenate([ds["outcome"].values for ds in rounds]),
