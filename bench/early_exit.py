@@ -1,0 +1,203 @@
+"""Time early exit (issue 13): the same collisions with and without it, and a lam_min search.
+
+    python bench/early_exit.py cpu --out bench/results/early-exit-cpu.json          # CPU batch
+    python bench/early_exit.py fig4 --device cuda:0 --out bench/results/early-exit-h100.json
+
+``cpu``: one engine batch (``engine.simulate``, no store) of scatter-heavy collisions sized for a
+CPU (N = 20 per swarm, 8 angles x 4 couplings, T = 400, dt = 0.02), run with early_exit off and
+on after a compile warm-up; records both wall times, the speed-up, outcomes of both runs, how
+many systems exited and when.
+
+``fig4`` (for the GPU): ``campaigns/fig4_timing.toml`` (64 theta x 64 lam x 4 seeds, N = 100,
+T = 400, stored) end to end through ``runner.run_campaign`` into fresh stores, dense with
+early_exit off and on, then the lam_min(theta) search over the same cell (``[search]``, rel_tol
+1 %, 4 replicas, ``sweepengine.search``) unless ``--no-search``; kernel compilation is done
+before the clock starts. ``--smoke`` shrinks everything (N = 10, 4 x 4 x 1, lam up to 3, T = 100) to check the
+script on a CPU. The JSON holds every wall time, the outcome agreement of the two dense runs,
+the search's collision count and its lam_min per theta, and the environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from sweepengine.bench import environment  # noqa: E402
+from sweepengine.campaign import parse_campaign  # noqa: E402
+
+PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
+
+
+def warm_up(device: str, N: int, fast_math: bool = False) -> float:
+    """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    t0 = time.time()
+    for ee in (False, True):
+        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math)
+        simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
+    return time.time() - t0
+
+
+def cpu_batch(device: str, repeats: int = 2) -> dict:
+    from sweepengine.analysis.classify import Outcome, classify
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    N = 20
+    theta, lam = np.meshgrid(np.linspace(0.0, 0.6, 8), np.geomspace(0.02, 0.4, 4), indexing="ij")
+    kw = PAPER | dict(n_a=N, n_b=N, lam_a=lam.ravel(), lam_b=lam.ravel(), theta=theta.ravel())
+    kw |= dict(seed=np.arange(theta.size) + 1, T=400.0, dt=0.02, save_interval=1.0, device=device)
+    compile_s = warm_up(device, N)
+    out: dict = {"systems": int(theta.size), "N": N, "T": 400.0, "dt": 0.02, "compile_seconds": compile_s}
+    out["repeats"] = repeats
+    outcomes = {}
+    walls: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(repeats):  # interleaved, so that a change in the host's load hits both alike
+        for ee in (False, True):
+            t0 = time.perf_counter()
+            r = simulate(CollisionBatch(**kw, early_exit=ee))
+            walls[ee].append(time.perf_counter() - t0)
+            outcomes[ee] = classify(r.features, r.times)
+            if ee:
+                exit_time = r.exit_time
+    for ee in (False, True):
+        key = "early_exit" if ee else "no_early_exit"
+        out[f"{key}_seconds"] = min(walls[ee])
+        out[f"{key}_seconds_all"] = walls[ee]
+        out[f"{key}_outcomes"] = {o.name.lower(): int((outcomes[ee] == o).sum()) for o in Outcome}
+    t_exit = exit_time[np.isfinite(exit_time)]
+    out["exited"] = int(t_exit.size)
+    out["mean_exit_time"] = float(t_exit.mean()) if t_exit.size else None
+    out["exit_time"] = [None if not np.isfinite(t) else float(t) for t in exit_time]
+    out["theta"], out["lam"] = theta.ravel().tolist(), lam.ravel().tolist()
+    # integrated fraction of the batch's steps (every system costs the same per step)
+    out["integrated_fraction"] = float(np.where(np.isfinite(exit_time), exit_time, 400.0).mean() / 400.0)
+    out["speedup"] = out["no_early_exit_seconds"] / out["early_exit_seconds"]
+    out["outcomes_agree"] = bool(np.array_equal(outcomes[False], outcomes[True]))
+    return out
+
+
+def fig4_text(smoke: bool, device: str, early_exit: bool, fast_math: bool = False) -> str:
+    text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
+    text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
+    if fast_math:
+        text = text.replace("[run]\n", "[run]\nfast_math = true\n")
+    if smoke:
+        text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [10]").replace("seeds = 4", "seeds = 1")
+        text = text.replace("T = 400.0", "T = 100.0").replace("stop = 1.0, num = 4", "stop = 3.0, num = 4")
+    if not early_exit:
+        text = text.replace("[run]", "[run]\nearly_exit = false")
+    return text
+
+
+def search_text(dense: str, rel_tol: float, replicas: int) -> str:
+    """The dense campaign with its lam axis replaced by a search over the same range."""
+    text = re.sub(r"^lam = .*$", "", dense, flags=re.M)
+    text = re.sub(r"^seeds = .*$", "", text, flags=re.M)
+    low, high = re.search(r"lam = \{start = ([\d.e-]+), stop = ([\d.e-]+)", dense).groups()
+    return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n"
+
+
+def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False) -> dict:
+    from sweepengine.analysis.classify import classify
+    from sweepengine.runner import run_campaign
+    from sweepengine.scheduling import Pipelined
+    from sweepengine.store import open_campaign
+
+    work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
+    N = 10 if smoke else 100
+    out: dict = {"compile_seconds": warm_up(device, N, fast_math), "smoke": smoke, "fast_math": fast_math}
+    outcomes = {}
+    for ee in (False, True):
+        spec = parse_campaign(fig4_text(smoke, device, ee, fast_math), source="fig4_timing.toml")
+        store = work / f"dense-{'on' if ee else 'off'}.zarr"
+        shutil.rmtree(store, ignore_errors=True)
+        t0 = time.perf_counter()
+        # as bench/fig4_timing.py: the next batch computes while the driver writes the last
+        run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
+        key = "dense_early_exit" if ee else "dense_no_early_exit"
+        out[f"{key}_seconds"] = time.perf_counter() - t0
+        ds = open_campaign(store)
+        outcomes[ee] = classify(ds.series.values, ds.time.values)
+        if ee:
+            t = ds.exit_time.values
+            out["dense_exited_fraction"] = float(np.isfinite(t).mean())
+            # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first capture >= 1/2
+            o = outcomes[ee].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
+            valid = o != 3
+            f = ((o != 0) & valid).sum(-1) / np.maximum(valid.sum(-1), 1)
+            lam = ds.lam.values
+            out["dense_lam_min_interval"] = [
+                [float(lam[j - 1]), float(lam[j])] if j > 0 else None
+                for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
+            ]
+    out["collisions_dense"] = int(outcomes[True].size)
+    out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
+    out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
+    if search:
+        from sweepengine.analysis.classify import classify as classify_fn
+        from sweepengine.search import load_search, run_search
+
+        text = search_text(fig4_text(smoke, device, True, fast_math), rel_tol=0.01, replicas=1 if smoke else 4)
+        path = work / "search.toml"
+        path.write_text(text)
+        sspec = load_search(path)
+        store = work / "search.zarr"
+        shutil.rmtree(store, ignore_errors=True)
+        t0 = time.perf_counter()
+        report = run_search(sspec, store, classify_fn, log=lambda s: None)
+        out["search_seconds"] = time.perf_counter() - t0
+        out["search_collisions"] = int(report.collisions)
+        out["search_rounds"] = int(report.rounds)
+        out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]
+        out["search_lam_min_interval"] = [
+            [float(a), float(b)] for a, b in zip(report.lam_lo.ravel(), report.lam_hi.ravel(), strict=True)
+        ]
+        out["search_status"] = [str(x) for x in report.status.ravel()]
+        out["search_fewer_collisions"] = out["collisions_dense"] / max(report.collisions, 1)
+    if keep is None:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("what", choices=("cpu", "fig4"))
+    p.add_argument("--out", required=True, help="JSON file to write")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
+    p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
+    p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
+    p.add_argument(
+        "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
+    )
+    p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
+    args = p.parse_args(argv)
+    env = environment(args.device)
+    if args.what == "cpu":
+        result = cpu_batch(args.device, args.repeats)
+    else:
+        result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math)
+    record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
+    record["loadavg_after"] = environment(args.device)["loadavg"]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(record, indent=2) + "\n")
+    print(json.dumps({k: v for k, v in record.items() if k != "environment"}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,255 @@
+"""Search campaigns (sweepengine.search): lam_min by k-section against a dense lam grid, bad input, resume."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sweepengine.analysis.classify import Outcome, classify
+from sweepengine.cli import main
+from sweepengine.engine import simulate
+from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.search import CellState, bracket, parse_search, plan_round, run_search
+from sweepengine.specs import CollisionBatch
+from sweepengine.store import read_search_rounds
+
+SEARCH = """\
+name = "search-test"
+[grid]
+theta = [0.1]
+C = [1.1111111111111112]
+l = [0.75]
+alpha = [1.0]
+N = [10]
+
+[search]
+lam = {low = 0.1, high = 3.0, rel_tol = 0.1}
+replicas = 4
+theory_seed = false
+
+[fixed]
+beta = 5.0
+D = 25.0
+T = 100.0
+dt = 0.02
+save_interval = 1.0
+
+[run]
+device = "cpu"
+"""
+DENSE_LAM = np.geomspace(0.1, 3.0, 48)
+
+
+def quiet(_: str) -> None:
+    pass
+
+
+def dense_capture(spec) -> np.ndarray:
+    """The same cell on a dense lam grid, replica r with the search's seed for r at every lam:
+    captured [lam, replica] bool (no run of this cell diverges)."""
+    base = spec.base
+    R = spec.replicas
+    flat = np.tile(np.arange(R), len(DENSE_LAM))  # grid index: theta, lam, C, l, alpha, N all 0; seed r
+    kwargs = batch_kwargs(base, flat, cell_seeds(base).reshape(-1)[flat])
+    lam = np.repeat(DENSE_LAM, R)
+    r = simulate(CollisionBatch(**kwargs | {"lam_a": lam, "lam_b": lam}))
+    outcome = classify(r.features, r.times).reshape(len(DENSE_LAM), R)
+    assert not (outcome == Outcome.DIVERGED).any()
+    return outcome != Outcome.SCATTER
+
+
+def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
+    spec = parse_search(SEARCH)
+    report = run_search(spec, tmp_path / "s.zarr", classify, log=quiet)
+    assert report.status.ravel()[0] == "converged"
+    lo, hi = float(report.lam_lo.ravel()[0]), float(report.lam_hi.ravel()[0])
+    assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
+    captured = dense_capture(spec)
+    f = captured.mean(1)
+    j = int(np.flatnonzero(f >= 0.5)[0])
+    assert j > 0, "the dense grid must scatter at its low end"
+    dense_lo, dense_hi = DENSE_LAM[j - 1], DENSE_LAM[j]
+    # the dense grid's crossing interval and the search's interval overlap ...
+    assert dense_lo <= hi and lo <= dense_hi, (dense_lo, dense_hi, lo, hi)
+    # ... so the dense lam_min (its interval's midpoint) is the search's to within a grid step
+    step = DENSE_LAM[1] / DENSE_LAM[0]
+    assert lo / step <= np.sqrt(dense_lo * dense_hi) <= hi * step
+    # the replica CI holds every replica's own first capture on the dense grid (to a grid step)
+    ci_lo, ci_hi = float(report.ci_lo.ravel()[0]), float(report.ci_hi.ravel()[0])
+    first = DENSE_LAM[np.argmax(captured, axis=0)]
+    assert report.ci_level == 1 - 2.0 ** (1 - spec.replicas)
+    assert ci_lo <= lo <= hi <= ci_hi and np.all((ci_lo < first) & (first <= ci_hi * step)), (ci_lo, ci_hi, first)
+    dense_collisions = DENSE_LAM.size * spec.replicas
+    assert report.collisions * 5 <= dense_collisions, (report.collisions, dense_collisions)
+    # every collision is stored with its lam, round and outcome
+    rounds = read_search_rounds(tmp_path / "s.zarr")
+    assert sum(ds.sizes["run"] for ds in rounds) == report.collisions
+    assert [ds.attrs["round"] for ds in rounds] == list(range(report.rounds))
+    assert all(np.all(ds["round"].values == k) for k, ds in enumerate(rounds))
+    assert set(np.concatenate([ds["outcome"].values for ds in rounds])) <= {int(o) for o in Outcome}
+    np.testing.assert_array_equal(
+        np.concatenate([ds["outcome"].values for ds in rounds]),
+        np.concatenate([classify(ds["series"].values, ds["time"].values) for ds in rounds]),
+    )
+
+
+@pytest.mark.parametrize("outcome, status", [(Outcome.SCATTER, "scatters_at_high"), (Outcome.MILL, "captures_at_low")])
+def test_cells_without_a_crossing_are_reported_not_clipped(tmp_path, outcome, status):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 2.0"))
+
+    def always(series, times):
+        return np.full(series.shape[0], outcome, dtype=np.int8)
+
+    report = run_search(spec, tmp_path / "s.zarr", always, log=quiet)
+    assert report.status.ravel()[0] == status
+    assert np.all(np.isnan(report.lam_min))  # no lam_min at the range's end
+    assert report.rounds == 1 and report.collisions == 3 * spec.replicas
+
+
+def test_search_resumes_after_a_kill_at_round_granularity(tmp_path):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0"))
+    whole = run_search(spec, tmp_path / "whole.zarr", classify, log=quiet)
+    part = tmp_path / "part.zarr"
+    run_search(spec, part, classify, max_new_rounds=2, log=quiet)
+    # a kill during the next round's write leaves its staging folder: it is discarded
+    shutil.copytree(part / "rounds" / "0001", part / "rounds" / ".0002.creating")
+    resumed = run_search(spec, part, classify, log=quiet)
+    assert resumed.rounds == whole.rounds and resumed.collisions == whole.collisions
+    np.testing.assert_array_equal(resumed.lam_lo, whole.lam_lo)
+    np.testing.assert_array_equal(resumed.lam_hi, whole.lam_hi)
+    a, b = read_search_rounds(part), read_search_rounds(tmp_path / "whole.zarr")
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x["series"].values, y["series"].values)
+        np.testing.assert_array_equal(x["lam"].values, y["lam"].values)
+
+
+def test_canonical_text_parses_back_to_the_same_search():
+    spec = parse_search(SEARCH)
+    again = parse_search(spec.canonical)
+    assert again.campaign_hash == spec.campaign_hash
+    assert (again.low, again.high, again.rel_tol, again.replicas) == (0.1, 3.0, 0.1, 4)
+
+
+def tree_digest(path: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(path)): hashlib.sha256(p.read_bytes()).hexdigest() for p in path.rglob("*") if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def stored(tmp_path_factory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("search")
+    good = folder / "good.toml"
+    good.write_text(SEARCH.replace("T = 100.0", "T = 2.0"))
+    store = folder / "s.zarr"
+    assert main(["run", str(good), "--store", str(store)]) == 0
+    return folder, store
+
+
+BAD = {
+    "low >= high": ("lam = {low = 0.1, high = 3.0,", "lam = {low = 3.0, high = 3.0,", "[search].lam: low = 3.0"),
+    "rel_tol 0": ("rel_tol = 0.1}", "rel_tol = 0.0}", "[search].lam.rel_tol: must be in (0, 0.5)"),
+    "rel_tol 0.5": ("rel_tol = 0.1}", "rel_tol = 0.5}", "[search].lam.rel_tol: must be in (0, 0.5)"),
+    "lam grid and search": ("N = [10]", "N = [10]\nlam = [0.5, 1.0]", "[grid].lam: a campaign has a lam grid or"),
+    "no replicas": ("replicas = 4\n", "", "[search].replicas: missing"),
+    "unknown key": ("replicas = 4", "replicas = 4\ntolerance = 0.1", "[search].tolerance: unknown key"),
+    "unknown lam key": ("rel_tol = 0.1}", "rel_tol = 0.1, step = 2}", "[search].lam.step: unknown key"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_search_input_is_one_line_exit_2_and_changes_nothing_stored(stored, case, capsys):
+    folder, store = stored
+    old, new, message = BAD[case]
+    text = SEARCH.replace("T = 100.0", "T = 2.0")
+    assert old in text
+    bad = folder / "bad.toml"
+    bad.write_text(text.replace(old, new))
+    before = tree_digest(store)
+    capsys.readouterr()
+    for target in (store, folder / "absent.zarr"):
+        assert main(["run", str(bad), "--store", str(target)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and message in err, err
+    assert tree_digest(store) == before
+    assert not (folder / "absent.zarr").exists()
+
+
+def test_analyze_shows_lam_min_per_cell(stored, capsys):
+    _, store = stored
+    capsys.readouterr()
+    assert main(["analyze", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "theta=0.1" in out and "collisions in" in out
+
+
+@pytest.mark.parametrize("k", [1, 3, 7])
+@pytest.mark.parametrize("lam_star", [0.13, 0.9, 2.7])
+def test_k_section_brackets_a_sharp_threshold_to_rel_tol(k, lam_star):
+    """The bracket logic alone (no engine): f(lam) = [lam >= lam_star] for every replica."""
+    spec = parse_search(SEARCH.replace("rel_tol = 0.1", "rel_tol = 0.01"))
+    states = [CellState()]
+    rounds = 0
+    while plan := plan_round(spec, states, k, None):
+        for _, lam in plan:
+            for _ in range(spec.replicas):
+                states[0].add(lam, lam >= lam_star, True)
+        rounds += 1
+    status, lo, hi, _ = bracket(states[0], spec)
+    assert status == "converged" and lo < lam_star <= hi
+    assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
+    # each round shrinks log(hi/lo) by k + 1: ln(30) / ln(1.01) = 342 -> rounds = ceil(log_{k+1} 342)
+    assert rounds == int(np.ceil(np.log(np.log(30) / np.log1p(0.01)) / np.log(k + 1)))
+
+
+def test_round_limit_reports_the_open_bracket(tmp_path):
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0").replace("replicas = 4", "replicas = 2\nmax_rounds = 2"))
+    report = run_search(spec, tmp_path / "s.zarr", classify, log=quiet)
+    assert report.rounds == 2 and report.status.ravel()[0] == "round_limit"
+    lo, hi = report.lam_lo.ravel()[0], report.lam_hi.ravel()[0]
+    assert lo < report.lam_min.ravel()[0] < hi and (hi - lo) / np.sqrt(lo * hi) > spec.rel_tol
+
+
+def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
+    from sweepengine.analysis.theory import symmetric_threshold
+    from sweepengine.search import load_search, theory_seeds
+
+    spec = load_search(Path(__file__).parent.parent / "campaigns" / "fig4_search.toml")
+    assert spec.n_cells == 64 and spec.replicas == 4 and spec.rel_tol == 0.01
+    lam_th = theory_seeds(spec, symmetric_threshold)(0)
+    assert spec.low < lam_th < spec.high  # docs/physics.md §4: about 0.07 for N = 100
+
+
+def test_search_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path):
+    """``sweepengine run`` in a subprocess, SIGKILLed once its first round is stored, then rerun."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    text = SEARCH.replace("T = 100.0", "T = 60.0")
+    campaign = tmp_path / "search.toml"
+    campaign.write_text(text)
+    whole = run_search(parse_search(text, source=str(campaign)), tmp_path / "whole.zarr", classify, log=quiet)
+    store = tmp_path / "killed.zarr"
+    cmd = [sys.executable, "-m", "sweepengine", "run", str(campaign), "--store", str(store)]
+    env = os.environ | {"PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (store / "rounds" / "0000").exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    stored = len(read_search_rounds(store))
+    assert 1 <= stored < whole.rounds, "killed after its first round and before its last"
+    assert main(["run", str(campaign), "--store", str(store)]) == 0
+    rounds, reference = read_search_rounds(store), read_search_rounds(tmp_path / "whole.zarr")
+    assert len(rounds) == len(reference)
+    for x, y in zip(rounds, reference, strict=True):
+        for name in ("cell", "lam", "replica", "seed", "outcome", "series"):
+            np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
