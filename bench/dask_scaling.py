@@ -22,8 +22,7 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
+sys.path.insert(0, str(REPO / "bench"))  # fig4_timing beside this script; the package comes installed
 
 from fig4_timing import TimedDask, union_seconds, warm_up  # noqa: E402
 

@@ -30,11 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from sweepengine.bench import environment
+from sweepengine.campaign import parse_campaign
 
-from sweepengine.bench import environment  # noqa: E402
-from sweepengine.campaign import parse_campaign  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself comes installed)
 
 PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 

@@ -27,12 +27,11 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from sweepengine.campaign import parse_campaign
+from sweepengine.runner import run_campaign
+from sweepengine.scheduling import DaskScheduler, InProcess, Pipelined
 
-from sweepengine.campaign import parse_campaign  # noqa: E402
-from sweepengine.runner import run_campaign  # noqa: E402
-from sweepengine.scheduling import DaskScheduler, InProcess, Pipelined  # noqa: E402
+REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself comes installed)
 
 
 class TimedDask:

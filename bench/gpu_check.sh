@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# GPU evidence in few calls: the CUDA tests (each kernel against the NumPy reference), then the
+# named benchmarks, in the order given. On a CUDA machine where the package cannot be
+# pip-installed, bench/gpu_env.sh stages it (see there); every Python runs with -P.
+#
+#     bash bench/gpu_check.sh tests early_exit          # issue 13: CUDA tests, Fig.-4 off/on + search
+#     bash bench/gpu_check.sh tests paper               # issue 12: the figure campaigns (bench/gpu_paper.sh)
+#
+# Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log, and per stage
+# its JSON or log. Stages: tests, early_exit, paper, delay. TESTS="..." overrides the test files.
+set -u
+here=$(cd "$(dirname "$0")" && pwd)
+source "$here/gpu_env.sh"
+OUT=${OUT:-bench/results}
+mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1
+nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
+stamp() { echo "== $1 $(date -u +%FT%TZ)"; }
+for stage in "$@"; do
+  stamp "$stage"
+  case $stage in
+    tests)
+      files=${TESTS:-$(ls tests/test_engine.py tests/test_early_exit.py tests/test_cross_device.py tests/test_delay*.py tests/test_relax*.py 2>/dev/null)}
+      timeout "${TESTS_S:-300}" python3 -P -m pytest -q -rs -p no:cacheprovider $files > "$OUT/cuda-tests.log" 2>&1
+      echo "tests rc=$?"; tail -6 "$OUT/cuda-tests.log" ;;
+    early_exit)
+      timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math \
+        --out "$OUT/early-exit-gpu.json" 2>&1 | grep -v "^Module" | tail -25 ;;
+    paper)
+      OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;
+    delay)
+      timeout "${DELAY_S:-200}" python3 -P bench/delay_bench.py --device cuda:0 --out "$OUT/delay-gpu.json" 2>&1 | tail -20 ;;
+    *) echo "unknown stage $stage (tests, early_exit, paper, delay)"; exit 2 ;;
+  esac
+done
+stamp done
