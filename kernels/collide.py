@@ -15,7 +15,7 @@
 # source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2).
 #
 # Reference publications
-#   J. Hindes, V. Edwards, K. Kamimoto, I. Triandaf, I. B. Schwartz,
+#   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
 #   "Critical transition for colliding swarms", Phys. Rev. E 103, 062602 (2021).
 #   C. Kolon, I. B. Schwartz, "The dynamics of interacting swarms", arXiv:1803.08817 (2018).
 #   I. B. Schwartz, V. Edwards, J. Hindes, "Interacting swarm sensing and stabilization".
