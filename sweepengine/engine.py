@@ -15,8 +15,11 @@ import numpy as np
 
 from sweepengine.features import FEATURE_NAMES, INDEX
 from sweepengine.geometry import place_swarms
-from sweepengine.seeds import swarm_seeds
-from sweepengine.specs import CollisionBatch, check_device, steps_of
+from sweepengine.seeds import noise_seeds, swarm_seeds
+from sweepengine.specs import CollisionBatch, check_delay, check_device, steps_of
+
+#: fraction of the device's free memory a batch's delay history may take before it is split
+HISTORY_MEMORY_FRACTION = 0.5
 
 
 @functools.cache
@@ -28,6 +31,13 @@ def _kernels(cuda: bool = False):
     if tuple(collide.FEATURE_NAMES) != FEATURE_NAMES:
         raise RuntimeError("sweepengine.kernels.collide.FEATURE_NAMES no longer mirrors sweepengine.features")
     return collide
+
+
+@functools.cache
+def _delay_kernels():
+    import sweepengine.kernels.delay as delay
+
+    return delay
 
 
 def resolve_device(device: str) -> str:
@@ -145,6 +155,10 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         snapshot_stride=batch.snapshot_stride,
         device=batch.device,
         fast_math=batch.fast_math,
+        tau=batch.tau,
+        noise=batch.noise,
+        delay_scope=batch.delay_scope,
+        noise_seed=noise_seeds(batch.seed),
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual})
 
@@ -168,12 +182,23 @@ def integrate(
     snapshot_stride: int = 1,
     device: str = "cpu",
     fast_math: bool = False,
+    tau: np.ndarray | float = 0.0,
+    noise: np.ndarray | float = 0.0,
+    delay_scope: str = "all",
+    noise_seed: np.ndarray | None = None,
+    history_budget: int | None = None,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
+    tau (delay, 0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems
+    with tau = 0 and noise = 0 run in ``integrate_collisions`` (bit-identical to a batch without
+    delay), the others in ``kernels/delay.py``, split into launches whose history fits
+    ``history_budget`` bytes (default: half the device's free memory); ValueError naming the bytes
+    if one system's history alone does not fit. noise_seed [S] int32 seeds the noise streams
+    (default: ``seeds.noise_seeds(arange(S))``).
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -205,25 +230,49 @@ def integrate(
     steps_of(float(snapshot_stride), 1.0, "snapshot_stride")
     slot = np.full(S, -1, dtype=np.int32)
     slot[list(snapshot_systems)] = np.arange(len(snapshot_systems))
-    out = _kernels().integrate(
+    tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), (S,))
+    noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), (S,))
+    if not (np.all(np.isfinite(tau)) and np.all(tau >= 0) and np.all(np.isfinite(noise)) and np.all(noise >= 0)):
+        raise ValueError("tau and noise must be finite and >= 0")
+    check_delay(tau, float(dt), delay_scope)
+    noise_seed = noise_seeds(np.arange(S)) if noise_seed is None else np.broadcast_to(noise_seed, (S,))
+    args = (
         x0,
         v0,
-        alpha,
-        lam,
+        np.asarray(alpha),
+        np.asarray(lam),
         n_a,
         n_b,
         per_sys["beta"],
         per_sys["C"],
         per_sys["l"],
         np.minimum(per_sys["speed_limit"], np.finfo(np.float32).max),
-        dt=dt,
-        n_saves=n_saves,
-        save_every=save_every,
-        snapshot_slot=slot,
-        snapshot_stride=snapshot_stride,
-        device=resolve_device(device),
-        fast_math=bool(fast_math),
     )
+    device = resolve_device(device)
+    timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
+    plain = (tau == 0) & (noise == 0)
+    if plain.all():
+        out = _kernels().integrate(*args, snapshot_slot=slot, fast_math=bool(fast_math), **timing)
+    else:
+        delay = _delay_kernels()
+        need = np.array([delay.history_bytes_per_system(float(t), float(dt), M) for t in tau])
+        budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
+        chunks = split_by_bytes(np.where(plain, 0, need), budget)
+        parts = []
+        if plain.any():
+            rows = np.flatnonzero(plain)
+            sub = [a[rows] for a in args]
+            parts.append(
+                (rows, _kernels().integrate(*sub, snapshot_slot=slot[rows], fast_math=bool(fast_math), **timing))
+            )
+        for rows in chunks:
+            rows = rows[~plain[rows]]
+            if rows.size:
+                sub = [a[rows] for a in args]
+                kw = dict(tau=tau[rows], noise=noise[rows], noise_seed=noise_seed[rows], delay_scope=delay_scope)
+                out = delay.integrate_delayed(*sub, snapshot_slot=slot[rows], fast_math=bool(fast_math), **kw, **timing)
+                parts.append((rows, out))
+        out = _merge(parts, S, slot)
     features = out["features"]
     n_snap = len(snapshot_systems)
     snapshot_saves = np.arange(0, n_saves, snapshot_stride)
@@ -239,3 +288,56 @@ def integrate(
         snapshot_v=out["snap_v"][:n_snap],
         relax_residual=np.zeros((S, 2), dtype=np.float32),
     )
+
+
+def history_memory_budget(device: str) -> int:
+    """Bytes a batch's delay history may take on ``device``: a fraction of its free memory."""
+    import warp as wp
+
+    d = wp.get_device(device)
+    if d.is_cuda:
+        free = int(d.free_memory)
+    else:
+        import os
+
+        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return int(HISTORY_MEMORY_FRACTION * free)
+
+
+def split_by_bytes(need: np.ndarray, budget: int) -> list[np.ndarray]:
+    """Consecutive groups of systems whose summed ``need`` [S] (bytes) stays within ``budget``.
+
+    ValueError naming the bytes when one system alone exceeds it (checked before anything runs).
+    """
+    need = np.asarray(need, dtype=np.int64)
+    if need.size and need.max() > budget:
+        raise ValueError(
+            f"one system's delay history needs {int(need.max())} bytes, more than the {int(budget)} bytes "
+            "available on the device; shorten tau, raise dt or use fewer agents"
+        )
+    # greedy planning on the host (O(S), before any launch): a new group when the next would overflow
+    out: list[np.ndarray] = []
+    start, total = 0, 0
+    for k, b in enumerate(need.tolist()):
+        if total + b > budget:
+            out.append(np.arange(start, k))
+            start, total = k, 0
+        total += b
+    out.append(np.arange(start, need.size))
+    return [o for o in out if o.size]
+
+
+def _merge(parts: list[tuple[np.ndarray, dict]], S: int, slot: np.ndarray) -> dict[str, np.ndarray]:
+    """Reassemble per-subset kernel outputs (rows of the batch) into whole-batch arrays."""
+    first = parts[0][1]
+    out = {k: np.zeros((S,) + first[k].shape[1:], first[k].dtype) for k in ("features", "x", "v")}
+    n_slots = max(int(slot.max(initial=-1)) + 1, 1)
+    for k in ("snap_x", "snap_v"):
+        out[k] = np.zeros((n_slots,) + first[k].shape[1:], first[k].dtype)
+    for rows, part in parts:
+        for k in ("features", "x", "v"):
+            out[k][rows] = part[k]
+        own = slot[rows][slot[rows] >= 0]
+        for k in ("snap_x", "snap_v"):
+            out[k][own] = part[k][own]
+    return out

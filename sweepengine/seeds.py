@@ -28,6 +28,12 @@ def swarm_seeds(seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return to32(a), to32(b)
 
 
+def noise_seeds(seed: np.ndarray) -> np.ndarray:
+    """int32 seed of each system's noise stream [S] (independent of its flock-shape seeds)."""
+    z = splitmix64(splitmix64(np.asarray(seed, dtype=np.uint64)) ^ np.uint64(3))
+    return (z >> np.uint64(33)).astype(np.int64).astype(np.int32)
+
+
 def text_seed(text: str) -> int:
     """A 63-bit seed from a string (e.g. a campaign's canonical spec), stable across runs."""
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "little") >> 1

@@ -29,7 +29,11 @@ PER_SYSTEM_FIELDS: dict[str, tuple[type, float | None, bool]] = {
     "theta": (np.float64, None, True),
     "D": (np.float64, 0.0, False),
     "seed": (np.uint64, 0, True),
+    "tau": (np.float64, 0.0, True),
+    "noise": (np.float64, 0.0, True),
 }
+#: how far the communication delay reaches (docs/delay-noise.md §1): every pair, or across swarms only
+DELAY_SCOPES: tuple[str, ...] = ("all", "inter")
 
 
 def steps_of(duration: float, dt: float, name: str) -> int:
@@ -47,6 +51,20 @@ def check_device(device: str) -> str:
     return device
 
 
+def check_delay(tau, dt: float, delay_scope: str) -> None:
+    """ValueError unless every tau is 0 or >= dt and delay_scope is one of ``DELAY_SCOPES``.
+
+    0 < tau < dt would put the delayed state inside the step being taken (the method of steps
+    needs completed steps only).
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    bad = (tau > 0) & (tau < dt * (1 - 1e-9))
+    if np.any(bad):
+        raise ValueError(f"tau={float(tau[bad].min())!r} is below dt={dt!r} (tau must be 0 or >= dt)")
+    if delay_scope not in DELAY_SCOPES:
+        raise ValueError(f"delay_scope={delay_scope!r} is not one of {', '.join(DELAY_SCOPES)}")
+
+
 @dataclass(frozen=True)
 class CollisionBatch:
     """S two-swarm collisions sharing one time grid.
@@ -58,7 +76,9 @@ class CollisionBatch:
     save_interval between feature records (all in model time units; T and save_interval whole
     multiples of dt, T a whole multiple of save_interval). fast_math: integrate with the
     kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
-    accuracy against the NumPy reference is in bench/README.md).
+    accuracy against the NumPy reference is in bench/README.md). tau: communication delay (0, or
+    at least dt) and noise: acceleration-noise intensity D_xi >= 0, per system; delay_scope "all"
+    (every pair delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md.
     """
 
     n_a: np.ndarray
@@ -82,6 +102,9 @@ class CollisionBatch:
     relax_iterations: int = 3000
     speed_limit_factor: float = 10.0
     fast_math: bool = False
+    tau: np.ndarray = 0.0
+    noise: np.ndarray = 0.0
+    delay_scope: str = "all"
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -117,6 +140,7 @@ class CollisionBatch:
         steps_of(self.save_interval, self.dt, "save_interval")
         steps_of(self.T, self.save_interval, "T")
         check_device(self.device)
+        check_delay(self.tau, self.dt, self.delay_scope)
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:

@@ -1,0 +1,189 @@
+"""Delay and noise (docs/delay-noise.md): the delayed/noisy kernel against independent references.
+
+- the method-of-steps NumPy reference (same Hermite interpolation) at tau = 0.5 and 2, both scopes;
+- tau = 0, D = 0 systems run in today's kernel, bit for bit, even beside delayed ones;
+- the kernel's feature record equals the NumPy definitions on its snapshots;
+- noise: a rerun gives the same bits; one self-propelled agent's speed variance is D/(2 alpha)
+  and its heading diffuses with D_theta = D/v0^2, each within its statistical error;
+- the history budget splits a batch (same results) or refuses it with the bytes it needs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import device_params
+from test_engine import C_PAPER, L_PAPER, random_systems
+
+from sweepengine.engine import integrate, simulate
+from sweepengine.features import feature_record, swarm_labels
+from sweepengine.kernels.reference import agent_mask, integrate_reference
+from sweepengine.kernels.reference_delay import integrate_delayed_reference
+from sweepengine.specs import CollisionBatch
+
+DEVICES = device_params()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("scope", ["all", "inter"])
+@pytest.mark.parametrize("tau", [0.5, 2.0, 0.505])
+def test_delay_kernel_matches_method_of_steps_reference_500_steps(device, scope, tau):
+    """2 x 20 agents, unequal swarms: positions and velocities agree to float32 round-off.
+
+    tau = 0.505 is not a whole number of steps (the stage times fall between stored states).
+    """
+    rng = np.random.default_rng(7)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(20, 20), (20, 13), (9, 20)], M=40)
+    dt, n = 0.01, 500
+    r = integrate(
+        x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n, save_every=100, tau=tau, delay_scope=scope,
+        device=device,
+    )  # fmt: skip
+    x_ref, v_ref = integrate_delayed_reference(
+        x0, v0, alpha, lam, n_a, n_b, beta, C, l, tau=tau, dt=dt, n_steps=n, delay_scope=scope
+    )
+    mask = agent_mask(n_a, n_b, 40)
+    # float32 round-off over 500 steps: ~1e-5 seen on CPU (the undelayed kernel's test allows 2e-4)
+    np.testing.assert_allclose(r.x[mask], x_ref[mask], atol=1e-4, rtol=0)
+    np.testing.assert_allclose(r.v[mask], v_ref[mask], atol=1e-4, rtol=0)
+    # the delay matters: the undelayed solution is far outside that tolerance
+    x_plain, _ = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n)
+    assert np.abs(x_plain - x_ref)[mask].max() > 100 * 1e-4
+    assert not r.diverged.any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_reference_without_delay_is_the_plain_reference(device):
+    """tau = 0 in the delayed reference reduces to the undelayed RK4 reference (a check of the checker)."""
+    rng = np.random.default_rng(3)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(6, 5), (4, 7)], M=11)
+    x_d, v_d = integrate_delayed_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, tau=0.0, dt=0.02, n_steps=50)
+    x_p, v_p = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=0.02, n_steps=50)
+    np.testing.assert_allclose(x_d, x_p, atol=1e-12)
+    np.testing.assert_allclose(v_d, v_p, atol=1e-12)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_zero_delay_and_noise_are_bit_identical_to_todays_kernel(device):
+    """Systems with tau = 0 and D = 0 give the undelayed kernel's bits, even batched with delayed ones."""
+    rng = np.random.default_rng(11)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(8, 8), (8, 5), (6, 8), (8, 8)], M=16)
+    common = dict(dt=0.02, n_steps=200, save_every=20, snapshot_systems=(0, 1, 3), device=device)
+    plain = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, **common)
+    mixed = integrate(
+        x0, v0, alpha, lam, n_a, n_b, beta, C, l, tau=[0.0, 0.5, 0.0, 0.0], noise=[0.0, 0.0, 0.01, 0.0], **common
+    )
+    for k in (0, 3):
+        np.testing.assert_array_equal(mixed.features[k], plain.features[k])
+        np.testing.assert_array_equal(mixed.x[k], plain.x[k])
+        np.testing.assert_array_equal(mixed.v[k], plain.v[k])
+    np.testing.assert_array_equal(mixed.snapshot_x[[0, 2]], plain.snapshot_x[[0, 2]])
+    # the delayed and the noisy system really differ from their undelayed, noiseless runs
+    for k in (1, 2):
+        assert np.abs(mixed.x[k] - plain.x[k]).max() > 1e-3
+    assert np.abs(mixed.snapshot_x[1] - plain.snapshot_x[1]).max() > 1e-3
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_delay_kernel_features_equal_numpy_definitions_on_its_snapshots(device):
+    batch = CollisionBatch(
+        n_a=10, n_b=8, alpha_a=1.0, alpha_b=[1.0, 0.5, 1.0], lam_a=[0.2, 2.0, 6.0], lam_b=[0.2, 2.0, 3.0],
+        beta=5.0, C=C_PAPER, l=L_PAPER, theta=[0.0, 0.3, 1.0], D=12.0, seed=[1, 2, 3], T=40.0, dt=0.04,
+        save_interval=2.0, snapshot_systems=(0, 1, 2), snapshot_interval=2.0, device=device,
+        tau=[0.4, 1.0, 0.0], noise=[0.0, 0.001, 0.002], delay_scope="inter",
+    )  # fmt: skip
+    r = simulate(batch)
+    expected = feature_record(r.snapshot_x, r.snapshot_v, swarm_labels(10, 8))
+    scale = np.maximum(np.abs(expected), 1.0)
+    np.testing.assert_array_less(np.abs(r.features.astype(np.float64) - expected) / scale, 2e-5)
+    assert r.feature("separation").min() < 3.0
+
+
+def lone_agents(S: int, alpha: float, beta: float):
+    """S systems of two uncoupled agents (lam = 0) at the self-propelled speed, heading along x."""
+    u0 = np.sqrt(alpha / beta)
+    x0 = np.zeros((S, 2, 2), np.float32)
+    x0[:, 1, 1] = 100.0
+    v0 = np.zeros((S, 2, 2), np.float32)
+    v0[..., 0] = u0
+    return x0, v0, np.full((S, 2), alpha), np.zeros((S, 2)), 1, 1, beta, C_PAPER, L_PAPER
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_noise_rerun_is_bit_identical_and_seeds_matter(device):
+    args = lone_agents(64, 1.0, 1.0)
+    kw = dict(dt=0.01, n_steps=300, save_every=100, noise=0.05, noise_seed=np.arange(64, dtype=np.int32) * 7 + 1)
+    a = integrate(*args, **kw, device=device)
+    b = integrate(*args, **kw, device=device)
+    np.testing.assert_array_equal(a.features, b.features)
+    np.testing.assert_array_equal(a.v, b.v)
+    c = integrate(*args, **{**kw, "noise_seed": kw["noise_seed"] + 1}, device=device)
+    assert np.abs(c.v - a.v).min() > 0
+    # the two agents of a system, and different systems, get different streams
+    assert np.abs(a.v[:, 0] - a.v[:, 1]).min() > 0
+    assert np.unique(a.v[:, 0, 1]).size == 64
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_lone_agent_speed_variance_and_heading_diffusion_match_linear_theory(device):
+    """One self-propelled agent with acceleration noise D (docs/delay-noise.md §3).
+
+    Speed u = v0 + du, v0 = sqrt(alpha/beta): linearised du' = -2 alpha du + xi_par, so
+    Var u -> D / (2 alpha). Heading: theta' = xi_perp / v0, so Var[theta(T) - theta(0)] = 2 D_theta T
+    with D_theta = D / v0^2. 10^4 independent agents; each estimate within 3 standard errors (1.4 %).
+    Corrections neglected here: O(alpha dt) = 0.5 % from the time step and O(D beta / alpha^2) ~ 0.4 %
+    from the nonlinearity (docs/delay-noise.md §3); T = 3 is 12 speed-relaxation times 1/(4 alpha).
+    """
+    S, alpha, beta, D = 5_000, 1.0, 2.0, 0.002
+    dt, T = 0.0025, 3.0
+    n = int(round(T / dt))
+    r = integrate(*lone_agents(S, alpha, beta), dt=dt, n_steps=n, save_every=40, noise=D, device=device)
+    assert not r.diverged.any()
+    vel = np.stack([r.features[..., 4:6], r.features[..., 6:8]], axis=1).astype(np.float64)  # [S, 2, K, 2]
+    vel = vel.reshape(2 * S, -1, 2)
+    v0 = np.sqrt(alpha / beta)
+    u = np.linalg.norm(vel[:, -1], axis=-1)
+    var_u, n_agents = u.var(ddof=1), u.size
+    se_u = var_u * np.sqrt(2.0 / (n_agents - 1))
+    predicted_u = D / (2 * alpha)
+    assert abs(var_u - predicted_u) < 3 * se_u, (var_u, predicted_u, se_u)
+    theta = np.unwrap(np.arctan2(vel[..., 1], vel[..., 0]), axis=1)
+    dtheta = theta[:, -1] - theta[:, 0]
+    var_t = dtheta.var(ddof=1)
+    se_t = var_t * np.sqrt(2.0 / (n_agents - 1))
+    predicted_t = 2 * (D / v0**2) * T
+    assert abs(var_t - predicted_t) < 3 * se_t, (var_t, predicted_t, se_t)
+    assert abs(dtheta.mean()) < 3 * np.sqrt(var_t / n_agents)
+    print(f"Var u = {var_u:.6g} +- {se_u:.2g} (D/2alpha = {predicted_u:.6g}); "
+          f"Var dtheta = {var_t:.6g} +- {se_t:.2g} (2 D T / v0^2 = {predicted_t:.6g})")  # fmt: skip
+
+
+def test_history_budget_splits_the_batch_with_identical_results():
+    rng = np.random.default_rng(5)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(5, 5)] * 6, M=10)
+    tau = np.array([0.5, 1.0, 0.2, 0.0, 2.0, 0.5])
+    kw = dict(dt=0.05, n_steps=60, save_every=20, tau=tau, delay_scope="all")
+    whole = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, **kw)
+    # one system at tau = 2: (40 + 1) entries x 10 agents x 16 bytes = 6560 bytes
+    split = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, history_budget=7000, **kw)
+    np.testing.assert_array_equal(split.features, whole.features)
+    with pytest.raises(ValueError, match="needs 6560 bytes"):
+        integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, history_budget=6000, **kw)
+
+
+@pytest.mark.parametrize(
+    "kw, problem",
+    [
+        (dict(tau=-0.1), "tau must be >= 0"),
+        (dict(tau=0.01), "tau=0.01 is below dt"),
+        (dict(noise=-1e-3), "noise must be >= 0"),
+        (dict(delay_scope="intra"), "delay_scope='intra' is not one of all, inter"),
+    ],
+)
+def test_collision_batch_refuses_bad_delay_and_noise(kw, problem):
+    base = dict(
+        n_a=4, n_b=4, alpha_a=1.0, alpha_b=1.0, lam_a=1.0, lam_b=1.0, beta=5.0, C=C_PAPER, l=L_PAPER, theta=0.0,
+        D=10.0, seed=1, T=1.0, dt=0.05, save_interval=0.5,
+    )  # fmt: skip
+    with pytest.raises(ValueError, match=problem.replace("(", r"\(")):
+        CollisionBatch(**base, **kw)
