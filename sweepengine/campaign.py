@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sweepengine.specs import check_device, steps_of
+from sweepengine.specs import DELAY_SCOPES, check_device, steps_of
 
 #: float grid axes with their lower bound (inclusive?) and the problem's wording
 FLOAT_AXES: dict[str, tuple[float | None, bool]] = {
@@ -34,12 +34,16 @@ FLOAT_AXES: dict[str, tuple[float | None, bool]] = {
     "l": (0.0, False),
     "alpha": (0.0, False),
     "alpha_B": (0.0, False),
+    "tau": (0.0, True),
+    "noise": (0.0, True),
 }
 INT_AXES = ("N", "N_B")
 REQUIRED_AXES = ("theta", "lam", "C", "l", "alpha", "N")
-OPTIONAL_AXES = ("N_B", "alpha_B")
+OPTIONAL_AXES = ("N_B", "alpha_B", "tau", "noise")
 #: store order of the grid axes (``seed`` = replica index, last)
-AXIS_ORDER = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B")
+AXIS_ORDER = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "tau", "noise")
+#: value of an optional axis that a campaign leaves out (N_B, alpha_B: swarm A's)
+AXIS_DEFAULTS = {"tau": 0.0, "noise": 0.0}
 MAX_AGENTS = 1024  # agents per system (one thread block per system)
 
 FIXED_KEYS = {
@@ -52,6 +56,7 @@ FIXED_KEYS = {
     "snapshot_interval": "optional",
     "relax_iterations": "optional",
     "speed_limit_factor": "optional",
+    "delay_scope": "optional",
 }
 RUN_KEYS = ("device", "systems_per_batch", "cells_per_unit", "fast_math")
 TOP_KEYS = ("name", "description", "grid", "fixed", "run")
@@ -66,8 +71,9 @@ class CampaignSpec:
     """A validated campaign.
 
     axes: grid axis -> values in campaign order (theta rad, lam, C, l, alpha floats; N, N_B int
-    agents); seeds: replicas per cell; beta, D, T, dt, save_interval, snapshot_interval,
-    relax_iterations, speed_limit_factor: the [fixed] table in model units; device,
+    agents; tau delay, noise D_xi, default [0.0]: docs/delay-noise.md); seeds: replicas per cell;
+    beta, D, T, dt, save_interval, snapshot_interval, relax_iterations, speed_limit_factor,
+    delay_scope ("all" | "inter"): the [fixed] table in model units; device,
     systems_per_batch, cells_per_unit, fast_math: the [run] table.
     """
 
@@ -81,6 +87,7 @@ class CampaignSpec:
     snapshot_interval: float | None = None
     relax_iterations: int = 3000
     speed_limit_factor: float = 10.0
+    delay_scope: str = "all"
     device: str = "cpu"
     systems_per_batch: int = 256
     cells_per_unit: int = 16
@@ -122,6 +129,7 @@ class CampaignSpec:
             "snapshot_interval": self.snapshot_interval,
             "relax_iterations": self.relax_iterations,
             "speed_limit_factor": self.speed_limit_factor,
+            "delay_scope": self.delay_scope,
         }
 
     @property
@@ -132,7 +140,10 @@ class CampaignSpec:
             lines.append(f"{a} = [{', '.join(_num(v) for v in self.axes[a])}]")
         lines += [f"seeds = {self.seeds}", "", "[fixed]"]
         for k, v in self.fixed.items():
-            if v is not None:
+            if k == "delay_scope":  # the default "all" is left out: older campaigns keep their hash
+                if v != "all":
+                    lines.append(f'{k} = "{v}"')
+            elif v is not None:
                 lines.append(f"{k} = {_num(v)}")
         if self.fast_math is not None:
             lines += ["", "[run]", f"fast_math = {'true' if self.fast_math else 'false'}"]
@@ -247,6 +258,15 @@ def parse_campaign(text: str, source: str = "campaign.toml") -> CampaignSpec:
                 f"{snap!r} must be a whole multiple of save_interval = {f['save_interval']!r} dividing T",
             ) from None
         f["snapshot_interval"] = snap
+    short = [t for t in axes.get("tau", ()) if 0 < t < f["dt"] * (1 - 1e-9)]
+    if short:  # the delayed state would lie inside the step being taken
+        raise fail("[grid].tau", f"{short[0]!r} is below dt = {f['dt']!r} (tau must be 0 or >= dt)")
+    if "delay_scope" in fixed:
+        scope = fixed["delay_scope"]
+        if scope not in DELAY_SCOPES:
+            shown = repr(scope) if isinstance(scope, str) else _type(scope)
+            raise fail("[fixed].delay_scope", f"{shown} is not one of {', '.join(map(repr, DELAY_SCOPES))}")
+        f["delay_scope"] = scope
     if "relax_iterations" in fixed:
         f["relax_iterations"] = _int(fixed["relax_iterations"], lambda p: fail("[fixed].relax_iterations", p), low=0)
 

@@ -304,6 +304,19 @@ def history_memory_budget(device: str) -> int:
     return int(HISTORY_MEMORY_FRACTION * free)
 
 
+def check_history_fits(tau: float, dt: float, M: int, device: str) -> int:
+    """Bytes of delay history one system of M agents needs at delay tau; ValueError naming them if
+    they exceed ``history_memory_budget(device)`` (a campaign is refused before anything runs)."""
+    need = _delay_kernels().history_bytes_per_system(float(tau), float(dt), int(M)) if tau > 0 else 0
+    budget = history_memory_budget(resolve_device(device))
+    if need > budget:
+        raise ValueError(
+            f"tau = {tau!r} with {M} agents per system needs {need} bytes of delay history per system, "
+            f"more than the {budget} bytes available on {device}; shorten tau, raise dt or use fewer agents"
+        )
+    return int(need)
+
+
 def split_by_bytes(need: np.ndarray, budget: int) -> list[np.ndarray]:
     """Consecutive groups of systems whose summed ``need`` [S] (bytes) stays within ``budget``.
 

@@ -8,7 +8,8 @@ unit holds a single (N, N_B), so one padded agent count M.
 
 Seeds (docs/physics.md §2: each seed draws new flock shapes): a cell's engine seed is splitmix64
 mixed from the campaign's canonical text and the cell's grid indices only — never from batching,
-worker count or order.
+worker count or order. The delay and noise axes are paired: a replica has one seed at every tau
+and D_xi (``PAIRED_AXES``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sweepengine.campaign import CampaignSpec
+from sweepengine.campaign import AXIS_DEFAULTS, CampaignSpec
 from sweepengine.seeds import splitmix64, text_seed
 
 
@@ -71,13 +72,25 @@ def make_grid(spec: CampaignSpec, chunks: dict[str, int] | None = None) -> Grid:
     return Grid(axes=axes, shape=shape, chunks=tuple(int(chunks[a]) for a in axes))
 
 
+#: axes along which a replica keeps its seed: the same flock shapes and the same noise stream (scaled
+#: by sqrt(D)) at every delay and noise level, so that maps over tau and D_xi compare paired runs
+#: (docs/delay-noise.md §4); the replicas of one cell stay independent
+PAIRED_AXES = ("tau", "noise")
+
+
 def cell_seeds(spec: CampaignSpec) -> np.ndarray:
-    """Engine seed of every cell [grid shape] uint64, a function of the campaign text and the cell."""
+    """Engine seed of every cell [grid shape] uint64, a function of the campaign text and the cell
+    (its indices on every axis but ``PAIRED_AXES``)."""
     z = splitmix64(np.uint64(text_seed(spec.canonical)))
     shape = spec.shape
-    for k, n in enumerate(shape):
+    k = 0
+    for axis, n in zip(spec.grid_axes, shape, strict=True):
+        if axis in PAIRED_AXES:  # same seed along the axis: common flocks and noise streams
+            z = np.repeat(np.asarray(z)[..., None], n, axis=-1)
+            continue
         index = np.arange(n, dtype=np.uint64) + (np.uint64(k + 1) << np.uint64(48))
         z = splitmix64(np.bitwise_xor(z[..., None], splitmix64(index)))
+        k += 1
     return z.reshape(shape)
 
 
@@ -85,13 +98,15 @@ def cell_parameters(spec: CampaignSpec, flat: np.ndarray) -> dict[str, np.ndarra
     """Per-system parameters of cells ``flat`` (flat C-order indices [S]).
 
     Returns the grid coordinates of every cell, keyed by axis ([S] each), with N_B = N and
-    alpha_B = alpha filled in when the campaign has no such axis.
+    alpha_B = alpha, tau = noise = 0 filled in when the campaign has no such axis.
     """
     coords = spec.coords()
     idx = np.unravel_index(np.asarray(flat), spec.shape)
     out = {a: coords[a][i] for a, i in zip(spec.grid_axes, idx, strict=True)}
     out.setdefault("N_B", out["N"])
     out.setdefault("alpha_B", out["alpha"])
+    for a, value in AXIS_DEFAULTS.items():
+        out.setdefault(a, np.full(len(out["N"]), value))
     return out
 
 
@@ -118,4 +133,7 @@ def batch_kwargs(spec: CampaignSpec, flat: np.ndarray, seeds: np.ndarray) -> dic
         snapshot_interval=spec.snapshot_interval,
         relax_iterations=spec.relax_iterations,
         speed_limit_factor=spec.speed_limit_factor,
+        tau=p["tau"],
+        noise=p["noise"],
+        delay_scope=spec.delay_scope,
     )

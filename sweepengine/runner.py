@@ -271,6 +271,11 @@ def run_campaign(
     scheduler = scheduler or Pipelined()
     device, name = scheduler.call(device_info, spec.device)
     spec = spec.with_device(device)
+    if max(spec.axes.get("tau", (0.0,))) > 0:  # refuse a history that cannot fit, before anything runs
+        from sweepengine.engine import check_history_fits
+
+        n_max = max(spec.axes["N"]) + max(spec.axes.get("N_B", spec.axes["N"]))
+        scheduler.call(check_history_fits, max(spec.axes["tau"]), spec.dt, n_max, device)
     writer, grid = open_or_create(spec, store, device, name)
     writer.clean_partials()
     done = writer.done()

@@ -2,7 +2,7 @@
 
 A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is built"):
 
-- dims: the grid axes ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed`` (always all of the
+- dims: the grid axes ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], [tau], [noise], seed`` (always all of the
   symmetric ones, in this order), ``time`` (decimated save times, t = 0 included), ``feature``
   (coordinate ``FEATURE_NAMES``), ``swarm`` (["A", "B"]), ``unit`` (work units = store chunks) and,
   with snapshots, ``snap_time``, ``agent``, ``xy``.
@@ -40,8 +40,8 @@ import zarr
 
 from sweepengine.features import FEATURE_NAMES
 
-#: every grid axis a store can have, in store order; N_B and alpha_B only when a campaign has them
-ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "seed")
+#: every grid axis a store can have, in store order; N_B, alpha_B, tau, noise only when a campaign has them
+ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "tau", "noise", "seed")
 #: the axes every store has
 REQUIRED_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "seed")
 #: per-cell result variables a work unit writes (snapshots only when the store has them)

@@ -182,3 +182,19 @@ def test_dry_run_prints_size_and_estimate_and_creates_nothing(tmp_path: Path, ca
     out = capsys.readouterr().out
     assert "48 cells in 6 units" in out and "store size" in out and "pair-force evaluations" in out and "/s" in out
     assert not store.exists()
+
+
+def test_delay_and_noise_axes_go_last_and_default_to_zero():
+    text = TINY.read_text().replace("N = 5", "N = 5\nnoise = [0.0, 0.01]\ntau = [0.0, 1.0]")
+    spec = parse_campaign(text.replace("relax_iterations = 500", 'relax_iterations = 500\ndelay_scope = "inter"'))
+    assert spec.grid_axes == ("theta", "lam", "C", "l", "alpha", "N", "tau", "noise", "seed")
+    assert spec.coords()["tau"].tolist() == [0.0, 1.0] and spec.delay_scope == "inter"
+    assert parse_campaign(spec.canonical).campaign_hash == spec.campaign_hash
+    assert parse_campaign(text).campaign_hash != spec.campaign_hash  # the scope is physics
+    # a campaign without them keeps its canonical text (no tau, noise or delay_scope lines)
+    plain = load_campaign(TINY)
+    assert "tau" not in plain.canonical and "delay_scope" not in plain.canonical
+    explicit = parse_campaign(
+        TINY.read_text().replace("relax_iterations = 500", 'relax_iterations = 500\ndelay_scope = "all"')
+    )
+    assert explicit.campaign_hash == plain.campaign_hash

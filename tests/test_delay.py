@@ -187,3 +187,51 @@ def test_collision_batch_refuses_bad_delay_and_noise(kw, problem):
     )  # fmt: skip
     with pytest.raises(ValueError, match=problem.replace("(", r"\(")):
         CollisionBatch(**base, **kw)
+
+
+def test_campaign_with_tau_and_noise_axes_stores_them_and_reruns_bit_identically(tmp_path):
+    from pathlib import Path
+
+    from sweepengine.cli import main
+    from sweepengine.store import open_campaign
+
+    tiny = (Path(__file__).parent / "data" / "campaigns" / "tiny.toml").read_text()
+    text = tiny.replace("N = 5", "N = 5\ntau = [0.0, 1.0]\nnoise = [0.0, 0.01]").replace(
+        "lam = [0.3, 2.0, 6.0]", "lam = 2.0"
+    )
+    path = tmp_path / "delay.toml"
+    path.write_text(text.replace("relax_iterations = 500", 'relax_iterations = 500\ndelay_scope = "inter"'))
+    stores = [tmp_path / "a.zarr", tmp_path / "b.zarr"]
+    for store in stores:
+        assert main(["run", str(path), "--store", str(store), "--no-progress"]) == 0
+    a, b = (open_campaign(s) for s in stores)
+    assert a["final"].dims[:-1] == ("theta", "lam", "C", "l", "alpha", "N", "tau", "noise", "seed")
+    assert a["tau"].values.tolist() == [0.0, 1.0] and a["noise"].values.tolist() == [0.0, 0.01]
+    assert a.attrs["fixed"]["delay_scope"] == "inter"
+    final = a["final"].values
+    assert np.isfinite(final).all() and not a["diverged"].values.any()
+    np.testing.assert_array_equal(final, b["final"].values)  # same campaign, same cells: same bits
+    # paired axes: a replica has one seed (flock shapes, noise stream) at every tau and noise level
+    seeds = a["cell_seed"].values
+    assert (seeds == seeds[..., :1, :1, :]).all() and np.unique(seeds).size == seeds.size // 4
+    # delay and noise change the outcome of otherwise identical runs
+    plain = a["final"].sel(tau=0.0, noise=0.0).values
+    assert np.abs(a["final"].sel(tau=1.0, noise=0.0).values - plain).max() > 1e-3
+    assert np.abs(a["final"].sel(tau=0.0, noise=0.01).values - plain).max() > 1e-3
+
+
+def test_campaign_whose_history_cannot_fit_is_refused_before_anything_runs(tmp_path, capsys):
+    from pathlib import Path
+
+    from sweepengine.cli import main
+
+    tiny = (Path(__file__).parent / "data" / "campaigns" / "tiny.toml").read_text()
+    path = tmp_path / "huge.toml"
+    path.write_text(tiny.replace("N = 5", "N = 5\ntau = [1.0e9]"))
+    store = tmp_path / "never.zarr"
+    capsys.readouterr()
+    assert main(["run", str(path), "--store", str(store), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    # (1e9 / 0.05 + 1) steps x 10 agents x 16 bytes
+    assert err.count("\n") == 1 and f"needs {(20_000_000_000 + 1) * 10 * 16} bytes of delay history" in err, err
+    assert not store.exists()
