@@ -1,0 +1,159 @@
+"""Delay and noise analysis: outcome/polarization maps over (tau, lam) and (D_xi, lam), mill escapes.
+
+docs/delay-noise.md §4-§5. The classifier and lam_min are used unchanged: ``tau`` and ``noise`` are
+parameter dims like C or N, so ``pipeline.classify_dataset`` already gives outcome fractions and
+late polarizations per (..., tau, noise) cell, and ``pipeline.lam_min_dataset`` lam_min per tau
+and noise level. This module adds
+
+- ``parameter_maps``: outcome fractions and mean late polarization on a (axis, lam) plane, the
+  other parameters fixed (first value, or the value given);
+- ``mill_intervals`` / ``escape_statistics``: the switching statistics under noise. A replica is
+  *in a mill* at save point k when, over the trailing window of ``window`` save points, the mean
+  |L| exceeds ``mill_angular_momentum`` and the mean polarization stays below the classifier's
+  ``flock_polarization`` and the swarms are bound (separation < ``scatter_separation``). Its mill
+  begins at the first such point and it *escapes* at the first later point where it is no longer
+  in a mill. Per noise level: the fraction of milling replicas that escape within the run (Wilson
+  95 % interval) and the mean time to escape, estimated for a constant escape rate (exponential
+  waiting times, right-censored at the end of the run): mean = total time at risk / escapes, with
+  the exact chi-square 95 % interval (time-censored Poisson process).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from scipy import stats as st
+
+from sweepengine.analysis.classify import DEFAULT_THRESHOLDS, ClassifierThresholds
+from sweepengine.features import INDEX
+
+MILL_ANGULAR_MOMENTUM = 0.5
+WINDOW = 10
+
+
+def parameter_maps(cells: xr.Dataset, axis: str, at: dict | None = None) -> xr.Dataset:
+    """Outcome fractions [axis, lam, kind] and mean late polarization [axis, lam] on one plane.
+
+    ``cells`` is ``pipeline.classify_dataset``'s result; every other parameter dim is fixed at
+    ``at[dim]`` (by value) or its first value. Computed (small arrays).
+    """
+    if axis not in cells.dims:
+        raise ValueError(f"the campaign has no {axis!r} axis (dims: {', '.join(cells.dims)})")
+    at = dict(at or {})
+    fixed = {d: at.get(d, cells[d].values[0]) for d in cells["outcome_fraction"].dims if d not in (axis, "lam", "kind")}
+    frac = cells["outcome_fraction"].sel(fixed).transpose(axis, "lam", "kind")
+    pol = cells["polarization_late"].sel(fixed).mean("seed").transpose(axis, "lam")
+    out = xr.Dataset({"outcome_fraction": frac, "polarization": pol}).compute()
+    out.attrs["fixed"] = {k: float(v) for k, v in fixed.items()}
+    return out
+
+
+def in_mill(
+    series: np.ndarray,
+    window: int = WINDOW,
+    mill_angular_momentum: float = MILL_ANGULAR_MOMENTUM,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+) -> np.ndarray:
+    """Bool [..., K]: the trailing ``window`` save points look like a mill (see the module doc)."""
+    s = np.asarray(series, dtype=np.float64)
+
+    def trailing_mean(a: np.ndarray) -> np.ndarray:
+        c = np.cumsum(np.nan_to_num(a, nan=0.0), axis=-1)
+        c = np.concatenate([np.zeros(c.shape[:-1] + (1,)), c], axis=-1)
+        k = np.arange(a.shape[-1])
+        lo = np.maximum(k + 1 - window, 0)
+        return (c[..., k + 1] - c[..., lo]) / (k + 1 - lo)
+
+    L = trailing_mean(np.abs(s[..., INDEX["angular_momentum"]]))
+    P = trailing_mean(s[..., INDEX["polarization"]])
+    sep = trailing_mean(s[..., INDEX["separation"]])
+    full = np.arange(s.shape[-2]) >= window - 1
+    ok = np.all(s[..., INDEX["finite"]] != 0, axis=-1, keepdims=True)
+    return (
+        full
+        & ok
+        & (L > mill_angular_momentum)
+        & (P < thresholds.flock_polarization)
+        & (sep < thresholds.scatter_separation)
+    )
+
+
+def mill_intervals(mill: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(entered [...] bool, escaped [...] bool, time in the mill [...]) from ``in_mill`` [..., K].
+
+    Time in the mill runs from the first milling save point to the first later non-milling one
+    (escaped) or to the end of the run (censored); 0 where the replica never milled.
+    """
+    mill = np.asarray(mill, dtype=bool)
+    times = np.asarray(times, dtype=np.float64)
+    entered = mill.any(-1)
+    k0 = np.argmax(mill, axis=-1)
+    after = np.arange(mill.shape[-1]) > k0[..., None]
+    left = after & ~mill
+    escaped = entered & left.any(-1)
+    k1 = np.where(escaped, np.argmax(left, axis=-1), mill.shape[-1] - 1)
+    duration = np.where(entered, times[k1] - times[k0], 0.0)
+    return entered, escaped, duration
+
+
+def escape_statistics(
+    ds: xr.Dataset,
+    axis: str = "noise",
+    window: int = WINDOW,
+    mill_angular_momentum: float = MILL_ANGULAR_MOMENTUM,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+) -> xr.Dataset:
+    """Escape-from-mill statistics of a campaign store's Dataset, per value of ``axis`` (and lam).
+
+    Pools every other parameter dim and the seeds. Returns, over dims (axis, lam): milling (replicas
+    that formed a mill), escaped, escape_fraction with escape_fraction_lo/hi (Wilson 95 %), and
+    mean_escape_time with mean_escape_time_lo/hi (exponential, censored at the end of the run).
+    """
+    times = np.asarray(ds["time"].values, dtype=np.float64)
+    series = ds["series"].transpose(..., "time", "feature")
+    mill = in_mill(series.values, window, mill_angular_momentum, thresholds)
+    entered, escaped, duration = mill_intervals(mill, times)
+    dims = series.dims[:-2]
+    keep = [d for d in (axis, "lam") if d in dims]
+    if axis not in keep:
+        raise ValueError(f"the campaign has no {axis!r} axis (dims: {', '.join(dims)})")
+
+    def total(a: np.ndarray) -> np.ndarray:
+        da = xr.DataArray(a, dims=dims)
+        return da.sum([d for d in dims if d not in keep]).transpose(*keep).values
+
+    n = total(entered.astype(np.int64))
+    k = total(escaped.astype(np.int64))
+    exposure = total(duration)
+    frac, lo, hi = wilson(k, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = np.where(k > 0, exposure / k, np.inf)
+        mean_lo = 2 * exposure / st.chi2.ppf(0.975, 2 * k + 2)
+        mean_hi = np.where(k > 0, 2 * exposure / st.chi2.ppf(0.025, np.maximum(2 * k, 1)), np.inf)
+    coords = {d: ds[d].values for d in keep}
+    arr = lambda a: xr.DataArray(a, dims=keep, coords=coords)  # noqa: E731
+    out = xr.Dataset(
+        {
+            "milling": arr(n),
+            "escaped": arr(k),
+            "escape_fraction": arr(frac),
+            "escape_fraction_lo": arr(lo),
+            "escape_fraction_hi": arr(hi),
+            "mean_escape_time": arr(mean),
+            "mean_escape_time_lo": arr(mean_lo),
+            "mean_escape_time_hi": arr(mean_hi),
+        }
+    )
+    out.attrs.update(window=window, mill_angular_momentum=mill_angular_momentum, run_time=float(times[-1]))
+    return out
+
+
+def wilson(k: np.ndarray, n: np.ndarray, z: float = 1.959964) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fraction k/n and its Wilson score interval (NaN where n = 0)."""
+    k = np.asarray(k, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = k / n
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return p, centre - half, centre + half

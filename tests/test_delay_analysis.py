@@ -1,0 +1,72 @@
+"""Delay/noise analysis (analysis/delay_noise.py) on synthetic feature records with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from sweepengine.analysis.delay_noise import escape_statistics, in_mill, mill_intervals, parameter_maps, wilson
+from sweepengine.features import FEATURE_NAMES, INDEX
+
+
+def synthetic_store(starts: np.ndarray, ends: np.ndarray, times: np.ndarray) -> xr.Dataset:
+    """series [noise, lam, seed, time, feature]: milling (|L| = 0.9, P = 0.1, bound) on [start, end)."""
+    shape = starts.shape + (times.size, len(FEATURE_NAMES))
+    s = np.zeros(shape, np.float32)
+    t = times[None, None, None, :]
+    milling = (t >= starts[..., None]) & (t < ends[..., None])
+    s[..., INDEX["angular_momentum"]] = np.where(milling, -0.9, 0.05)
+    s[..., INDEX["polarization"]] = np.where(milling, 0.1, 0.95)
+    s[..., INDEX["separation"]] = np.where(milling, 0.5, 30.0)
+    s[..., INDEX["finite"]] = 1.0
+    coords = {"noise": [0.0, 0.01], "lam": [2.0], "seed": np.arange(shape[2]), "time": times}
+    return xr.Dataset({"series": (("noise", "lam", "seed", "time", "feature"), s)}, coords=coords)
+
+
+def test_mill_intervals_recover_known_entry_and_escape():
+    times = np.arange(0, 200.0, 1.0)
+    starts = np.array([[[20.0, 30.0, 1e9]], [[20.0, 40.0, 50.0]]])
+    ends = np.array([[[1e9, 1e9, 1e9]], [[80.0, 140.0, 1e9]]])
+    ds = synthetic_store(starts, ends, times)
+    mill = in_mill(ds["series"].values, window=10)
+    entered, escaped, duration = mill_intervals(mill, times)
+    assert entered.tolist() == [[[True, True, False]], [[True, True, True]]]
+    assert escaped.tolist() == [[[False, False, False]], [[True, True, False]]]
+    # escapes: the detection lags entry and exit alike (a trailing window), so the time is exact
+    np.testing.assert_allclose(duration[1, 0, :2], [60.0, 100.0], atol=1.0)
+    # censored: from detected entry to the end of the run
+    np.testing.assert_allclose(duration[0, 0, :2], [199 - 25, 199 - 35], atol=1.0)
+
+
+def test_escape_statistics_estimate_an_exponential_escape_time():
+    rng = np.random.default_rng(4)
+    R, T, mean_true = 4000, 300.0, 150.0
+    times = np.arange(0, T, 0.5)
+    starts = np.full((2, 1, R), 10.0)
+    ends = starts + np.stack([np.full(R, 1e9), rng.exponential(mean_true, R)])[:, None, :]
+    out = escape_statistics(synthetic_store(starts, ends, times), window=4)
+    # mills shorter than the detection window (~1 % here) are not counted; by memorylessness the
+    # remaining waiting times are still exponential with the same mean
+    assert out["milling"].values[0, 0] == R and out["milling"].values[1, 0] > 0.98 * R
+    assert out["escaped"].values[0, 0] == 0
+    assert np.isinf(out["mean_escape_time"].values[0, 0])
+    m, lo, hi = (out[k].values[1, 0] for k in ("mean_escape_time", "mean_escape_time_lo", "mean_escape_time_hi"))
+    assert lo < mean_true < hi and hi - lo < 0.2 * mean_true, (m, lo, hi)
+    # fraction escaping within the run: 1 - exp(-(T - start) / mean), inside its Wilson interval
+    expected = 1 - np.exp(-(times[-1] - 10.0) / mean_true)
+    f_lo, f_hi = out["escape_fraction_lo"].values[1, 0], out["escape_fraction_hi"].values[1, 0]
+    assert f_lo < expected < f_hi
+
+
+def test_wilson_interval_covers_and_parameter_maps_select_a_plane():
+    p, lo, hi = wilson(np.array([0, 5, 10]), np.array([10, 10, 10]))
+    assert abs(lo[0]) < 1e-12 and abs(hi[2] - 1) < 1e-12 and lo[1] < 0.5 < hi[1]
+    frac = xr.DataArray(
+        np.random.default_rng(0).random((3, 2, 4, 2, 4)),
+        dims=("tau", "lam", "N", "seed", "kind"),
+        coords={"tau": [0.0, 0.5, 1.0], "lam": [1.0, 2.0], "N": [5, 10, 20, 40], "seed": [0, 1]},
+    )
+    cells = xr.Dataset({"outcome_fraction": frac.mean("seed"), "polarization_late": frac.isel(kind=0)})
+    maps = parameter_maps(cells, "tau", at={"N": 20})
+    assert maps["outcome_fraction"].dims == ("tau", "lam", "kind") and maps.attrs["fixed"] == {"N": 20.0}
+    np.testing.assert_allclose(maps["polarization"].values, frac.isel(kind=0).sel(N=20).mean("seed").values)
