@@ -235,3 +235,60 @@ def test_campaign_whose_history_cannot_fit_is_refused_before_anything_runs(tmp_p
     # (1e9 / 0.05 + 1) steps x 10 agents x 16 bytes
     assert err.count("\n") == 1 and f"needs {(20_000_000_000 + 1) * 10 * 16} bytes of delay history" in err, err
     assert not store.exists()
+
+
+def rotating_state(tau: float, n: int, lam: float, alpha: float, beta: float, C: float, l: float, guess=(0.3, 2.0)):
+    """Radius R and angular frequency w of the delay-induced rotating state (docs/delay-noise.md §5).
+
+    All n agents at one point r(t) = R e^{i w t}, each pulled towards the others' delayed position
+    r(t - tau): with d = 2 R |sin(w tau / 2)| and a = lam (n - 1) U'(d) / d, the equation of motion
+    gives w^2 = a (1 - cos w tau) (radial) and (alpha - beta R^2 w^2) w = a sin w tau (tangential).
+    """
+    from scipy.optimize import fsolve
+
+    def residual(p):
+        R, w = p
+        d = 2 * R * abs(np.sin(w * tau / 2))
+        a = lam * (n - 1) * (-(C / l) * np.exp(-d / l) + np.exp(-d)) / d
+        return [w * w - a * (1 - np.cos(w * tau)), (alpha - beta * (R * w) ** 2) * w - a * np.sin(w * tau)]
+
+    (R, w), _, ok, _ = fsolve(residual, guess, full_output=True)
+    assert ok == 1 and R > 0.05 and w > 0.1
+    return R, w
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_delay_makes_a_milling_swarms_centre_of_mass_oscillate(device):
+    """A ring mill of 20 agents (C = l: a harmonic core, the regime of Szwaykowska et al. 2016).
+
+    tau = 0 and tau = 0.5: the mill keeps a still centre of mass. tau = 2 (above the threshold,
+    which lies between tau = 1.0 and 1.5 here): the swarm collapses into the rotating state, its
+    centre of mass circling with the radius and frequency of the rotating-state equations.
+    """
+    N, alpha, beta, lam, C, l = 20, 1.0, 5.0, 1.0, 0.75, 0.75
+    u0 = np.sqrt(alpha / beta)
+    R0 = u0 / np.sqrt(lam * (1 / l - 1) * (N - 1))  # the harmonic ring's radius
+    phi = np.arange(N) * 2 * np.pi / N + 0.01 * np.random.default_rng(0).normal(size=N)
+    taus = np.array([0.0, 0.5, 2.0])
+    x0 = np.broadcast_to(np.stack([R0 * np.cos(phi), R0 * np.sin(phi)], -1), (3, N, 2))
+    v0 = np.broadcast_to(u0 * np.stack([-np.sin(phi), np.cos(phi)], -1), (3, N, 2))
+    dt, T, every = 0.02, 200.0, 10
+    r = integrate(
+        x0, v0, np.full((3, N), alpha), np.full((3, N), lam), N // 2, N // 2, beta, C, l, dt=dt,
+        n_steps=int(T / dt), save_every=every, tau=taus, device=device,
+    )  # fmt: skip
+    f = r.features.astype(np.float64)
+    com = 0.5 * (f[..., 0:2] + f[..., 2:4])
+    late = com[:, r.times > T - 50]
+    centre = late.mean(1, keepdims=True)
+    radius = np.sqrt(((late - centre) ** 2).sum(-1))  # distance of the centre of mass from its mean
+    amplitude = radius.mean(1)
+    assert amplitude[0] < 1e-4 and amplitude[1] < 1e-4, amplitude  # still centre of mass
+    assert abs(f[0, -1, 11]) > 0.99 and f[0, -1, 8] < 0.01  # and a mill (|L| = 1, P = 0)
+    R, w = rotating_state(2.0, N, lam, alpha, beta, C, l)
+    assert abs(amplitude[2] - R) < 1e-3 * R and radius[2].std() < 0.02 * R, (amplitude[2], R, radius[2].std())
+    np.testing.assert_allclose(f[2, -1, 13], R * w, rtol=1e-3)  # centre-of-mass speed R w
+    print(
+        f"tau = 2: centre-of-mass amplitude {amplitude[2]:.6f} (rotating state R = {R:.6f}); "
+        f"tau = 0: {amplitude[0]:.1e}, tau = 0.5: {amplitude[1]:.1e}"
+    )
