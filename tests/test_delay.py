@@ -131,7 +131,7 @@ def test_lone_agent_speed_variance_and_heading_diffusion_match_linear_theory(dev
     Speed u = v0 + du, v0 = sqrt(alpha/beta): linearised du' = -2 alpha du + xi_par, so
     Var u -> D / (2 alpha). Heading: theta' = xi_perp / v0, so Var[theta(T) - theta(0)] = 2 D_theta T
     with D_theta = D / v0^2. 10^4 independent agents; each estimate within 3 standard errors (1.4 %).
-    Corrections neglected here: O(alpha dt) = 0.5 % from the time step and O(D beta / alpha^2) ~ 0.4 %
+    Corrections neglected here: O(alpha dt) = 0.5 % from the time step and O(D beta / alpha^2) = 0.7 %
     from the nonlinearity (docs/delay-noise.md §3); T = 3 is 12 speed-relaxation times 1/(4 alpha).
     """
     S, alpha, beta, D = 5_000, 1.0, 2.0, 0.002
@@ -262,7 +262,7 @@ def test_delay_makes_a_milling_swarms_centre_of_mass_oscillate(device):
     """A ring mill of 20 agents (C = l: a harmonic core, the regime of Szwaykowska et al. 2016).
 
     tau = 0 and tau = 0.5: the mill keeps a still centre of mass. tau = 2 (above the threshold,
-    which lies between tau = 1.0 and 1.5 here): the swarm collapses into the rotating state, its
+    seen between tau = 1.45 and 1.5 here): the swarm collapses into the rotating state, its
     centre of mass circling with the radius and frequency of the rotating-state equations.
     """
     N, alpha, beta, lam, C, l = 20, 1.0, 5.0, 1.0, 0.75, 0.75
