@@ -10,9 +10,10 @@ and noise level. This module adds
 - ``mill_intervals`` / ``escape_statistics``: the switching statistics under noise. A replica is
   *in a mill* at save point k when, over the trailing window of ``window`` save points, the mean
   |L| exceeds ``mill_angular_momentum`` and the mean polarization stays below the classifier's
-  ``flock_polarization`` and the swarms are bound (separation < ``scatter_separation``). Its mill
-  begins at the first such point and it *escapes* at the first later point where it is no longer
-  in a mill. Per noise level: the fraction of milling replicas that escape within the run (Wilson
+  ``flock_polarization`` and the swarms are bound (separation < ``scatter_separation``). Replicas in
+  a mill at a start time past the collision's transient are followed; one *escapes* at the first
+  later point where it is no longer in a mill. Per noise level: the fraction of them that escape
+  within the run (Wilson
   95 % interval) and the mean time to escape, estimated for a constant escape rate (exponential
   waiting times, right-censored at the end of the run): mean = total time at risk / escapes, with
   the exact chi-square 95 % interval (time-censored Poisson process).
@@ -78,41 +79,48 @@ def in_mill(
     )
 
 
-def mill_intervals(mill: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(entered [...] bool, escaped [...] bool, time in the mill [...]) from ``in_mill`` [..., K].
+def mill_intervals(mill: np.ndarray, times: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(milling [...] bool, escaped [...] bool, time in the mill [...]) from ``in_mill`` [..., K].
 
-    Time in the mill runs from the first milling save point to the first later non-milling one
-    (escaped) or to the end of the run (censored); 0 where the replica never milled.
+    A replica is followed when it is in a mill at the first save point at or after ``start`` (past
+    the collision's transient); it escapes at the first later save point where it is not in a mill.
+    Time in the mill: from ``start`` to the escape, or to the end of the run (censored); 0 where
+    the replica was not milling at ``start``.
     """
     mill = np.asarray(mill, dtype=bool)
     times = np.asarray(times, dtype=np.float64)
-    entered = mill.any(-1)
-    k0 = np.argmax(mill, axis=-1)
-    after = np.arange(mill.shape[-1]) > k0[..., None]
-    left = after & ~mill
-    escaped = entered & left.any(-1)
+    k0 = int(np.searchsorted(times, start - 1e-9 * max(1.0, abs(start))))
+    if k0 >= times.size - 1:
+        raise ValueError(f"start={start!r} leaves no save point to escape in (run ends at {times[-1]!r})")
+    milling = mill[..., k0]
+    left = (np.arange(mill.shape[-1]) > k0) & ~mill
+    escaped = milling & left.any(-1)
     k1 = np.where(escaped, np.argmax(left, axis=-1), mill.shape[-1] - 1)
-    duration = np.where(entered, times[k1] - times[k0], 0.0)
-    return entered, escaped, duration
+    duration = np.where(milling, times[k1] - times[k0], 0.0)
+    return milling, escaped, duration
 
 
 def escape_statistics(
     ds: xr.Dataset,
     axis: str = "noise",
+    start: float | None = None,
     window: int = WINDOW,
     mill_angular_momentum: float = MILL_ANGULAR_MOMENTUM,
     thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
 ) -> xr.Dataset:
     """Escape-from-mill statistics of a campaign store's Dataset, per value of ``axis`` (and lam).
 
-    Pools every other parameter dim and the seeds. Returns, over dims (axis, lam): milling (replicas
-    that formed a mill), escaped, escape_fraction with escape_fraction_lo/hi (Wilson 95 %), and
-    mean_escape_time with mean_escape_time_lo/hi (exponential, censored at the end of the run).
+    Replicas in a mill at ``start`` (default: a quarter of the run, past the collision) are followed
+    to the end of the run. Pools every other parameter dim and the seeds. Returns, over dims
+    (axis, lam): milling (replicas in a mill at ``start``), escaped, escape_fraction with
+    escape_fraction_lo/hi (Wilson 95 %), and mean_escape_time with mean_escape_time_lo/hi
+    (exponential, censored at the end of the run).
     """
     times = np.asarray(ds["time"].values, dtype=np.float64)
     series = ds["series"].transpose(..., "time", "feature")
     mill = in_mill(series.values, window, mill_angular_momentum, thresholds)
-    entered, escaped, duration = mill_intervals(mill, times)
+    start = times[0] + 0.25 * (times[-1] - times[0]) if start is None else float(start)
+    entered, escaped, duration = mill_intervals(mill, times, start)
     dims = series.dims[:-2]
     keep = [d for d in (axis, "lam") if d in dims]
     if axis not in keep:
@@ -144,7 +152,8 @@ def escape_statistics(
             "mean_escape_time_hi": arr(mean_hi),
         }
     )
-    out.attrs.update(window=window, mill_angular_momentum=mill_angular_momentum, run_time=float(times[-1]))
+    out.attrs.update(window=window, mill_angular_momentum=mill_angular_momentum, start=start)
+    out.attrs["run_time"] = float(times[-1])
     return out
 
 
@@ -157,3 +166,59 @@ def wilson(k: np.ndarray, n: np.ndarray, z: float = 1.959964) -> tuple[np.ndarra
         centre = (p + z * z / (2 * n)) / (1 + z * z / n)
         half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return p, centre - half, centre + half
+
+
+def plot_parameter_map(maps: xr.Dataset, path, axis_label: str = r"$\tau$") -> None:
+    """Mill fraction and mean late polarization on the (axis, lam) plane of ``parameter_maps``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axis = maps["polarization"].dims[0]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+    lam = maps["lam"].values
+    for ax, data, title in (
+        (axes[0], maps["outcome_fraction"].sel(kind="mill"), "mill fraction"),
+        (axes[1], maps["polarization"], "late polarization"),
+    ):
+        im = ax.pcolormesh(lam, np.arange(maps.sizes[axis]), data.values, vmin=0, vmax=1, shading="nearest")
+        ax.set_xscale("log")
+        ax.set_yticks(np.arange(maps.sizes[axis]), [f"{v:g}" for v in maps[axis].values])
+        ax.set_xlabel(r"$\lambda$")
+        ax.set_ylabel(axis_label)
+        ax.set_title(title)
+        fig.colorbar(im, ax=ax)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
+def plot_escape(stats: xr.Dataset, path) -> None:
+    """Escape fraction within the run and mean escape time (95 % intervals) against D_xi, per lam."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
+    D = stats["noise"].values
+    for lam in stats["lam"].values:
+        s = stats.sel(lam=lam)
+        f = s["escape_fraction"].values
+        a.errorbar(D, f, yerr=[f - s["escape_fraction_lo"].values, s["escape_fraction_hi"].values - f], marker="o",
+                   capsize=3, label=rf"$\lambda$ = {lam:g}")  # fmt: skip
+        m = s["mean_escape_time"].values
+        ok = np.isfinite(m) & (D > 0)  # log axis: D_xi = 0 (deterministic escapes) is in the left panel
+        lo, hi = s["mean_escape_time_lo"].values[ok], s["mean_escape_time_hi"].values[ok]
+        hi = np.where(np.isfinite(hi), hi, np.nan)
+        b.errorbar(D[ok], m[ok], yerr=[m[ok] - lo, hi - m[ok]], marker="o", capsize=3, label=rf"$\lambda$ = {lam:g}")
+    a.set_xscale("symlog", linthresh=max(D[D > 0].min() if (D > 0).any() else 1e-4, 1e-12))
+    b.set_xscale("log")
+    b.set_yscale("log")
+    a.set_xlabel(r"$D_\xi$")
+    b.set_xlabel(r"$D_\xi$")
+    a.set_ylabel(f"fraction leaving the mill, t = {stats.attrs['start']:g} to {stats.attrs['run_time']:g}")
+    b.set_ylabel("mean escape time")
+    a.legend()
+    fig.savefig(path, dpi=150)
+    plt.close(fig)

@@ -52,8 +52,7 @@ def test_delay_kernel_matches_method_of_steps_reference_500_steps(device, scope,
     assert not r.diverged.any()
 
 
-@pytest.mark.parametrize("device", DEVICES)
-def test_reference_without_delay_is_the_plain_reference(device):
+def test_reference_without_delay_is_the_plain_reference():
     """tau = 0 in the delayed reference reduces to the undelayed RK4 reference (a check of the checker)."""
     rng = np.random.default_rng(3)
     x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(6, 5), (4, 7)], M=11)

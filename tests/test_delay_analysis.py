@@ -23,19 +23,19 @@ def synthetic_store(starts: np.ndarray, ends: np.ndarray, times: np.ndarray) -> 
     return xr.Dataset({"series": (("noise", "lam", "seed", "time", "feature"), s)}, coords=coords)
 
 
-def test_mill_intervals_recover_known_entry_and_escape():
+def test_mill_intervals_follow_the_replicas_milling_at_the_start():
     times = np.arange(0, 200.0, 1.0)
-    starts = np.array([[[20.0, 30.0, 1e9]], [[20.0, 40.0, 50.0]]])
+    starts = np.array([[[20.0, 30.0, 1e9]], [[20.0, 40.0, 70.0]]])
     ends = np.array([[[1e9, 1e9, 1e9]], [[80.0, 140.0, 1e9]]])
     ds = synthetic_store(starts, ends, times)
     mill = in_mill(ds["series"].values, window=10)
-    entered, escaped, duration = mill_intervals(mill, times)
-    assert entered.tolist() == [[[True, True, False]], [[True, True, True]]]
+    milling, escaped, duration = mill_intervals(mill, times, start=50.0)
+    # the third replica of the second row starts milling only after t = 50: not followed
+    assert milling.tolist() == [[[True, True, False]], [[True, True, False]]]
     assert escaped.tolist() == [[[False, False, False]], [[True, True, False]]]
-    # escapes: the detection lags entry and exit alike (a trailing window), so the time is exact
-    np.testing.assert_allclose(duration[1, 0, :2], [60.0, 100.0], atol=1.0)
-    # censored: from detected entry to the end of the run
-    np.testing.assert_allclose(duration[0, 0, :2], [199 - 25, 199 - 35], atol=1.0)
+    # the detection lags the exit by half the trailing window
+    np.testing.assert_allclose(duration[1, 0, :2], [80 - 50 + 5, 140 - 50 + 5], atol=1.0)
+    np.testing.assert_allclose(duration[0, 0, :2], [199 - 50, 199 - 50])  # censored at the end
 
 
 def test_escape_statistics_estimate_an_exponential_escape_time():
@@ -44,16 +44,16 @@ def test_escape_statistics_estimate_an_exponential_escape_time():
     times = np.arange(0, T, 0.5)
     starts = np.full((2, 1, R), 10.0)
     ends = starts + np.stack([np.full(R, 1e9), rng.exponential(mean_true, R)])[:, None, :]
-    out = escape_statistics(synthetic_store(starts, ends, times), window=4)
-    # mills shorter than the detection window (~1 % here) are not counted; by memorylessness the
-    # remaining waiting times are still exponential with the same mean
-    assert out["milling"].values[0, 0] == R and out["milling"].values[1, 0] > 0.98 * R
+    out = escape_statistics(synthetic_store(starts, ends, times), window=4, start=20.0)
+    # replicas that escaped before t = 20 are not followed; by memorylessness the remaining
+    # waiting times are still exponential with the same mean
+    assert out["milling"].values[0, 0] == R and out["milling"].values[1, 0] < R
     assert out["escaped"].values[0, 0] == 0
     assert np.isinf(out["mean_escape_time"].values[0, 0])
     m, lo, hi = (out[k].values[1, 0] for k in ("mean_escape_time", "mean_escape_time_lo", "mean_escape_time_hi"))
     assert lo < mean_true < hi and hi - lo < 0.2 * mean_true, (m, lo, hi)
     # fraction escaping within the run: 1 - exp(-(T - start) / mean), inside its Wilson interval
-    expected = 1 - np.exp(-(times[-1] - 10.0) / mean_true)
+    expected = 1 - np.exp(-(times[-1] - 20.0) / mean_true)
     f_lo, f_hi = out["escape_fraction_lo"].values[1, 0], out["escape_fraction_hi"].values[1, 0]
     assert f_lo < expected < f_hi
 
