@@ -44,8 +44,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import warp as wp
 
@@ -292,26 +290,25 @@ def delay_kernel(fast_math: bool = False, inter: bool = False) -> wp.Kernel:
     return _VARIANTS[key]
 
 
-def lag_steps(tau: float, dt: float) -> tuple[int, float]:
-    """tau = (lag + frac) dt with integer lag >= 1 and frac in [0, 1) (tau within 1e-9 of a step: frac 0)."""
-    r = tau / dt
-    lag = round(r)
-    if abs(r - lag) > 1e-9 * max(1.0, r):
-        lag = math.floor(r)
-    return int(lag), float(max(r - lag, 0.0))
+def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """tau = (lag + frac) dt per system [S]: integer lag and frac in [0, 1) (within 1e-9 of a step: 0)."""
+    r = np.asarray(tau, dtype=np.float64) / dt
+    near = np.round(r)
+    lag = np.where(np.abs(r - near) <= 1e-9 * np.maximum(1.0, r), near, np.floor(r))
+    return lag.astype(np.int64), np.maximum(r - lag, 0.0)
 
 
-def history_length(tau: float, dt: float) -> int:
-    """Ring-buffer entries for delay tau: ceil(tau/dt) + 1 (0 without delay)."""
-    if tau == 0:
-        return 0
+def history_length(tau, dt: float) -> np.ndarray:
+    """Ring-buffer entries per system [S] for delays tau: ceil(tau/dt) + 1, 0 without delay."""
     lag, frac = lag_steps(tau, dt)
-    return lag + (2 if frac > 0 else 1)
+    return np.where(np.asarray(tau) > 0, lag + np.where(frac > 0, 2, 1), 0).astype(np.int64)
 
 
-def history_bytes_per_system(tau: float, dt: float, M: int) -> int:
-    """Device memory of one system's history: (ceil(tau/dt) + 1) x M agents x (x, v) float32 vec2."""
-    return history_length(tau, dt) * M * 16
+def history_bytes_per_system(tau, dt: float, M: int) -> np.ndarray | int:
+    """Device memory of the history [S] (or one int for a scalar tau):
+    (ceil(tau/dt) + 1) entries x M agents x (x, v) float32 vec2 = 16 bytes per agent and entry."""
+    out = history_length(tau, dt) * int(M) * 16
+    return int(out) if np.ndim(out) == 0 else out
 
 
 def integrate_delayed(
@@ -348,8 +345,8 @@ def integrate_delayed(
     S, M = x0.shape[:2]
     tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), (S,))
     noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), (S,))
-    lags = [lag_steps(float(t), dt) if t > 0 else (0, 0.0) for t in tau]
-    hist_len = np.array([history_length(float(t), dt) for t in tau], dtype=np.int32)
+    lag, frac = lag_steps(tau, dt)
+    hist_len = history_length(tau, dt).astype(np.int32)
     hist_base = np.concatenate([[0], np.cumsum(hist_len.astype(np.int64) * M)[:-1]]).astype(np.int64)
     total = int(hist_len.astype(np.int64).sum() * M)
     if total >= 2**31:
@@ -393,8 +390,8 @@ def integrate_delayed(
                 int(spb),
                 arr(hist_base, np.int32),
                 arr(hist_len, np.int32),
-                arr([lg for lg, _ in lags], np.int32),
-                arr([fr for _, fr in lags]),
+                arr(lag, np.int32),
+                arr(frac),
                 arr(np.sqrt(2.0 * noise * dt)),
                 arr(noise_seed, np.int32),
             ],

@@ -255,7 +255,7 @@ def integrate(
         out = _kernels().integrate(*args, snapshot_slot=slot, fast_math=bool(fast_math), **timing)
     else:
         delay = _delay_kernels()
-        need = np.array([delay.history_bytes_per_system(float(t), float(dt), M) for t in tau])
+        need = delay.history_bytes_per_system(tau, float(dt), M)
         budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
         chunks = split_by_bytes(np.where(plain, 0, need), budget)
         parts = []
@@ -328,15 +328,15 @@ def split_by_bytes(need: np.ndarray, budget: int) -> list[np.ndarray]:
             f"one system's delay history needs {int(need.max())} bytes, more than the {int(budget)} bytes "
             "available on the device; shorten tau, raise dt or use fewer agents"
         )
-    # greedy planning on the host (O(S), before any launch): a new group when the next would overflow
+    # host planning before any launch, one step per group (not per system): each group runs to
+    # the last system whose cumulative need stays within the budget from the group's start
+    cum = np.concatenate([[0], np.cumsum(need)])
     out: list[np.ndarray] = []
-    start, total = 0, 0
-    for k, b in enumerate(need.tolist()):
-        if total + b > budget:
-            out.append(np.arange(start, k))
-            start, total = k, 0
-        total += b
-    out.append(np.arange(start, need.size))
+    start = 0
+    while start < need.size:
+        end = max(int(np.searchsorted(cum, cum[start] + budget, side="right")) - 1, start + 1)
+        out.append(np.arange(start, end))
+        start = end
     return [o for o in out if o.size]
 
 

@@ -291,3 +291,16 @@ def test_delay_makes_a_milling_swarms_centre_of_mass_oscillate(device):
         f"tau = 2: centre-of-mass amplitude {amplitude[2]:.6f} (rotating state R = {R:.6f}); "
         f"tau = 0: {amplitude[0]:.1e}, tau = 0.5: {amplitude[1]:.1e}"
     )
+
+
+def test_split_by_bytes_covers_the_batch_in_order_within_the_budget():
+    from sweepengine.engine import split_by_bytes
+
+    rng = np.random.default_rng(9)
+    need = rng.integers(0, 1000, 500)
+    groups = split_by_bytes(need, 2500)
+    np.testing.assert_array_equal(np.concatenate(groups), np.arange(500))
+    sums = np.array([need[g].sum() for g in groups])
+    assert sums.max() <= 2500
+    # greedy: adding the next group's first system would have overflowed the budget
+    assert all(s + need[g[0]] > 2500 for s, g in zip(sums[:-1], groups[1:], strict=True))
