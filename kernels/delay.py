@@ -56,6 +56,9 @@ from sweepengine.kernels.collide import (
     self_propulsion,
 )
 from sweepengine.kernels.record import record_features
+from sweepengine.specs import history_bytes_per_system, history_length, lag_steps
+
+__all__ = ["delay_kernel", "history_bytes_per_system", "integrate_delayed"]
 
 DELAY_SCOPES = ("all", "inter")
 
@@ -288,27 +291,6 @@ def delay_kernel(fast_math: bool = False, inter: bool = False) -> wp.Kernel:
             module_options={"fast_math": key[0]},
         )
     return _VARIANTS[key]
-
-
-def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """tau = (lag + frac) dt per system [S]: integer lag and frac in [0, 1) (within 1e-9 of a step: 0)."""
-    r = np.asarray(tau, dtype=np.float64) / dt
-    near = np.round(r)
-    lag = np.where(np.abs(r - near) <= 1e-9 * np.maximum(1.0, r), near, np.floor(r))
-    return lag.astype(np.int64), np.maximum(r - lag, 0.0)
-
-
-def history_length(tau, dt: float) -> np.ndarray:
-    """Ring-buffer entries per system [S] for delays tau: ceil(tau/dt) + 1, 0 without delay."""
-    lag, frac = lag_steps(tau, dt)
-    return np.where(np.asarray(tau) > 0, lag + np.where(frac > 0, 2, 1), 0).astype(np.int64)
-
-
-def history_bytes_per_system(tau, dt: float, M: int) -> np.ndarray | int:
-    """Device memory of the history [S] (or one int for a scalar tau):
-    (ceil(tau/dt) + 1) entries x M agents x (x, v) float32 vec2 = 16 bytes per agent and entry."""
-    out = history_length(tau, dt) * int(M) * 16
-    return int(out) if np.ndim(out) == 0 else out
 
 
 def integrate_delayed(

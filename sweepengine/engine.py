@@ -16,7 +16,7 @@ import numpy as np
 from sweepengine.features import FEATURE_NAMES, INDEX
 from sweepengine.geometry import place_swarms
 from sweepengine.seeds import noise_seeds, swarm_seeds
-from sweepengine.specs import CollisionBatch, check_delay, check_device, steps_of
+from sweepengine.specs import CollisionBatch, check_delay, check_device, history_bytes_per_system, steps_of
 
 #: fraction of the device's free memory a batch's delay history may take before it is split
 HISTORY_MEMORY_FRACTION = 0.5
@@ -255,7 +255,7 @@ def integrate(
         out = _kernels().integrate(*args, snapshot_slot=slot, fast_math=bool(fast_math), **timing)
     else:
         delay = _delay_kernels()
-        need = delay.history_bytes_per_system(tau, float(dt), M)
+        need = history_bytes_per_system(tau, float(dt), M)
         budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
         chunks = split_by_bytes(np.where(plain, 0, need), budget)
         parts = []
@@ -307,7 +307,7 @@ def history_memory_budget(device: str) -> int:
 def check_history_fits(tau: float, dt: float, M: int, device: str) -> int:
     """Bytes of delay history one system of M agents needs at delay tau; ValueError naming them if
     they exceed ``history_memory_budget(device)`` (a campaign is refused before anything runs)."""
-    need = _delay_kernels().history_bytes_per_system(float(tau), float(dt), int(M)) if tau > 0 else 0
+    need = history_bytes_per_system(float(tau), float(dt), int(M))
     budget = history_memory_budget(resolve_device(device))
     if need > budget:
         raise ValueError(

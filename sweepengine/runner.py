@@ -26,7 +26,7 @@ from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.scheduling import Pipelined
-from sweepengine.specs import CollisionBatch
+from sweepengine.specs import CollisionBatch, history_bytes_per_system
 from sweepengine.store import CampaignWriter, StoreError, create_campaign, is_campaign, read_attrs
 
 #: assumed CPU throughput for --dry-run estimates: directed pair-force evaluations per second per
@@ -338,12 +338,13 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
     if spec.snapshot_interval is not None:
         cell_bytes += 2 * (round(spec.T / spec.snapshot_interval) + 1) * int(M.max()) * 2 * 4
     batch = min(spec.systems_per_batch, spec.n_cells)
+    history = history_bytes_per_system(max(spec.axes.get("tau", (0.0,))), spec.dt, int(M.max()))  # delay
     grid = make_grid(spec)
     return {
         "cells": spec.n_cells,
         "units": grid.n_units,
         "store_bytes": spec.n_cells * cell_bytes,
-        "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6),
+        "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6 + history),
         "pair_evals": pair_evals,
         "cpu_seconds": pair_evals / CPU_PAIR_RATE,
     }
