@@ -304,3 +304,56 @@ def test_split_by_bytes_covers_the_batch_in_order_within_the_budget():
     assert sums.max() <= 2500
     # greedy: adding the next group's first system would have overflowed the budget
     assert all(s + need[g[0]] > 2500 for s, g in zip(sums[:-1], groups[1:], strict=True))
+
+
+def warp_normals(seed: np.ndarray, agent: np.ndarray, step: int, cos_first: bool) -> np.ndarray:
+    """The kernel's two normal deviates of (system seed, agent, step), recomputed in NumPy.
+
+    Warp's PCG hash (warp/native/rand.h): rand_init(seed, offset) = pcg(seed + pcg(offset)),
+    randf = (pcg(state) >> 8) / 2^24, randn = sqrt(-2 log(u1 + 5.96e-8)) cos(2 pi u2). C++ leaves the
+    order of the two randf calls inside randn unspecified, so both orders are offered.
+    """
+    m = np.uint64(0xFFFFFFFF)
+
+    def pcg(state):
+        b = (state * np.uint64(747796405) + np.uint64(2891336453)) & m
+        c = (((b >> ((b >> np.uint64(28)) + np.uint64(4))) ^ b) * np.uint64(277803737)) & m
+        return (c >> np.uint64(22)) ^ c
+
+    def rand_init(s, offset):
+        return pcg((np.asarray(s).astype(np.int64).astype(np.uint64) & m) + pcg(np.asarray(offset, np.uint64))) & m
+
+    state = rand_init(rand_init(seed, agent), np.full(np.shape(agent), step))
+    out = []
+    for _ in range(2):
+        draws = []
+        for _ in range(2):
+            state = pcg(state)
+            draws.append((state >> np.uint64(8)).astype(np.float64) / 16777216.0)
+        u_log, u_cos = (draws[1], draws[0]) if cos_first else (draws[0], draws[1])
+        out.append(np.sqrt(-2 * np.log(u_log + 5.96e-8)) * np.cos(2 * np.pi * u_cos))
+    return np.stack(out, -1)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_noise_is_the_documented_increment_after_the_rk4_step(device):
+    """Kernel = NumPy reference fed with v += sqrt(2 D dt) N(0, 1) from the same counter-based draws."""
+    S, n_steps, dt, D = 6, 200, 0.01, 0.05
+    args = lone_agents(S, 1.0, 1.0)
+    seeds = (np.arange(S, dtype=np.int64) * 7919 - 123456).astype(np.int32)
+    r = integrate(*args, dt=dt, n_steps=n_steps, save_every=n_steps, noise=D, noise_seed=seeds, device=device)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = args
+    agents = np.broadcast_to(np.arange(2), (S, 2))
+    errors = []
+    for cos_first in (False, True):
+        kicks = np.sqrt(2 * D * dt) * np.stack(
+            [warp_normals(seeds[:, None], agents, n, cos_first) for n in range(n_steps)]
+        )
+        x, v = integrate_delayed_reference(
+            x0, v0, alpha, lam, np.full(S, n_a), np.full(S, n_b), np.full(S, beta), C, l, tau=0.0, dt=dt,
+            n_steps=n_steps, kicks=kicks,
+        )  # fmt: skip
+        errors.append(max((np.abs(r.x - x) / (1 + np.abs(x))).max(), np.abs(r.v - v).max()))
+    # float32 log/cos and round-off over 200 steps (~6e-7 in v; x reaches 100: relative error)
+    assert min(errors) < 5e-6, errors
+    assert max(errors) > 1e-3  # the other order is a different stream: the comparison has teeth
