@@ -357,3 +357,28 @@ def test_noise_is_the_documented_increment_after_the_rk4_step(device):
     # float32 log/cos and round-off over 200 steps (~6e-7 in v; x reaches 100: relative error)
     assert min(errors) < 5e-6, errors
     assert max(errors) > 1e-3  # the other order is a different stream: the comparison has teeth
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_delay_with_noise_matches_the_reference_fed_the_same_increments(device):
+    """Coupled swarms, tau = 0.5 (inter) and D = 0.01 together: kernel = reference to round-off."""
+    rng = np.random.default_rng(21)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(8, 8), (8, 5)], M=16)
+    S, n_steps, dt, D = 2, 200, 0.01, 0.01
+    seeds = np.array([5, -77], np.int32)
+    kw = dict(tau=0.5, noise=D, noise_seed=seeds, delay_scope="inter", device=device)
+    r = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps, save_every=n_steps, **kw)
+    agents = np.broadcast_to(np.arange(16), (S, 16))
+    errors = []
+    for cos_first in (False, True):
+        kicks = np.sqrt(2 * D * dt) * np.stack(
+            [warp_normals(seeds[:, None], agents, n, cos_first) for n in range(n_steps)]
+        )
+        x, v = integrate_delayed_reference(
+            x0, v0, alpha, lam, n_a, n_b, beta, C, l, tau=0.5, dt=dt, n_steps=n_steps, delay_scope="inter",
+            kicks=kicks,
+        )  # fmt: skip
+        mask = agent_mask(n_a, n_b, 16)
+        errors.append(max(np.abs(r.x - x)[mask].max(), np.abs(r.v - v)[mask].max()))
+    assert min(errors) < 1e-4, errors
+    assert max(errors) > 1e-3
