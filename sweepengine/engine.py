@@ -15,8 +15,11 @@ import numpy as np
 
 from sweepengine.features import FEATURE_NAMES, INDEX
 from sweepengine.geometry import place_swarms
-from sweepengine.seeds import swarm_seeds
-from sweepengine.specs import CollisionBatch, check_device, steps_of
+from sweepengine.seeds import noise_seeds, swarm_seeds
+from sweepengine.specs import CollisionBatch, check_delay, check_device, history_bytes_per_system, steps_of
+
+#: fraction of the device's free memory a batch's delay history may take before it is split
+HISTORY_MEMORY_FRACTION = 0.5
 
 
 @functools.cache
@@ -28,6 +31,13 @@ def _kernels(cuda: bool = False):
     if tuple(collide.FEATURE_NAMES) != FEATURE_NAMES:
         raise RuntimeError("sweepengine.kernels.collide.FEATURE_NAMES no longer mirrors sweepengine.features")
     return collide
+
+
+@functools.cache
+def _delay_kernels():
+    import sweepengine.kernels.delay as delay
+
+    return delay
 
 
 def resolve_device(device: str) -> str:
@@ -149,6 +159,10 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         device=batch.device,
         fast_math=batch.fast_math,
         early_exit=batch.early_exit,
+        tau=batch.tau,
+        noise=batch.noise,
+        delay_scope=batch.delay_scope,
+        noise_seed=noise_seeds(batch.seed),
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual})
 
@@ -173,13 +187,25 @@ def integrate(
     device: str = "cpu",
     fast_math: bool = False,
     early_exit: bool = True,
+    tau: np.ndarray | float = 0.0,
+    noise: np.ndarray | float = 0.0,
+    delay_scope: str = "all",
+    noise_seed: np.ndarray | None = None,
+    history_budget: int | None = None,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
-    early_exit stops decided systems (kernels/exit.py); False gives the plain integration.
+    early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
+    with a delay or noise always run to the end. tau (delay, 0 or >= dt), noise (D_xi >= 0) [S] and
+    delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
+    ``integrate_collisions`` (bit-identical to a batch without delay), the others in
+    ``kernels/delay.py``, split into launches whose history fits ``history_budget`` bytes (default:
+    half the device's free memory); ValueError naming the bytes if one system's history alone does
+    not fit. noise_seed [S] int32 seeds the noise streams (default:
+    ``seeds.noise_seeds(arange(S))``).
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -214,26 +240,60 @@ def integrate(
     exit_distance = None
     if early_exit:
         exit_distance = exit_cutoffs(alpha, lam, n_a, n_b, per_sys["beta"], per_sys["C"], per_sys["l"])
-    out = _kernels().integrate(
+    tau = np.broadcast_to(np.asarray(tau, dtype=np.float64), (S,))
+    noise = np.broadcast_to(np.asarray(noise, dtype=np.float64), (S,))
+    if not (np.all(np.isfinite(tau)) and np.all(tau >= 0) and np.all(np.isfinite(noise)) and np.all(noise >= 0)):
+        raise ValueError("tau and noise must be finite and >= 0")
+    check_delay(tau, float(dt), delay_scope)
+    noise_seed = noise_seeds(np.arange(S)) if noise_seed is None else np.broadcast_to(noise_seed, (S,))
+    args = (
         x0,
         v0,
-        alpha,
-        lam,
+        np.asarray(alpha),
+        np.asarray(lam),
         n_a,
         n_b,
         per_sys["beta"],
         per_sys["C"],
         per_sys["l"],
         np.minimum(per_sys["speed_limit"], np.finfo(np.float32).max),
-        dt=dt,
-        n_saves=n_saves,
-        save_every=save_every,
-        snapshot_slot=slot,
-        snapshot_stride=snapshot_stride,
-        device=resolve_device(device),
-        fast_math=bool(fast_math),
-        exit_distance=exit_distance,
     )
+    device = resolve_device(device)
+    timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
+    plain = (tau == 0) & (noise == 0)
+    if plain.all():
+        out = _kernels().integrate(
+            *args, snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing
+        )
+    else:
+        delay = _delay_kernels()
+        need = history_bytes_per_system(tau, float(dt), M)
+        budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
+        chunks = split_by_bytes(np.where(plain, 0, need), budget)
+        parts = []
+        if plain.any():
+            rows = np.flatnonzero(plain)
+            sub = [a[rows] for a in args]
+            parts.append(
+                (
+                    rows,
+                    _kernels().integrate(
+                        *sub,
+                        snapshot_slot=slot[rows],
+                        fast_math=bool(fast_math),
+                        exit_distance=None if exit_distance is None else exit_distance[rows],
+                        **timing,
+                    ),
+                )
+            )
+        for rows in chunks:
+            rows = rows[~plain[rows]]
+            if rows.size:
+                sub = [a[rows] for a in args]
+                kw = dict(tau=tau[rows], noise=noise[rows], noise_seed=noise_seed[rows], delay_scope=delay_scope)
+                out = delay.integrate_delayed(*sub, snapshot_slot=slot[rows], fast_math=bool(fast_math), **kw, **timing)
+                parts.append((rows, out))
+        out = _merge(parts, S, slot)
     features = out["features"]
     n_snap = len(snapshot_systems)
     snapshot_saves = np.arange(0, n_saves, snapshot_stride)
@@ -261,3 +321,72 @@ def exit_cutoffs(alpha, lam, n_a, n_b, beta, C, l) -> np.ndarray:  # noqa: E741
     lam_max = np.where(real, lam, -np.inf).max(axis=1)
     alpha_min = np.where(real, alpha, np.inf).min(axis=1)
     return interaction_cutoff(lam_max, np.maximum(n_a, n_b), C, l, alpha_min, beta)
+
+
+def history_memory_budget(device: str) -> int:
+    """Bytes a batch's delay history may take on ``device``: a fraction of its free memory."""
+    import warp as wp
+
+    d = wp.get_device(device)
+    if d.is_cuda:
+        free = int(d.free_memory)
+    else:
+        import os
+
+        free = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    return int(HISTORY_MEMORY_FRACTION * free)
+
+
+def check_history_fits(tau: float, dt: float, M: int, device: str) -> int:
+    """Bytes of delay history one system of M agents needs at delay tau; ValueError naming them if
+    they exceed ``history_memory_budget(device)`` (a campaign is refused before anything runs)."""
+    need = history_bytes_per_system(float(tau), float(dt), int(M))
+    budget = history_memory_budget(resolve_device(device))
+    if need > budget:
+        raise ValueError(
+            f"tau = {tau!r} with {M} agents per system needs {need} bytes of delay history per system, "
+            f"more than the {budget} bytes available on {device}; shorten tau, raise dt or use fewer agents"
+        )
+    return int(need)
+
+
+def split_by_bytes(need: np.ndarray, budget: int) -> list[np.ndarray]:
+    """Consecutive groups of systems whose summed ``need`` [S] (bytes) stays within ``budget``.
+
+    ValueError naming the bytes when one system alone exceeds it (checked before anything runs).
+    """
+    need = np.asarray(need, dtype=np.int64)
+    if need.size and need.max() > budget:
+        raise ValueError(
+            f"one system's delay history needs {int(need.max())} bytes, more than the {int(budget)} bytes "
+            "available on the device; shorten tau, raise dt or use fewer agents"
+        )
+    # host planning before any launch, one step per group (not per system): each group runs to
+    # the last system whose cumulative need stays within the budget from the group's start
+    cum = np.concatenate([[0], np.cumsum(need)])
+    out: list[np.ndarray] = []
+    start = 0
+    while start < need.size:
+        end = max(int(np.searchsorted(cum, cum[start] + budget, side="right")) - 1, start + 1)
+        out.append(np.arange(start, end))
+        start = end
+    return [o for o in out if o.size]
+
+
+def _merge(parts: list[tuple[np.ndarray, dict]], S: int, slot: np.ndarray) -> dict[str, np.ndarray]:
+    """Reassemble per-subset kernel outputs (rows of the batch) into whole-batch arrays."""
+    first = parts[0][1]
+    out = {k: np.zeros((S,) + first[k].shape[1:], first[k].dtype) for k in ("features", "x", "v")}
+    n_slots = max(int(slot.max(initial=-1)) + 1, 1)
+    for k in ("snap_x", "snap_v"):
+        out[k] = np.zeros((n_slots,) + first[k].shape[1:], first[k].dtype)
+    out["exit_index"] = np.full(S, -1, dtype=np.int32)  # the delay kernel has no early exit
+    for rows, part in parts:
+        for k in ("features", "x", "v"):
+            out[k][rows] = part[k]
+        if "exit_index" in part:
+            out["exit_index"][rows] = part["exit_index"]
+        own = slot[rows][slot[rows] >= 0]
+        for k in ("snap_x", "snap_v"):
+            out[k][own] = part[k][own]
+    return out

@@ -26,7 +26,7 @@ from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.scheduling import Pipelined
-from sweepengine.specs import CollisionBatch
+from sweepengine.specs import CollisionBatch, history_bytes_per_system
 from sweepengine.store import CampaignWriter, StoreError, create_campaign, is_campaign, read_attrs
 
 #: assumed CPU throughput for --dry-run estimates: directed pair-force evaluations per second per
@@ -272,6 +272,11 @@ def run_campaign(
     scheduler = scheduler or Pipelined()
     device, name = scheduler.call(device_info, spec.device)
     spec = spec.with_device(device)
+    if max(spec.axes.get("tau", (0.0,))) > 0:  # refuse a history that cannot fit, before anything runs
+        from sweepengine.engine import check_history_fits
+
+        n_max = max(spec.axes["N"]) + max(spec.axes.get("N_B", spec.axes["N"]))
+        scheduler.call(check_history_fits, max(spec.axes["tau"]), spec.dt, n_max, device)
     writer, grid = open_or_create(spec, store, device, name)
     writer.clean_partials()
     done = writer.done()
@@ -334,12 +339,13 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
     if spec.snapshot_interval is not None:
         cell_bytes += 2 * (round(spec.T / spec.snapshot_interval) + 1) * int(M.max()) * 2 * 4
     batch = min(spec.systems_per_batch, spec.n_cells)
+    history = history_bytes_per_system(max(spec.axes.get("tau", (0.0,))), spec.dt, int(M.max()))  # delay
     grid = make_grid(spec)
     return {
         "cells": spec.n_cells,
         "units": grid.n_units,
         "store_bytes": spec.n_cells * cell_bytes,
-        "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6),
+        "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6 + history),
         "pair_evals": pair_evals,
         "cpu_seconds": pair_evals / CPU_PAIR_RATE,
     }

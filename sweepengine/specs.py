@@ -29,7 +29,11 @@ PER_SYSTEM_FIELDS: dict[str, tuple[type, float | None, bool]] = {
     "theta": (np.float64, None, True),
     "D": (np.float64, 0.0, False),
     "seed": (np.uint64, 0, True),
+    "tau": (np.float64, 0.0, True),
+    "noise": (np.float64, 0.0, True),
 }
+#: how far the communication delay reaches (docs/delay-noise.md §1): every pair, or across swarms only
+DELAY_SCOPES: tuple[str, ...] = ("all", "inter")
 
 
 def steps_of(duration: float, dt: float, name: str) -> int:
@@ -47,6 +51,41 @@ def check_device(device: str) -> str:
     return device
 
 
+def check_delay(tau, dt: float, delay_scope: str) -> None:
+    """ValueError unless every tau is 0 or >= dt and delay_scope is one of ``DELAY_SCOPES``.
+
+    0 < tau < dt would put the delayed state inside the step being taken (the method of steps
+    needs completed steps only).
+    """
+    tau = np.asarray(tau, dtype=np.float64)
+    bad = (tau > 0) & (tau < dt * (1 - 1e-9))
+    if np.any(bad):
+        raise ValueError(f"tau={float(tau[bad].min())!r} is below dt={dt!r} (tau must be 0 or >= dt)")
+    if delay_scope not in DELAY_SCOPES:
+        raise ValueError(f"delay_scope={delay_scope!r} is not one of {', '.join(DELAY_SCOPES)}")
+
+
+def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """tau = (lag + frac) dt per system [S]: integer lag and frac in [0, 1) (within 1e-9 of a step: 0)."""
+    r = np.asarray(tau, dtype=np.float64) / dt
+    near = np.round(r)
+    lag = np.where(np.abs(r - near) <= 1e-9 * np.maximum(1.0, r), near, np.floor(r))
+    return lag.astype(np.int64), np.maximum(r - lag, 0.0)
+
+
+def history_length(tau, dt: float) -> np.ndarray:
+    """Delay ring-buffer entries per system [S]: ceil(tau/dt) + 1, 0 without delay (kernels/delay.py)."""
+    lag, frac = lag_steps(tau, dt)
+    return np.where(np.asarray(tau) > 0, lag + np.where(frac > 0, 2, 1), 0).astype(np.int64)
+
+
+def history_bytes_per_system(tau, dt: float, M: int) -> np.ndarray | int:
+    """Device memory of the delay history [S] (or one int for a scalar tau):
+    (ceil(tau/dt) + 1) entries x M agents x (x, v) float32 vec2 = 16 bytes per agent and entry."""
+    out = history_length(tau, dt) * int(M) * 16
+    return int(out) if np.ndim(out) == 0 else out
+
+
 @dataclass(frozen=True)
 class CollisionBatch:
     """S two-swarm collisions sharing one time grid.
@@ -60,7 +99,10 @@ class CollisionBatch:
     kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
     accuracy against the NumPy reference is in bench/README.md). early_exit: a system whose swarms
     can no longer interact stops integrating and its remaining records follow the rigid-translation
-    continuation (kernels/exit.py, docs/physics.md §3); False integrates every system to T.
+    continuation (kernels/exit.py, docs/physics.md §3); False integrates every system to T (systems
+    with a delay or noise always integrate to T). tau: communication delay (0, or at least dt) and
+    noise: acceleration-noise intensity D_xi >= 0, per system; delay_scope "all" (every pair
+    delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md.
     """
 
     n_a: np.ndarray
@@ -85,6 +127,9 @@ class CollisionBatch:
     speed_limit_factor: float = 10.0
     fast_math: bool = False
     early_exit: bool = True
+    tau: np.ndarray = 0.0
+    noise: np.ndarray = 0.0
+    delay_scope: str = "all"
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -120,6 +165,7 @@ class CollisionBatch:
         steps_of(self.save_interval, self.dt, "save_interval")
         steps_of(self.T, self.save_interval, "T")
         check_device(self.device)
+        check_delay(self.tau, self.dt, self.delay_scope)
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
         if not isinstance(self.early_exit, bool):
