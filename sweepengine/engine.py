@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sweepengine.features import FEATURE_NAMES, INDEX
+from sweepengine.features import FEATURE_NAMES, INDEX, flock_radius
 from sweepengine.geometry import place_swarms
 from sweepengine.seeds import swarm_seeds
 from sweepengine.specs import CollisionBatch, check_device, steps_of
@@ -66,7 +66,9 @@ class BatchResult:
     features [S, K, F] float32 (columns ``FEATURE_NAMES``); times [K]; diverged [S] bool (a save
     point was not finite or exceeded the speed limit; later records repeat the frozen state);
     x, v [S, M, 2] final state; snapshot_x, snapshot_v [len(snapshot_systems), K_snap, M, 2] at
-    snapshot_times; relax_residual [S, 2] max |F| left in each swarm's relaxed flock.
+    snapshot_times; relax_residual [S, 2] max |F| left in each swarm's relaxed flock; flock_radius
+    [S, 2] each relaxed flock's equivalent disk radius sqrt(2 <|r - com|^2>) (``features.flock_radius``;
+    NaN where ``integrate`` was given the initial state).
     """
 
     features: np.ndarray
@@ -79,6 +81,7 @@ class BatchResult:
     snapshot_x: np.ndarray
     snapshot_v: np.ndarray
     relax_residual: np.ndarray
+    flock_radius: np.ndarray
 
     def feature(self, name: str) -> np.ndarray:
         """Time series [S, K] of one feature."""
@@ -90,19 +93,41 @@ class BatchResult:
         return self.features[:, -1]
 
 
-def relax_flocks(n: np.ndarray, C: np.ndarray, l: np.ndarray, seed: np.ndarray, *, iterations: int, device: str):
-    """Relaxed centred flock shapes [K, max n, 2] and residual max|F| [K] for K swarms."""
+#: FIRE stops once every agent's residual force max_i |F_i| is below this (docs/physics.md §2); the
+#: classifier's ``max_relax_residual`` (1e-3) flags cells whose flocks stayed above it
+RELAX_TOLERANCE = 1e-4
+
+
+def relax_flocks(
+    n: np.ndarray,
+    C: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    seed: np.ndarray,
+    *,
+    iterations: int,
+    device: str,
+    tolerance: float = RELAX_TOLERANCE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Relaxed centred flock shapes [K, max n, 2] of K swarms, their residual max|F| [K] and the FIRE
+    iterations each used [K] (``iterations`` is the cap; iterations + 1 means not converged)."""
     return _kernels().relax(
-        np.asarray(n), np.asarray(C), np.asarray(l), np.asarray(seed), n_iter=iterations, device=resolve_device(device)
+        np.asarray(n),
+        np.asarray(C),
+        np.asarray(l),
+        np.asarray(seed),
+        tolerance=float(tolerance),
+        max_iter=int(iterations),
+        device=resolve_device(device),
     )
 
 
-def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Initial x, v [S, M, 2] of every system and the relaxation residuals [S, 2]."""
+def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Initial x, v [S, M, 2] of every system, the relaxation residuals [S, 2] and the relaxed
+    flocks' equivalent disk radii [S, 2] (``features.flock_radius``)."""
     S = batch.size
     seed_a, seed_b = swarm_seeds(batch.seed)
     n = np.concatenate([batch.n_a, batch.n_b])
-    shapes, residual = relax_flocks(
+    shapes, residual, _ = relax_flocks(
         n,
         np.concatenate([batch.C, batch.C]),
         np.concatenate([batch.l, batch.l]),
@@ -110,11 +135,12 @@ def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray
         iterations=batch.relax_iterations,
         device=batch.device,
     )
+    radius = flock_radius(shapes, n)
     M = int((batch.n_a + batch.n_b).max())
     x, v = place_swarms(
         shapes[:S], shapes[S:], batch.n_a, batch.n_b, batch.theta, batch.D, batch.flock_speed_a, batch.flock_speed_b, M
     )
-    return x, v, np.stack([residual[:S], residual[S:]], axis=1)
+    return x, v, np.stack([residual[:S], residual[S:]], axis=1), np.stack([radius[:S], radius[S:]], axis=1)
 
 
 def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int) -> np.ndarray:
@@ -124,7 +150,7 @@ def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int)
 
 def simulate(batch: CollisionBatch) -> BatchResult:
     """Run every collision of ``batch`` and return its features (and snapshots)."""
-    x0, v0, residual = prepare_initial_state(batch)
+    x0, v0, residual, radius = prepare_initial_state(batch)
     M = x0.shape[1]
     speed_limit = batch.speed_limit_factor * np.maximum(np.maximum(batch.flock_speed_a, batch.flock_speed_b), 1.0)
     result = integrate(
@@ -146,7 +172,7 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         device=batch.device,
         fast_math=batch.fast_math,
     )
-    return BatchResult(**{**result.__dict__, "relax_residual": residual})
+    return BatchResult(**{**result.__dict__, "relax_residual": residual, "flock_radius": radius.astype(np.float32)})
 
 
 def integrate(
@@ -238,4 +264,5 @@ def integrate(
         snapshot_x=out["snap_x"][:n_snap],
         snapshot_v=out["snap_v"][:n_snap],
         relax_residual=np.zeros((S, 2), dtype=np.float32),
+        flock_radius=np.full((S, 2), np.nan, dtype=np.float32),
     )

@@ -111,6 +111,25 @@ def feature_record(
     return out
 
 
+def flock_radius(shapes: np.ndarray, n: np.ndarray | int | None = None) -> np.ndarray:
+    """Equivalent disk radius of flock shapes [..., M, 2] (first ``n`` [...] agents real): sqrt(2 <|r - com|^2>).
+
+    The radius of the uniform disk with the flock's mean squared distance from its centre of mass
+    (docs/physics.md §4: the constant-density theory's disk). NaN or padding agents past ``n`` are
+    ignored. The one definition: the engine records it per swarm, the theory reads it.
+    """
+    x = np.asarray(shapes, dtype=np.float64)
+    M = x.shape[-2]
+    n = np.full(x.shape[:-2], M) if n is None else np.broadcast_to(np.asarray(n), x.shape[:-2])
+    real = (np.arange(M) < n[..., None]) & np.all(np.isfinite(x), axis=-1)
+    w = real.astype(np.float64)
+    count = np.maximum(w.sum(-1), 1.0)
+    xz = np.where(real[..., None], x, 0.0)
+    com = xz.sum(-2) / count[..., None]
+    r2 = np.sum((xz - com[..., None, :]) ** 2, axis=-1) * w
+    return np.sqrt(2.0 * r2.sum(-1) / count)
+
+
 def _norm(a: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(a * a, axis=-1))
 

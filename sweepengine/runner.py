@@ -69,6 +69,7 @@ def compute_task(task: Task) -> dict[str, np.ndarray | float]:
         "series": result.features,
         "diverged": result.diverged,
         "relax_residual": result.relax_residual,
+        "flock_radius": result.flock_radius,
         "started": started,
         "finished": time.time(),
     }

@@ -58,7 +58,9 @@ class CollisionBatch:
     save_interval between feature records (all in model time units; T and save_interval whole
     multiples of dt, T a whole multiple of save_interval). fast_math: integrate with the
     kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
-    accuracy against the NumPy reference is in bench/README.md).
+    accuracy against the NumPy reference is in bench/README.md). relax_iterations caps the FIRE
+    iterations of each flock's relaxation, which stops earlier once max|F| < engine.RELAX_TOLERANCE
+    (measured: at most ~1500 at N = 400).
     """
 
     n_a: np.ndarray

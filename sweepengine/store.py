@@ -8,7 +8,9 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   with snapshots, ``snap_time``, ``agent``, ``xy``.
 - data: ``final [grid..., feature] float32`` (feature record at t = T), ``series [grid..., time,
   feature] float32``, ``diverged [grid...] bool``, ``relax_residual [grid..., swarm] float32``
-  (max |F| left in each relaxed flock, docs/physics.md §2), ``cell_seed [grid...] uint64``, optional
+  (max |F| left in each relaxed flock, docs/physics.md §2), ``flock_radius [grid..., swarm] float32``
+  (each relaxed flock's equivalent disk radius, the theory's R, docs/physics.md §4),
+  ``cell_seed [grid...] uint64``, optional
   ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
   completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
   ``unit_finished`` (Unix seconds).
@@ -45,7 +47,9 @@ ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B",
 #: the axes every store has
 REQUIRED_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "seed")
 #: per-cell result variables a work unit writes (snapshots only when the store has them)
-UNIT_VARIABLES: tuple[str, ...] = ("final", "series", "diverged", "relax_residual", "snapshot_x", "snapshot_v")
+UNIT_VARIABLES: tuple[str, ...] = (
+    "final", "series", "diverged", "relax_residual", "flock_radius", "snapshot_x", "snapshot_v",
+)  # fmt: skip
 
 
 class StoreError(ValueError):
@@ -110,6 +114,7 @@ def create_campaign(
         "series": (axes + ("time", "feature"), empty((K, F), np.float32, np.nan)),
         "diverged": (axes, empty((), bool, False)),
         "relax_residual": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
+        "flock_radius": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
         "cell_seed": (axes, cell_seed),
         "unit_done": (("unit",), da.zeros(n_units, dtype=bool, chunks=min(n_units, 4096))),
         "unit_cells": (("unit",), _unit_cells(shape, chunks).astype(np.int64)),
@@ -256,6 +261,8 @@ class CampaignWriter:
         for name in UNIT_VARIABLES:
             if name.startswith("snapshot") and not self.has_snapshots:
                 continue
+            if name == "flock_radius" and name not in self._group.array_keys():
+                continue  # a store made before flock radii were recorded
             target = self.array(name)
             value = np.asarray(arrays[name], dtype=target.dtype)
             if name.startswith("snapshot") and value.shape[-2] < target.shape[-2]:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import device_params
 
-from sweepengine.engine import integrate, simulate
+from sweepengine.engine import RELAX_TOLERANCE, integrate, simulate
 from sweepengine.features import INDEX, feature_record, swarm_labels
 from sweepengine.kernels.reference import agent_mask, integrate_reference, total_energy
 from sweepengine.specs import CollisionBatch
@@ -152,7 +152,7 @@ def test_isolated_flock_keeps_speed_and_polarization(device):
     for name in ("polarization_a", "polarization_b"):
         np.testing.assert_allclose(r.feature(name), 1.0, atol=1e-5)
     # the flock is relaxed (tiny residual force) and its centre moves at v: com_a_x(t) = -D/2 + v t
-    assert r.relax_residual.max() < 1e-2
+    assert r.relax_residual.max() < RELAX_TOLERANCE
     np.testing.assert_allclose(r.feature("com_a_x"), -100.0 + v[:, None] * r.times, atol=2e-3)
 
 

@@ -1,0 +1,69 @@
+"""Flock relaxation (FIRE, docs/physics.md §2) against an independent float64 force sum.
+
+The kernel's residual max_i |F_i| is checked by recomputing every force in float64 with the NumPy
+reference (``kernels/reference.interaction_forces``) at the positions the kernel returned, and the
+recorded flock radius against its NumPy definition on the t = 0 snapshot.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from sweepengine.engine import RELAX_TOLERANCE, relax_flocks, simulate
+from sweepengine.features import flock_radius
+from sweepengine.kernels.reference import interaction_forces
+from sweepengine.specs import CollisionBatch
+
+
+def _float64_residual(x: np.ndarray, n: np.ndarray, C: np.ndarray, l: np.ndarray) -> np.ndarray:  # noqa: E741
+    mask = np.arange(x.shape[1])[None, :] < n[:, None]
+    f = interaction_forces(x.astype(np.float64), mask, C, l, 1.0, 1.0)
+    return np.sqrt(np.sum(f * f, -1)).max(-1)
+
+
+def test_fire_converges_at_N_200_to_the_stated_tolerance():
+    """Two N = 200 swarms (C = 10/9 and 1.3): max|F| < RELAX_TOLERANCE, confirmed in float64, in
+    well under the iteration cap, and within a time budget for a 2-core CPU box."""
+    n = np.array([200, 200])
+    C = np.array([10 / 9, 1.3])
+    l = np.array([0.75, 0.75])
+    relax_flocks(n[:1] // 20, C[:1], l[:1], np.array([0]), iterations=10, device="cpu")  # compile outside the clock
+    t0 = time.perf_counter()
+    x, residual, used = relax_flocks(n, C, l, np.array([5, 6]), iterations=3000, device="cpu")
+    seconds = time.perf_counter() - t0
+    assert np.all(residual < RELAX_TOLERANCE) and np.all(used < 3000)
+    ref = _float64_residual(x, n, C, l)
+    np.testing.assert_allclose(ref, residual, rtol=0.05)  # the kernel's own residual is the true one
+    assert np.all(ref < 1.1 * RELAX_TOLERANCE)
+    # centred, compact and not collapsed: agents keep a finite spacing (repulsion C/l > 1 at contact)
+    np.testing.assert_allclose(x.mean(1), 0.0, atol=1e-5)
+    d = np.linalg.norm(x[:, :, None] - x[:, None], axis=-1) + np.eye(200)[None] * 1e9
+    assert d.min() > 0.02
+    R = flock_radius(x, n)
+    assert np.all((R > 0.5) & (R < 4.0)) and R[1] > R[0]  # stronger repulsion, larger flock
+    assert seconds < 60, f"relaxing two N = 200 flocks took {seconds:.1f} s"
+
+
+def test_unconverged_relaxation_says_so():
+    x, residual, used = relax_flocks(np.array([60]), np.array([10 / 9]), np.array([0.75]), np.array([1]),
+                                     iterations=5, device="cpu")  # fmt: skip
+    assert used[0] == 6 and residual[0] > RELAX_TOLERANCE
+    np.testing.assert_allclose(residual, _float64_residual(x, np.array([60]), np.array([10 / 9]), np.array([0.75])),
+                               rtol=0.02)  # fmt: skip
+
+
+@pytest.mark.parametrize("C", [1.0, 1.3])
+def test_engine_records_the_radius_of_the_flocks_it_used(C):
+    """BatchResult.flock_radius is features.flock_radius of the swarms at t = 0 (translation-free)."""
+    batch = CollisionBatch(
+        n_a=12, n_b=20, alpha_a=1.0, alpha_b=1.0, lam_a=0.5, lam_b=0.5, beta=5.0, C=C, l=0.75, theta=[0.1, 0.2],
+        D=25.0, seed=[1, 2], T=2.0, dt=0.05, save_interval=1.0, snapshot_systems=(0, 1), snapshot_interval=2.0,
+    )  # fmt: skip
+    r = simulate(batch)
+    x0 = r.snapshot_x[:, 0]
+    np.testing.assert_allclose(r.flock_radius[:, 0], flock_radius(x0[:, :12]), rtol=1e-5)
+    np.testing.assert_allclose(r.flock_radius[:, 1], flock_radius(x0[:, 12:32]), rtol=1e-5)
+    assert np.all(r.relax_residual < RELAX_TOLERANCE)
