@@ -1,27 +1,36 @@
-"""Outcome of a two-swarm collision from its feature record: flock, mill, scatter or diverged.
+"""Outcome of a two-swarm collision from its feature record (docs/physics.md §3, thresholds §8).
 
-Physics notes §3 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Kolon & Schwartz,
-arXiv:1803.08817): after a collision the two swarms either fly apart (scatter), stay bound and
-rotate about their common centre of mass (mill: the two swarms orbit each other, or merge into a
-rotating ring), or merge into one translating flock. The polarization P alone cannot tell a mill
-from a head-on scatter (P is near 0 for both), so the classifier uses, over a late time window:
+After a collision the two swarms either fly apart (scatter), stay bound and rotate about their
+common centre of mass (mill), or merge into one translating flock (Hindes et al., Phys. Rev. E
+103, 062602 (2021); Kolon & Schwartz, arXiv:1803.08817). The polarization P alone cannot tell a
+mill from a head-on scatter (P is near 0 for both), and a long-lived orbit that escapes late is
+neither, so over a late time window the classifier asks, in this order:
 
-* the separation of the two swarms' centres of mass and its trend d(sep)/dt (a least-squares slope
-  over the window), relative to the mean agent speed: swarms that fly apart are a scatter;
-* the combined polarization P = |sum v| / sum |v| (identical to com_speed / mean_speed): bound
-  swarms with P high are a combined flock, bound swarms with P low a mill;
-* the normalised angular momentum about the combined centre of mass and the per-swarm
-  polarizations are reported by ``window_statistics`` as diagnostics (a mill has |L| large);
-* ``finite == 0`` at any save point makes the run DIVERGED, whatever the rest says.
+* DIVERGED: ``finite == 0`` at any save point (or a window statistic is not finite);
+* UNRELAXED: with ``relax_residual`` given, a swarm's relaxed flock kept max|F| above
+  ``max_relax_residual`` (docs/physics.md §2): the cell is left out, never classified;
+* SCATTER (separating): the swarms are beyond the Morse range (separation above
+  ``scatter_separation`` over the whole window), or apart beyond the bound at the window's end
+  with the separation growing faster than ``scatter_trend`` x mean speed;
+* merged := the separation of the two centres of mass stays below the bound
+  ``bound_factor`` x (R_A + R_B) over the whole window (R: the relaxed flocks' equivalent
+  radii, ``flock_radius``; ``default_flock_radius`` where none is given);
+* FLOCK: merged and translating, mean P above ``flock_polarization``;
+* MILL: merged and settled: mean P below ``mill_polarization``, the combined centre of mass
+  (midpoint of the two centres) drifts slower than ``mill_drift`` x mean speed, and the
+  separation's fitted change over the window is below ``settle_fraction`` x the bound;
+* BOUND: anything else (still orbiting at large separation, drifting, or still approaching):
+  bound but not settled, never a mill.
 
-It is one NumPy function of the record ``series [..., K, F]`` (columns ``FEATURE_NAMES``) and the
-save times ``times [K]``: the campaign analysis maps it over dask chunks, and the replay of
-recorded experiments applies it to features computed from measured positions.
+A stability check (``flags``, FLAG_UNSTABLE) re-classifies on the first and on the second half of
+the late window and flags cells where the two disagree. One NumPy function of the record
+``series [..., K, F]`` (columns ``FEATURE_NAMES``) and the save times ``times [K]``: the campaign
+analysis maps it over dask chunks, and the replay of recorded experiments applies it to features
+computed from measured positions.
 
-``flags`` marks cells whose result is suspect: an isolated flock that did not stay a flock before
-the collision (docs/physics.md §2, per-swarm polarization dropping during the approach), a window
-that is not settled (separation still shrinking fast, i.e. the collision is not over), or no
-collision at all (the swarms never came close).
+``flags`` also marks an isolated flock that did not stay a flock before the collision
+(FLAG_EARLY_BREAKUP), a window in which the swarms are still approaching (FLAG_UNSETTLED), no
+collision at all (FLAG_NO_COLLISION) and unconverged flocks (FLAG_UNRELAXED).
 """
 
 from __future__ import annotations
@@ -41,6 +50,8 @@ class Outcome(enum.IntEnum):
     MILL = 1
     FLOCK = 2
     DIVERGED = 3
+    BOUND = 4
+    UNRELAXED = 5
 
     @property
     def description(self) -> str:
@@ -48,39 +59,61 @@ class Outcome(enum.IntEnum):
 
     @property
     def colour(self) -> str:
-        """The paper's colour convention (scatter blue, mill red, flock green)."""
+        """The paper's colour convention (scatter blue, mill red, flock green); ours for the rest."""
         return _COLOURS[self]
 
 
 _DESCRIPTIONS = {
     Outcome.SCATTER: "scatter: the two swarms fly apart after the collision (separation grows)",
-    Outcome.MILL: "mill: the swarms stay bound and rotate about their common centre of mass (low polarization)",
+    Outcome.MILL: "mill: the swarms are merged, settled and rotate about their common centre of mass (low P)",
     Outcome.FLOCK: "flock: the swarms merge into one translating flock (polarization near 1)",
     Outcome.DIVERGED: "diverged: NaN/Inf or a speed above the limit at some save point; never classified",
+    Outcome.BOUND: "bound, unsettled: still orbiting at large separation, drifting or approaching; not a mill",
+    Outcome.UNRELAXED: "unrelaxed: a relaxed flock kept a residual force above tolerance; left out",
 }
-_COLOURS = {Outcome.SCATTER: "tab:blue", Outcome.MILL: "tab:red", Outcome.FLOCK: "tab:green", Outcome.DIVERGED: "0.5"}
+_COLOURS = {
+    Outcome.SCATTER: "tab:blue",
+    Outcome.MILL: "tab:red",
+    Outcome.FLOCK: "tab:green",
+    Outcome.DIVERGED: "0.5",
+    Outcome.BOUND: "tab:purple",
+    Outcome.UNRELAXED: "0.8",
+}
+#: outcomes that count as classified replicas (fractions and lam_min are over these and DIVERGED)
+COUNTED = (Outcome.SCATTER, Outcome.MILL, Outcome.FLOCK, Outcome.BOUND, Outcome.DIVERGED)
 
 #: bits of ``flags``
 FLAG_EARLY_BREAKUP = 1  # an isolated flock lost its polarization before the collision
 FLAG_UNSETTLED = 2  # late window: the swarms are still approaching, the outcome may change
 FLAG_NO_COLLISION = 4  # the swarms never came within contact_separation of each other
-FLAG_NAMES = {FLAG_EARLY_BREAKUP: "early_breakup", FLAG_UNSETTLED: "unsettled", FLAG_NO_COLLISION: "no_collision"}
+FLAG_UNSTABLE = 8  # the two halves of the late window give different outcomes
+FLAG_UNRELAXED = 16  # a relaxed flock's residual max|F| exceeded max_relax_residual
+FLAG_NAMES = {
+    FLAG_EARLY_BREAKUP: "early_breakup",
+    FLAG_UNSETTLED: "unsettled",
+    FLAG_NO_COLLISION: "no_collision",
+    FLAG_UNSTABLE: "unstable",
+    FLAG_UNRELAXED: "unrelaxed",
+}
 
 
 @dataclass(frozen=True)
 class ClassifierThresholds:
     """Named thresholds of the classifier (lengths in units of the attraction length, l_a = 1).
 
-    late_fraction: the late window is the last ``late_fraction`` of the run's duration (at least
-        two save points).
-    flock_polarization: a bound pair whose mean combined polarization P over the window exceeds
-        this is a FLOCK, otherwise a MILL (a flock has P about 1; a small-N mill fluctuates around
-        0.1-0.4).
-    scatter_trend: the swarms are separating when the window's least-squares slope d(sep)/dt
-        exceeds ``scatter_trend`` times the mean agent speed (two scattered flocks recede at up to
-        twice the flock speed; a bound orbit's separation has no trend over several periods).
-    scatter_separation: ... or when the separation stays above this over the whole window (the
-        Morse attraction e^{-r} is negligible there).
+    Each one's reasoning is in docs/physics.md §8 (from docs/classifier-thresholds.md).
+
+    late_fraction: the late window is the last ``late_fraction`` of the run (at least 4 points).
+    flock_polarization: merged swarms with mean P above this are a FLOCK.
+    mill_polarization: merged swarms are a MILL only with mean P below this.
+    bound_factor: merged means separation < bound_factor (R_A + R_B) over the whole window.
+    default_flock_radius: R_A = R_B when no flock radii are given (replay, constructed states).
+    mill_drift: a MILL's combined centre of mass moves slower than mill_drift x mean speed.
+    settle_fraction: a MILL's separation changes by less than settle_fraction x bound over the
+        window (least-squares trend x window length): no escape or approach trend.
+    scatter_trend: separating = separation growing faster than scatter_trend x mean speed.
+    scatter_separation: ... or beyond this over the whole window (Morse attraction e^{-r} negligible).
+    max_relax_residual: flocks relaxed to max|F| above this are UNRELAXED (left out).
     isolated_flock_polarization: before the collision each swarm's own polarization must stay
         above this, else FLAG_EARLY_BREAKUP.
     approach_fraction: the approach is the part of the run before the separation first drops
@@ -90,8 +123,14 @@ class ClassifierThresholds:
 
     late_fraction: float = 0.25
     flock_polarization: float = 0.7
+    mill_polarization: float = 0.5
+    bound_factor: float = 2.0
+    default_flock_radius: float = 1.4
+    mill_drift: float = 0.25
+    settle_fraction: float = 0.25
     scatter_trend: float = 0.25
     scatter_separation: float = 20.0
+    max_relax_residual: float = 1e-3
     isolated_flock_polarization: float = 0.9
     approach_fraction: float = 0.5
     contact_separation: float = 5.0
@@ -101,9 +140,14 @@ class ClassifierThresholds:
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{f.name} must be a positive finite number, got {value!r}")
-        for name in ("late_fraction", "flock_polarization", "isolated_flock_polarization", "approach_fraction"):
+        for name in (
+            "late_fraction", "flock_polarization", "mill_polarization", "isolated_flock_polarization",
+            "approach_fraction", "mill_drift", "settle_fraction",
+        ):  # fmt: skip
             if getattr(self, name) > 1:
                 raise ValueError(f"{name} must be <= 1, got {getattr(self, name)!r}")
+        if self.mill_polarization > self.flock_polarization:
+            raise ValueError("mill_polarization must not exceed flock_polarization")
 
 
 DEFAULT_THRESHOLDS = ClassifierThresholds()
@@ -122,31 +166,40 @@ def _check(series: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def late_window(times: np.ndarray, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> np.ndarray:
-    """Boolean mask [K] of the late window: t >= t_end - late_fraction (t_end - t_0), at least 2 points."""
+    """Boolean mask [K] of the late window: t >= t_end - late_fraction (t_end - t_0), at least 4 points."""
     times = np.asarray(times, dtype=np.float64)
     start = times[-1] - thresholds.late_fraction * (times[-1] - times[0])
     mask = times >= start - 1e-9 * max(1.0, abs(times[-1]))
-    mask[-2:] = True
+    mask[-min(4, len(times)) :] = True
     return mask
 
 
-def window_statistics(
-    series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS
-) -> dict[str, np.ndarray]:
-    """Late-window statistics [...] that the classifier uses (and a few diagnostics).
+def window_halves(times: np.ndarray, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> list[np.ndarray]:
+    """The late window's first and second halves (masks [K], at least 2 points each)."""
+    idx = np.flatnonzero(late_window(times, thresholds))
+    mid = len(idx) // 2
+    out = []
+    for part in (idx[: max(mid, 2)], idx[min(mid, len(idx) - 2) :]):
+        m = np.zeros(len(times), bool)
+        m[part] = True
+        out.append(m)
+    return out
 
-    Returns polarization, angular_momentum (mean of |L|), polarization_swarms (mean of the smaller
-    per-swarm polarization), separation (mean), separation_min, separation_trend (least-squares
-    d(sep)/dt, length/time), speed (mean agent speed), finite (all save points finite).
-    """
-    series, times = _check(series, times)
-    mask = late_window(times, thresholds)
+
+def _slope(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least-squares slope dy/dt over the last axis of y [..., k] at times t [k]."""
+    tc = t - t.mean()
+    return np.sum(tc * (y - y.mean(-1, keepdims=True)), axis=-1) / np.sum(tc * tc)
+
+
+def _statistics(series: np.ndarray, times: np.ndarray, mask: np.ndarray) -> dict[str, np.ndarray]:
     w = np.asarray(series[..., mask, :], dtype=np.float64)
     t = times[mask]
     with np.errstate(invalid="ignore"):
         sep = w[..., INDEX["separation"]]
-        tc = t - t.mean()
-        trend = np.sum(tc * (sep - sep.mean(-1, keepdims=True)), axis=-1) / np.sum(tc * tc)
+        mid_x = 0.5 * (w[..., INDEX["com_a_x"]] + w[..., INDEX["com_b_x"]])
+        mid_y = 0.5 * (w[..., INDEX["com_a_y"]] + w[..., INDEX["com_b_y"]])
+        speed = w[..., INDEX["mean_speed"]].mean(-1)
         return {
             "polarization": w[..., INDEX["polarization"]].mean(-1),
             "angular_momentum": np.abs(w[..., INDEX["angular_momentum"]]).mean(-1),
@@ -155,35 +208,104 @@ def window_statistics(
             ),
             "separation": sep.mean(-1),
             "separation_min": sep.min(-1),
-            "separation_trend": trend,
-            "speed": w[..., INDEX["mean_speed"]].mean(-1),
+            "separation_max": sep.max(-1),
+            "separation_end": sep[..., -1],
+            "separation_trend": _slope(t, sep),
+            "drift": np.hypot(_slope(t, mid_x), _slope(t, mid_y)) / np.maximum(speed, 1e-30),
+            "speed": speed,
+            "duration": np.full(sep.shape[:-1], t[-1] - t[0]),
             "finite": np.all(np.asarray(series[..., INDEX["finite"]]) != 0, axis=-1),
         }
 
 
-def classify(
+def window_statistics(
     series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS
-) -> np.ndarray:
-    """Outcome codes int8 [...] (values of ``Outcome``) of feature records series [..., K, F] at times [K].
+) -> dict[str, np.ndarray]:
+    """Late-window statistics [...] that the classifier uses (and a few diagnostics).
 
-    DIVERGED where ``finite`` is 0 at any save point (or a window statistic is not finite);
-    otherwise SCATTER where the separation grows faster than ``scatter_trend`` x mean speed or
-    stays beyond ``scatter_separation``; otherwise FLOCK where the mean polarization exceeds
-    ``flock_polarization``; otherwise MILL.
+    Returns polarization, angular_momentum (mean of |L|), polarization_swarms (mean of the smaller
+    per-swarm polarization), separation (mean), separation_min, separation_max, separation_end,
+    separation_trend (least-squares d(sep)/dt, length/time), drift (least-squares speed of the
+    midpoint of the two centres of mass / mean speed), speed (mean agent speed), duration (window
+    length, time), finite (all save points finite).
     """
-    s = window_statistics(series, times, thresholds)
-    scatter = (s["separation_trend"] > thresholds.scatter_trend * s["speed"]) | (
-        s["separation_min"] > thresholds.scatter_separation
-    )
-    flock = s["polarization"] > thresholds.flock_polarization
-    out = np.where(scatter, Outcome.SCATTER, np.where(flock, Outcome.FLOCK, Outcome.MILL)).astype(np.int8)
+    series, times = _check(series, times)
+    return _statistics(series, times, late_window(times, thresholds))
+
+
+def _bound(flock_radius, shape: tuple[int, ...], thresholds: ClassifierThresholds) -> np.ndarray:
+    if flock_radius is None:
+        return np.full(shape, 2 * thresholds.bound_factor * thresholds.default_flock_radius)
+    r = np.asarray(flock_radius, dtype=np.float64)
+    total = r.sum(-1) if r.ndim and r.shape[-1] == 2 else 2 * r
+    return np.broadcast_to(thresholds.bound_factor * total, shape)
+
+
+def _decide(s: dict[str, np.ndarray], bound: np.ndarray, th: ClassifierThresholds) -> np.ndarray:
+    """Outcome codes from window statistics (the rules of the module docstring)."""
+    with np.errstate(invalid="ignore"):
+        separating = (s["separation_min"] > th.scatter_separation) | (
+            (s["separation_end"] > bound) & (s["separation_trend"] > th.scatter_trend * s["speed"])
+        )
+        merged = s["separation_max"] < bound
+        flock = merged & (s["polarization"] > th.flock_polarization)
+        settled = (
+            (s["polarization"] < th.mill_polarization)
+            & (s["drift"] < th.mill_drift)
+            & (np.abs(s["separation_trend"]) * s["duration"] < th.settle_fraction * bound)
+        )
+        mill = merged & settled
+    out = np.select(
+        [separating, flock, mill], [Outcome.SCATTER, Outcome.FLOCK, Outcome.MILL], default=Outcome.BOUND
+    ).astype(np.int8)
     ok = s["finite"]
-    for key in ("polarization", "separation_min", "separation_trend", "speed"):
+    for key in ("polarization", "separation_max", "separation_trend", "drift", "speed"):
         ok = ok & np.isfinite(s[key])
     return np.where(ok, out, np.int8(Outcome.DIVERGED)).astype(np.int8)
 
 
-def flags(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> np.ndarray:
+def classify(
+    series: np.ndarray,
+    times: np.ndarray,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+    *,
+    flock_radius: np.ndarray | None = None,
+    relax_residual: np.ndarray | None = None,
+) -> np.ndarray:
+    """Outcome codes int8 [...] (values of ``Outcome``) of feature records series [..., K, F] at times [K].
+
+    flock_radius [..., 2] (or broadcastable): the relaxed flocks' equivalent radii R_A, R_B that
+    set the bound; relax_residual [..., 2]: their max|F| (UNRELAXED above
+    ``max_relax_residual``). Rules in the module docstring; thresholds in ``ClassifierThresholds``.
+    """
+    series, times = _check(series, times)
+    return _classify_window(series, times, late_window(times, thresholds), thresholds, flock_radius, relax_residual)
+
+
+def _classify_window(series, times, mask, thresholds, flock_radius, relax_residual) -> np.ndarray:
+    s = _statistics(series, times, mask)
+    out = _decide(s, _bound(flock_radius, s["speed"].shape, thresholds), thresholds)
+    if relax_residual is not None:
+        unrelaxed = _unrelaxed(relax_residual, out.shape, thresholds)
+        out = np.where(unrelaxed & (out != Outcome.DIVERGED), np.int8(Outcome.UNRELAXED), out).astype(np.int8)
+    return out
+
+
+def _unrelaxed(relax_residual, shape, thresholds: ClassifierThresholds) -> np.ndarray:
+    r = np.asarray(relax_residual, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        bad = ~(r <= thresholds.max_relax_residual)
+    return np.broadcast_to(bad.any(-1) if r.ndim and r.shape[-1] == 2 else bad, shape)
+
+
+def flags(
+    series: np.ndarray,
+    times: np.ndarray,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+    *,
+    flock_radius: np.ndarray | None = None,
+    relax_residual: np.ndarray | None = None,
+) -> np.ndarray:
     """Bit mask uint8 [...] of suspect cells (``FLAG_*``; 0 = nothing to report).
 
     FLAG_EARLY_BREAKUP: during the approach (before the separation first drops below
@@ -191,7 +313,9 @@ def flags(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThreshold
     ``isolated_flock_polarization`` — its isolated flock did not stay a flock (docs/physics.md §2).
     FLAG_UNSETTLED: a non-scatter cell whose separation still shrinks faster than
     ``scatter_trend`` x mean speed in the late window. FLAG_NO_COLLISION: the separation never
-    dropped below ``contact_separation``.
+    dropped below ``contact_separation``. FLAG_UNSTABLE: the first and second halves of the late
+    window classify differently. FLAG_UNRELAXED: with ``relax_residual``, a flock's max|F| exceeded
+    ``max_relax_residual``.
     """
     series, times = _check(series, times)
     sep = np.asarray(series[..., INDEX["separation"]], dtype=np.float64)
@@ -204,16 +328,36 @@ def flags(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThreshold
             s["separation_min"] <= thresholds.scatter_separation
         )
         no_collision = ~(np.nanmin(np.where(np.isfinite(sep), sep, np.inf), axis=-1) < thresholds.contact_separation)
-    out = broke * FLAG_EARLY_BREAKUP + unsettled * FLAG_UNSETTLED + no_collision * FLAG_NO_COLLISION
-    return out.astype(np.uint8)
+    first, second = (
+        _classify_window(series, times, m, thresholds, flock_radius, None) for m in window_halves(times, thresholds)
+    )
+    unstable = first != second
+    out = (
+        broke * FLAG_EARLY_BREAKUP + unsettled * FLAG_UNSETTLED + no_collision * FLAG_NO_COLLISION
+        + unstable * FLAG_UNSTABLE
+    )  # fmt: skip
+    if relax_residual is not None:
+        out = out + _unrelaxed(relax_residual, out.shape, thresholds) * FLAG_UNRELAXED
+    return np.asarray(out).astype(np.uint8)
+
+
+def unambiguous(outcome: np.ndarray, flag: np.ndarray) -> np.ndarray:
+    """Replicas whose outcome is a clean SCATTER, MILL or FLOCK, stable over the late window and
+    with relaxed flocks and a real collision (no FLAG_UNSTABLE, FLAG_UNRELAXED, FLAG_NO_COLLISION)."""
+    clean = np.isin(outcome, (Outcome.SCATTER, Outcome.MILL, Outcome.FLOCK))
+    return clean & ((np.asarray(flag) & (FLAG_UNSTABLE | FLAG_UNRELAXED | FLAG_NO_COLLISION)) == 0)
 
 
 def outcome_fractions(outcomes: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Fractions [..., 4] of each ``Outcome`` along ``axis`` (the seed axis), diverged included.
+    """Fractions [..., len(Outcome)] of each ``Outcome`` along ``axis`` (the seed axis).
 
-    Fractions of SCATTER/MILL/FLOCK are over all replicas; use ``valid_fraction`` semantics by
-    renormalising with 1 - fraction[..., DIVERGED] where diverged runs should be excluded.
+    Over the counted replicas (``COUNTED``: diverged included, UNRELAXED left out); the UNRELAXED
+    column is the fraction of all replicas left out. NaN where no replica counts.
     """
     outcomes = np.asarray(outcomes)
-    counts = np.stack([(outcomes == k).sum(axis=axis) for k in Outcome], axis=-1)
-    return counts / max(outcomes.shape[axis], 1)
+    counts = np.stack([(outcomes == k).sum(axis=axis) for k in Outcome], axis=-1).astype(np.float64)
+    counted = counts[..., [int(k) for k in COUNTED]].sum(-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = counts / counted
+    out[..., int(Outcome.UNRELAXED)] = counts[..., int(Outcome.UNRELAXED)] / max(outcomes.shape[axis], 1)
+    return out

@@ -8,6 +8,8 @@ import pytest
 from sweepengine.analysis.classify import (
     FLAG_EARLY_BREAKUP,
     FLAG_NO_COLLISION,
+    FLAG_UNRELAXED,
+    FLAG_UNSTABLE,
     ClassifierThresholds,
     Outcome,
     classify,
@@ -101,12 +103,13 @@ def test_batch_shape_and_thresholds():
     assert codes.shape == (3, 2)
     assert np.all(codes[:, 0] == Outcome.FLOCK) and np.all(codes[:, 1] == Outcome.MILL)
     frac = outcome_fractions(codes, axis=0)
-    np.testing.assert_allclose(frac[0], [0, 0, 1, 0])
-    np.testing.assert_allclose(frac[1], [0, 1, 0, 0])
+    np.testing.assert_allclose(frac[0], [0, 0, 1, 0, 0, 0])
+    np.testing.assert_allclose(frac[1], [0, 1, 0, 0, 0, 0])
     # a flock threshold above 1 is rejected, a strict one turns the flock into a "mill"
     with pytest.raises(ValueError, match="flock_polarization"):
         ClassifierThresholds(flock_polarization=1.5)
-    assert classify(translating_flock(TIMES), TIMES, ClassifierThresholds(flock_polarization=1.0)) == Outcome.MILL
+    # with an unreachable flock threshold a translating flock is bound but never a mill (it drifts at v)
+    assert classify(translating_flock(TIMES), TIMES, ClassifierThresholds(flock_polarization=1.0)) == Outcome.BOUND
     with pytest.raises(ValueError, match="times"):
         classify(series, TIMES[:-1])
 
@@ -149,3 +152,80 @@ def test_short_simulations_low_lam_scatters_high_lam_mills_or_flocks():
     assert np.array_equal(codes[2:][sure], by_facts[2:][sure])
     assert np.sum(by_facts[2:] == Outcome.MILL) >= 2 and np.sum(by_facts[2:] == Outcome.FLOCK) >= 1
     assert np.all(flags(res.features, res.times) & FLAG_EARLY_BREAKUP == 0)
+
+
+def escaping_orbit(t: np.ndarray, t_escape: float, d: float = 2.5, drift: float = 0.0) -> np.ndarray:
+    """Two rigid disks orbit each other at separation d (a settled mill) until t_escape, then each flies
+    off along its tangent at the flock speed v; ``drift`` moves the whole pair at drift x v along x."""
+    omega = 2 * V / d
+    phase = omega * np.minimum(t, t_escape)
+    after = np.maximum(t - t_escape, 0.0)[:, None]
+    e = np.stack([np.cos(phase), np.sin(phase)], -1)
+    tangent = np.stack([-np.sin(phase), np.cos(phase)], -1)
+    shift = drift * V * t[:, None] * np.array([1.0, 0.0])
+    c = (d / 2) * e + V * after * tangent + shift
+    c_b = -(d / 2) * e - V * after * tangent + shift
+    body = _disk(10, 2, 0.3)
+    x = np.concatenate([c[:, None] + body[None], c_b[:, None] + body[None]], axis=1)
+    u = np.repeat((V * tangent + drift * V * np.array([1.0, 0.0]))[:, None], 10, 1)
+    u_b = np.repeat((-V * tangent + drift * V * np.array([1.0, 0.0]))[:, None], 10, 1)
+    return feature_record(x, np.concatenate([u, u_b], axis=1), SWARM)
+
+
+def test_orbit_that_escapes_at_096_T_is_not_a_mill():
+    """The issue's case: an orbit that escapes late in the run (t = 0.96 T). The same orbit without the
+    escape is a mill (control); with it, it is not, and the window halves disagree (FLAG_UNSTABLE)."""
+    T = TIMES[-1]
+    radius = np.array([0.8, 0.8])  # the disks' size sets the bound 2 (R_A + R_B) = 3.2 > d = 2.5
+    settled = escaping_orbit(TIMES, t_escape=10 * T)
+    assert classify(settled, TIMES, flock_radius=radius) == Outcome.MILL
+    assert flags(settled, TIMES, flock_radius=radius) & FLAG_UNSTABLE == 0
+    for frac in (0.96, 0.9, 0.85):
+        late = escaping_orbit(TIMES, t_escape=frac * T)
+        code = classify(late, TIMES, flock_radius=radius)
+        assert code != Outcome.MILL, frac
+        assert code in (Outcome.SCATTER, Outcome.BOUND)
+        assert flags(late, TIMES, flock_radius=radius) & FLAG_UNSTABLE, frac
+
+
+def test_bound_but_unsettled_states_are_not_mills():
+    radius = np.array([0.8, 0.8])
+    # still orbiting at a separation well beyond the merged bound
+    wide = escaping_orbit(TIMES, t_escape=10 * TIMES[-1], d=6.0)
+    assert classify(wide, TIMES, flock_radius=radius) == Outcome.BOUND
+    # a merged orbit whose centre drifts at half the flock speed
+    drifting = escaping_orbit(TIMES, t_escape=10 * TIMES[-1], drift=0.5)
+    assert classify(drifting, TIMES, flock_radius=radius) == Outcome.BOUND
+    # an unconverged flock is left out whatever its dynamics, and flagged
+    orbit = orbiting_disks(TIMES)
+    residual = np.array([2e-2, 1e-5])
+    assert classify(orbit, TIMES, relax_residual=residual) == Outcome.UNRELAXED
+    assert flags(orbit, TIMES, relax_residual=residual) & FLAG_UNRELAXED
+    assert classify(orbit, TIMES, relax_residual=np.array([1e-4, 1e-4])) == Outcome.MILL
+
+
+def test_real_cell_outcomes_do_not_depend_on_the_run_length():
+    """One engine cell family (N = 10, theta = 0.1, lam across scatter / mill / flock, 3 replicas) run
+    at T = 150 and 2T = 300: every replica unambiguous at T (clean outcome, halves agree, flocks
+    relaxed) keeps its outcome at 2T."""
+    from sweepengine.analysis.classify import unambiguous
+    from sweepengine.engine import simulate
+    from sweepengine.specs import CollisionBatch
+
+    lam = np.repeat([0.1, 0.8, 1.5, 3.0, 20.0], 3)
+    seed = np.tile([1, 2, 3], 5)
+
+    def run(T: float):
+        r = simulate(CollisionBatch(
+            n_a=10, n_b=10, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75,
+            theta=0.1, D=25.0, seed=seed, T=T, dt=0.05, save_interval=1.0,
+        ))  # fmt: skip
+        kw = dict(flock_radius=r.flock_radius, relax_residual=r.relax_residual)
+        return classify(r.features, r.times, **kw), flags(r.features, r.times, **kw)
+
+    short, short_flags = run(150.0)
+    long, long_flags = run(300.0)
+    sure = unambiguous(short, short_flags)
+    assert sure.sum() >= 8  # most replicas are unambiguous: the test is not vacuous
+    np.testing.assert_array_equal(long[sure], short[sure])
+    assert {Outcome.SCATTER, Outcome.MILL} <= set(short[sure].tolist())

@@ -68,9 +68,9 @@ def test_nearest_cells_and_predicted_distribution(grid):
     assert sorted(c["coords"]["theta"] for c in g["cells"]) == THETAS
     assert all(c["coords"]["lam"] == 3.0 and c["seeds"] == 2 for c in g["cells"])
     for c in g["cells"]:
-        want = np.bincount(truth[c["index"]["theta"], 1], minlength=4) / 2
+        want = np.bincount(truth[c["index"]["theta"], 1], minlength=len(Outcome)) / 2
         assert [c["fractions"][o.name.lower()] for o in Outcome] == pytest.approx(want.tolist())
-    pooled = np.bincount(truth[:, 1].ravel(), minlength=4) / truth[:, 1].size
+    pooled = np.bincount(truth[:, 1].ravel(), minlength=len(Outcome)) / truth[:, 1].size
     assert [g["pooled_fractions"][o.name.lower()] for o in Outcome] == pytest.approx(pooled.tolist())
     assert g["observed"] == "mill"
     assert g["agrees"] == (int(np.argmax(pooled)) == Outcome.MILL)
