@@ -125,3 +125,56 @@ def fit_power_law(x: np.ndarray, y: np.ndarray, y_err: np.ndarray | None = None)
     return PowerLawFit(
         a, float(coef[1]), a * float(err[0]), float(err[1]), int(len(ly)), float(np.sqrt(np.mean(resid**2)))
     )
+
+
+#: central coverage of the bootstrap interval (a 68 % interval: the analogue of +- 1 sigma)
+CI_COVERAGE = 0.68
+
+
+def lam_min_bootstrap(
+    lam: np.ndarray,
+    mill: np.ndarray,
+    counted: np.ndarray,
+    *,
+    n_boot: int = 400,
+    level: float = 0.5,
+    coverage: float = CI_COVERAGE,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """lam_min [...] and a bootstrap interval (lo, hi) [...] from per-replica outcomes [..., L, R].
+
+    ``mill`` and ``counted`` are bool [..., L, R] over the lam grid [L] and R replicas (``counted``:
+    the replica takes part, e.g. not UNRELAXED). The estimate is ``lam_min_from_fractions`` of the
+    mill fractions. The interval includes both the replicas and the grid spacing. Each bootstrap
+    sample redraws the R replicas of every lam point independently, with replacement (different
+    lam are independent runs), and takes the grid bracket [lam_k-1, lam_k] in which its mill
+    fraction first reaches ``level``. The interval runs from the lower ``(1 - coverage)/2``
+    quantile of the brackets' lower ends to the upper quantile of their upper ends, so it is never
+    narrower than one grid spacing. Samples without a crossing on the grid count as below the
+    grid (lam_0, if the first point already mills) or above it (+inf). NaN where the full data
+    has no crossing.
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    mill = np.asarray(mill, dtype=bool)
+    counted = np.asarray(counted, dtype=bool)
+    L, R = mill.shape[-2:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = (mill & counted).sum(-1) / counted.sum(-1)
+    value, _ = lam_min_from_fractions(lam, frac, n_replicas=R, level=level)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, R, size=(n_boot,) + mill.shape)  # [B, ..., L, R]
+    m = np.take_along_axis(np.broadcast_to(mill & counted, idx.shape), idx, -1).sum(-1)
+    c = np.take_along_axis(np.broadcast_to(counted, idx.shape), idx, -1).sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = m / c  # [B, ..., L]
+    above = np.nan_to_num(f, nan=-1.0) >= level
+    k = np.argmax(above, -1)
+    found = above.any(-1)
+    lo_end = np.where(found, lam[np.maximum(k - 1, 0)], np.inf)
+    hi_end = np.where(found, lam[k], np.inf)
+    q = 0.5 * (1.0 - coverage)
+    with np.errstate(invalid="ignore"):  # quantiles between two +inf ends
+        lo = np.quantile(lo_end, q, axis=0, method="lower")
+        hi = np.quantile(hi_end, 1.0 - q, axis=0, method="higher")
+    ok = np.isfinite(value)
+    return value, np.where(ok, np.minimum(lo, value), np.nan), np.where(ok, np.maximum(hi, value), np.nan)

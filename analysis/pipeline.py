@@ -28,14 +28,16 @@ from sweepengine.analysis.classify import (
     Outcome,
     classify,
     flags,
+    outcome_fractions,
     window_statistics,
 )
 from sweepengine.analysis.mixing import slope_over_time
-from sweepengine.features import INDEX
+from sweepengine.features import INDEX, flock_radius
 
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
-#: collision angles up to this (rad) count as "small theta" for lam_min
-SMALL_THETA = 0.5
+#: collision angles up to this (rad) count as "small theta": the paper's theory applies there, and the
+#: headline lam_min (``lam_min_best``: the collapse, the comparison with theory) is taken over them
+SMALL_THETA = 0.1
 #: gamma(r) slopes are computed only for stores with at least this many snapshots per cell
 MIN_GAMMA_SNAPSHOTS = 8
 
@@ -49,6 +51,12 @@ def _param_dims(ds: xr.Dataset) -> list[str]:
     return [d for d in _grid_dims(ds) if d not in ("theta", "lam", "seed")]
 
 
+def _attrs(da: xr.DataArray, units: str, long_name: str) -> xr.DataArray:
+    """``da`` with CF-style ``units`` and ``long_name`` attributes."""
+    da.attrs.update(units=units, long_name=long_name)
+    return da
+
+
 def _cell_stats(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThresholds) -> np.ndarray:
     s = window_statistics(series, times, thresholds)
     ax = np.asarray(series[..., INDEX["com_a_x"]], dtype=np.float64)
@@ -57,40 +65,95 @@ def _cell_stats(series: np.ndarray, times: np.ndarray, thresholds: ClassifierThr
     return np.stack([s["polarization"], s["angular_momentum"], excursion], -1).astype(np.float32)
 
 
+def _snapshot_radii(x0: np.ndarray, n_a: np.ndarray, n_b: np.ndarray) -> np.ndarray:
+    """[..., 2] equivalent radii of swarms A, B from positions x0 [..., agent, 2]."""
+    agent = np.arange(x0.shape[-2])
+    n_a = np.asarray(n_a)[..., None]
+    in_b = (agent >= n_a) & (agent < n_a + np.asarray(n_b)[..., None])
+    a = np.where((agent < n_a)[..., None], x0, np.nan)
+    b = np.where(in_b[..., None], x0, np.nan)
+    return np.stack([flock_radius(a), flock_radius(b)], -1).astype(np.float32)
+
+
+def cell_radii(ds: xr.Dataset) -> xr.DataArray | None:
+    """The relaxed flocks' equivalent radii [grid..., swarm] of every cell: the store's ``flock_radius``
+    (recorded by the engine), else ``features.flock_radius`` of the t = 0 snapshot; None if neither."""
+    if "flock_radius" in ds and bool(np.isfinite(ds["flock_radius"]).any()):
+        return ds["flock_radius"]
+    if "snapshot_x" not in ds:
+        return None
+    n_b = ds["N_B"] if "N_B" in ds.dims else ds["N"]
+    return xr.apply_ufunc(
+        _snapshot_radii, ds["snapshot_x"].isel(snap_time=0), ds["N"], n_b,
+        input_core_dims=[["agent", "xy"], [], []], output_core_dims=[["swarm"]], dask="parallelized",
+        output_dtypes=[np.float32], dask_gufunc_kwargs={"output_sizes": {"swarm": 2}},
+    )  # fmt: skip
+
+
+def _classify(series, radius, residual, times, thresholds, use_radius):
+    r = radius if use_radius else None
+    return classify(series, times, thresholds, flock_radius=r, relax_residual=residual)
+
+
+def _flags(series, radius, residual, times, thresholds, use_radius):
+    r = radius if use_radius else None
+    return flags(series, times, thresholds, flock_radius=r, relax_residual=residual)
+
+
 def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS) -> xr.Dataset:
     """Lazy per-cell results [grid...]: outcome (int8 ``Outcome``), flags (uint8 ``FLAG_*``),
     polarization_late, angular_momentum_late (mean |L|), excursion (the largest x reached by the
     rightward-moving swarm A's centre of mass relative to the midpoint of the two centres of mass,
     over the whole run: paper Fig. 5b; length), and per-parameter-cell fractions over seeds
-    ``outcome_fraction [grid - seed, kind]`` (kind = scatter, mill, flock, diverged).
+    ``outcome_fraction [grid - seed, kind]`` (kind = the ``Outcome`` names; over the counted
+    replicas, UNRELAXED ones left out). The classifier gets each cell's flock radii
+    (``cell_radii``) and relaxation residuals where the store has them.
     """
     times = np.asarray(ds["time"].values, dtype=np.float64)
     series = ds["series"]
     if series.chunks is not None:
         series = series.chunk({"time": -1, "feature": -1})
-    core = [["time", "feature"]]
+    nan2 = xr.full_like(ds["diverged"], np.nan, dtype=np.float32).expand_dims(swarm=2, axis=-1)
+    radius = cell_radii(ds)
+    use_radius = radius is not None
+    radius = nan2 if radius is None else radius
+    residual = ds["relax_residual"] if "relax_residual" in ds else nan2
+    radius, residual = (a.chunk({"swarm": -1}) if a.chunks is not None else a for a in (radius, residual))
+    core = [["time", "feature"], ["swarm"], ["swarm"]]
+    kw = {"times": times, "thresholds": thresholds, "use_radius": use_radius}
     outcome = xr.apply_ufunc(
-        classify, series, input_core_dims=core, kwargs={"times": times, "thresholds": thresholds},
-        dask="parallelized", output_dtypes=[np.int8],
+        _classify, series, radius, residual, input_core_dims=core, kwargs=kw, dask="parallelized",
+        output_dtypes=[np.int8],
     )  # fmt: skip
     flag = xr.apply_ufunc(
-        flags, series, input_core_dims=core, kwargs={"times": times, "thresholds": thresholds},
-        dask="parallelized", output_dtypes=[np.uint8],
+        _flags, series, radius, residual, input_core_dims=core, kwargs=kw, dask="parallelized",
+        output_dtypes=[np.uint8],
     )  # fmt: skip
     stats = xr.apply_ufunc(
-        _cell_stats, series, input_core_dims=core, output_core_dims=[["stat"]],
+        _cell_stats, series, input_core_dims=[core[0]], output_core_dims=[["stat"]],
         kwargs={"times": times, "thresholds": thresholds}, dask="parallelized", output_dtypes=[np.float32],
         dask_gufunc_kwargs={"output_sizes": {"stat": 3}},
     )  # fmt: skip
-    fractions = xr.concat([(outcome == k).mean("seed") for k in Outcome], dim="kind").transpose(..., "kind")
+    fractions = xr.apply_ufunc(
+        outcome_fractions, outcome, input_core_dims=[["seed"]], output_core_dims=[["kind"]], dask="parallelized",
+        output_dtypes=[np.float64], dask_gufunc_kwargs={"output_sizes": {"kind": len(Outcome)}},
+    )  # fmt: skip
+    codes = ", ".join(f"{int(o)} {o.name.lower()}" for o in Outcome)
+    bits = ", ".join(f"{b} {n}" for b, n in FLAG_NAMES.items())
     out = xr.Dataset(
         {
-            "outcome": outcome,
-            "flags": flag,
-            "polarization_late": stats.isel(stat=0),
-            "angular_momentum_late": stats.isel(stat=1),
-            "excursion": stats.isel(stat=2),
-            "outcome_fraction": fractions.astype(np.float32),
+            "outcome": _attrs(outcome, "1", f"collision outcome code ({codes})"),
+            "flags": _attrs(flag, "1", f"suspect-cell bit mask ({bits})"),
+            "polarization_late": _attrs(stats.isel(stat=0), "1", "mean polarization over the late window"),
+            "angular_momentum_late": _attrs(
+                stats.isel(stat=1), "1", "mean absolute normalised angular momentum over the late window"
+            ),
+            "excursion": _attrs(
+                stats.isel(stat=2), "l_a", "largest x of swarm A's centre of mass relative to the two centres' midpoint"
+            ),
+            "outcome_fraction": _attrs(
+                fractions.astype(np.float32), "1", "fraction of counted replicas (unrelaxed left out) per outcome"
+            ),
         }
     )
     out = out.assign_coords(kind=OUTCOME_NAMES)
@@ -99,53 +162,60 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     return out
 
 
-def _flock_radii(ds: xr.Dataset, sel: dict) -> tuple[float, float, str]:
-    """Equivalent disk radii of swarms A and B from the t = 0 snapshot, else the nominal R_max."""
-    n_a = int(sel.get("N", 10))
-    n_b = int(sel.get("N_B", n_a))
-    if "snapshot_x" in ds:
-        first = {d: 0 for d in ("theta", "lam", "seed") if d in ds["snapshot_x"].dims}
-        x0 = np.asarray(ds["snapshot_x"].sel(sel).isel(first).isel(snap_time=0).values)
-        a, b = x0[:n_a], x0[n_a : n_a + n_b]
-        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
-            how = "equivalent disks of the stored relaxed flocks (t = 0 snapshot), R = sqrt(2 <r^2>)"
-            return theory.equivalent_radius(a), theory.equivalent_radius(b), how
-    how = "nominal R_max of docs/physics.md §2 (no snapshots stored; valid for C = 10/9, l = 0.75 only)"
-    return float(theory.nominal_radius(n_a)), float(theory.nominal_radius(n_b)), how
+def parameter_radii(ds: xr.Dataset) -> tuple[np.ndarray | None, list[str], str]:
+    """Mean flock radius [params..., 2] (swarms A, B) over each parameter cell's theta, lam and seeds,
+    the param dims, and a sentence saying where it came from (None when the store has no radii)."""
+    dims = _param_dims(ds)
+    radius = cell_radii(ds)
+    if radius is None:
+        return None, dims, "no flock radii in the store (neither flock_radius nor snapshots): no theory"
+    how = "flock_radius recorded by the engine" if "flock_radius" in ds else "the t = 0 snapshot"
+    mean = radius.mean([d for d in ("theta", "lam", "seed") if d in radius.dims]).transpose(*dims, ...)
+    what = "equivalent disks R = sqrt(2 <r^2>) of the relaxed flocks actually simulated"
+    return np.asarray(mean.values, dtype=np.float64), dims, f"{what} (from {how}; mean over theta, lam, seeds)"
 
 
 def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
-    """Constant-density predictions per parameter cell: lam_min_theory, orbit_radius_theory, radius."""
-    dims = _param_dims(ds)
+    """Constant-density predictions per parameter cell from the flocks simulated there: lam_min_theory,
+    orbit_radius_theory, and the theory's inputs theory_radius, theory_density [params..., swarm]."""
+    radii, dims, how = parameter_radii(ds)
     shape = tuple(ds.sizes[d] for d in dims)
     beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
     lam_t = np.full(shape, np.nan)
     orbit = np.full(shape, np.nan)
-    radius = np.full(shape, np.nan)
-    how = ""
+    radius = np.full(shape + (2,), np.nan) if radii is None else radii
+    density = np.full(shape + (2,), np.nan)
     for idx in np.ndindex(*shape):
         sel = {d: ds[d].values[i] for d, i in zip(dims, idx, strict=True)}
-        R, R_b, how = _flock_radii(ds, sel)
         N1 = int(sel["N"])
         N2 = int(sel.get("N_B", N1))
         a1 = float(sel["alpha"])
         a2 = float(sel.get("alpha_B", a1))
+        R, R_b = radius[idx]
+        if not (np.isfinite(R) and np.isfinite(R_b)):
+            continue
+        density[idx] = theory.disk_density(N1, R), theory.disk_density(N2, R_b)
         try:
             if N1 == N2 and a1 == a2:
-                t = theory.symmetric_threshold(N1, a1, beta, float(sel["C"]), float(sel["l"]), R=R)
+                t = theory.symmetric_threshold(N1, a1, beta, float(sel["C"]), float(sel["l"]), R=0.5 * (R + R_b))
             else:
                 t = theory.asymmetric_threshold(
                     N1, N2, a1, a2, beta, float(sel["C"]), float(sel["l"]), R1=R, R2=R_b, require_rotation=False
                 )
         except (ValueError, RuntimeError):
             continue
-        lam_t[idx], orbit[idx], radius[idx] = t.lam_min, t.orbit_radius, R
-    coords = {d: ds[d].values for d in dims}
+        lam_t[idx], orbit[idx] = t.lam_min, t.orbit_radius
+    coords = {d: ds[d].values for d in dims} | {"swarm": ["A", "B"]}
     out = xr.Dataset(
         {
-            "lam_min_theory": (dims, lam_t),
-            "orbit_radius_theory": (dims, orbit),
-            "flock_radius": (dims, radius),
+            "lam_min_theory": _attrs(xr.DataArray(lam_t, dims=dims), "1", "constant-density theory lam_min"),
+            "orbit_radius_theory": _attrs(xr.DataArray(orbit, dims=dims), "l_a", "theory orbit radius d*/2 at lam_min"),
+            "theory_radius": _attrs(
+                xr.DataArray(radius, dims=dims + ["swarm"]), "l_a", "equivalent disk radius of the simulated flocks"
+            ),
+            "theory_density": _attrs(
+                xr.DataArray(density, dims=dims + ["swarm"]), "l_a-2", "agents per unit area of the theory's disk"
+            ),
         },
         coords=coords,
     )
@@ -153,27 +223,67 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
     return out
 
 
+def _extreme_over_theta(lm: xr.Dataset, mask: np.ndarray) -> dict[str, tuple]:
+    """Minimum of lam_min over the theta where ``mask``, with its interval and theta [params...]."""
+    sub = lm.isel(theta=np.flatnonzero(mask))
+    axis = sub["lam_min"].dims.index("theta")
+    best, _, k = fits.minimise_over(sub["lam_min"].values, sub["lam_min"].values, axis=axis)
+    take = lambda name: np.take_along_axis(sub[name].values, np.expand_dims(k, axis), axis).squeeze(axis)  # noqa: E731
+    rest = [d for d in sub["lam_min"].dims if d != "theta"]
+    found = np.isfinite(best)
+    return {
+        "": (rest, best),
+        "_lo": (rest, np.where(found, take("lam_min_lo"), np.nan)),
+        "_hi": (rest, np.where(found, take("lam_min_hi"), np.nan)),
+        "_err": (rest, np.where(found, take("lam_min_err"), np.nan)),
+        "_theta": (rest, np.where(found, sub["theta"].values[k], np.nan)),
+    }
+
+
 def lam_min_dataset(cells: xr.Dataset, ds: xr.Dataset, max_theta: float = SMALL_THETA) -> xr.Dataset:
-    """lam_min [theta, params...] from the (computed) mill fractions, and its minimum over small theta."""
-    frac = cells["outcome_fraction"].sel(kind="mill").transpose(..., "lam").compute()
-    lam = np.asarray(frac["lam"].values, dtype=np.float64)
-    value, err = fits.lam_min_from_fractions(lam, frac.values, n_replicas=ds.sizes["seed"])
-    dims = [d for d in frac.dims if d != "lam"]
-    coords = {d: frac[d].values for d in dims}
-    lm = xr.DataArray(value, dims=dims, coords=coords)
-    le = xr.DataArray(err, dims=dims, coords=coords)
-    small = lm["theta"].values <= max_theta
-    out = xr.Dataset({"lam_min": lm, "lam_min_err": le})
-    if small.any():
-        sub, sub_err = lm.isel(theta=np.flatnonzero(small)), le.isel(theta=np.flatnonzero(small))
-        axis = sub.dims.index("theta")
-        best, best_err, k = fits.minimise_over(sub.values, sub_err.values, axis=axis)
-        rest = [d for d in sub.dims if d != "theta"]
-        out["lam_min_best"] = (rest, best)
-        out["lam_min_best_err"] = (rest, best_err)
-        out["lam_min_best_theta"] = (rest, np.where(np.isnan(best), np.nan, sub["theta"].values[k]))
-    out.attrs["small_theta_max"] = max_theta
-    return out
+    """lam_min(theta) [theta, params...] with its bootstrap interval, and two summaries per parameter cell.
+
+    ``lam_min`` is where the mill fraction over replicas first reaches 1/2 (``fits``), with
+    ``lam_min_lo``/``lam_min_hi`` the 68 % bootstrap interval over replicas that includes the grid
+    spacing (``fits.lam_min_bootstrap``) and ``lam_min_err`` the older analytic estimate.
+    ``lam_min_best*`` is the smallest lam_min over theta <= ``max_theta`` (the small angles where
+    the theory applies) with the theta it came from; ``lam_min_all*`` the smallest over every theta.
+    """
+    outcome = cells["outcome"]
+    order = [d for d in outcome.dims if d not in ("lam", "seed")] + ["lam", "seed"]
+    oc = np.asarray(outcome.transpose(*order).values)
+    lam = np.asarray(ds["lam"].values, dtype=np.float64)
+    mill = oc == int(Outcome.MILL)
+    counted = oc != int(Outcome.UNRELAXED)
+    value, lo, hi = fits.lam_min_bootstrap(lam, mill, counted)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = mill.sum(-1) / counted.sum(-1)
+    _, err = fits.lam_min_from_fractions(lam, frac, n_replicas=oc.shape[-1])
+    dims = order[:-2]
+    coords = {d: ds[d].values for d in dims}
+    lm = xr.Dataset(
+        {
+            "lam_min": _attrs(xr.DataArray(value, dims=dims, coords=coords), "1", "lam_min (mill fraction 1/2)"),
+            "lam_min_lo": _attrs(xr.DataArray(lo, dims=dims, coords=coords), "1", "lam_min 68 % interval, lower end"),
+            "lam_min_hi": _attrs(xr.DataArray(hi, dims=dims, coords=coords), "1", "lam_min 68 % interval, upper end"),
+            "lam_min_err": _attrs(
+                xr.DataArray(err, dims=dims, coords=coords), "1", "lam_min uncertainty (grid and binomial)"
+            ),
+        }
+    )
+    theta = lm["theta"].values
+    for name, mask, words in (
+        ("lam_min_best", theta <= max_theta, f"smallest lam_min over theta <= {max_theta:g}"),
+        ("lam_min_all", np.ones(len(theta), bool), "smallest lam_min over all theta"),
+    ):
+        if not mask.any():
+            continue
+        for suffix, (rest, values) in _extreme_over_theta(lm, mask).items():
+            unit = "rad" if suffix == "_theta" else "1"
+            long = {"": words, "_theta": f"theta of the {words}"}.get(suffix, f"{words}: {suffix[1:]}")
+            lm[name + suffix] = _attrs(xr.DataArray(values, dims=rest), unit, long)
+    lm.attrs["small_theta_max"] = max_theta
+    return lm
 
 
 def analyze(
@@ -193,13 +303,15 @@ def analyze(
         C, l, N, alpha = (xr.broadcast(out[k], best)[0].transpose(*best.dims) for k in ("C", "l", "N", "alpha"))
         x, y = fits.collapse(best.values, N.values, alpha.values, beta, C.values, l.values)
         dims = best.dims
-        xb = xr.DataArray(x, dims=dims, coords=best.coords)
-        yb = xr.DataArray(y, dims=dims, coords=best.coords)
+        xb = _attrs(xr.DataArray(x, dims=dims, coords=best.coords), "1", "repulsion at contact C/l - 1")
+        yb = _attrs(xr.DataArray(y, dims=dims, coords=best.coords), "1", "N lam_min / v^2 (small theta)")
         out["collapse_x"] = xb
         out["collapse_y"] = yb
-        out["collapse_y_err"] = out["lam_min_best_err"] * out["N"] * beta / out["alpha"]
-        yt = out["lam_min_theory"] * out["N"] * beta / out["alpha"]
-        out["collapse_y_theory"] = yt
+        scale = out["N"] * beta / out["alpha"]
+        out["collapse_y_err"] = _attrs(out["lam_min_best_err"] * scale, "1", "uncertainty of N lam_min / v^2")
+        out["collapse_y_lo"] = _attrs(out["lam_min_best_lo"] * scale, "1", "N lam_min / v^2, 68 % interval low")
+        out["collapse_y_hi"] = _attrs(out["lam_min_best_hi"] * scale, "1", "N lam_min / v^2, 68 % interval high")
+        out["collapse_y_theory"] = _attrs(out["lam_min_theory"] * scale, "1", "theory N lam_min / v^2")
         out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
         try:
             fit = fits.fit_power_law(xb.values, yb.values)
@@ -207,7 +319,9 @@ def analyze(
         except ValueError:
             out.attrs["collapse_fit"] = json.dumps(None)
     if "snapshot_x" in ds and ds.sizes["snap_time"] >= MIN_GAMMA_SNAPSHOTS:
-        out["gamma_slope"], out["gamma_slope_err"] = _gamma_slopes(ds)
+        mu, mu_err = _gamma_slopes(ds)
+        out["gamma_slope"] = _attrs(mu, "1", "late-window slope of log gamma(r) against log r")
+        out["gamma_slope_err"] = _attrs(mu_err, "1", "spread of the gamma(r) slope over late snapshots")
     return out
 
 
@@ -260,21 +374,38 @@ def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRE
     return open_analysis(path, group=group)
 
 
+def _label(sel: dict) -> str:
+    return " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
+
+
 def summary(an) -> str:
-    """A few lines: outcome counts, lam_min per parameter cell against theory, collapse fit."""
+    """A few lines: outcome counts, flags, per parameter cell lam_min at small theta and over all theta
+    (each with its theta and 68 % interval) against the theory, and the collapse fit."""
     oc = np.asarray(an["outcome"].values)
     lines = ["outcomes: " + ", ".join(f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome)]
     fl = np.asarray(an["flags"].values)
     lines.append(
         "flagged cells: " + ", ".join(f"{name} {int((fl & bit != 0).sum())}" for bit, name in FLAG_NAMES.items())
     )
-    if "lam_min_best" in an:
-        best = an["lam_min_best"]
-        for idx in np.ndindex(*best.shape):
-            sel = {d: best[d].values[i] for d, i in zip(best.dims, idx, strict=True)}
-            label = " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
-            lm, err = float(best.values[idx]), float(an["lam_min_best_err"].values[idx])
+    small = float(an.attrs.get("small_theta_max", SMALL_THETA))
+    ref = an["lam_min_all"] if "lam_min_all" in an else None
+    if ref is not None:
+        lines.append("lam_min (mill fraction 1/2; [68 % bootstrap interval incl. grid spacing] @ theta):")
+        for idx in np.ndindex(*ref.shape):
+            sel = {d: ref[d].values[i] for d, i in zip(ref.dims, idx, strict=True)}
             th = float(an["lam_min_theory"].sel(sel).values)
-            lines.append(f"lam_min {label}: {lm:.4g} +- {err:.2g} (theory {th:.4g})")
+            parts = []
+            for name, words in (("lam_min_best", f"theta<={small:g}"), ("lam_min_all", "min over theta")):
+                if name not in an:
+                    parts.append(f"{words}: none")
+                    continue
+                v = {k: float(an[name + k].sel(sel).values) for k in ("", "_lo", "_hi", "_theta")}
+                parts.append(f"{words}: {v['']:.4g} [{v['_lo']:.4g}, {v['_hi']:.4g}] @ {v['_theta']:.3g}")
+            ratio = ""
+            if "lam_min_best" in an:
+                b = float(an["lam_min_best"].sel(sel).values)
+                ratio = f", small-theta / theory {b / th:.3g}" if np.isfinite(b) and np.isfinite(th) else ""
+            lines.append(f"  {_label(sel)}: " + "; ".join(parts) + f" (theory {th:.4g}{ratio})")
+        lines.append(f"theory radius: {an.attrs.get('theory_radius', '')}")
         lines.append(f"collapse spread {an.attrs.get('collapse_spread')}, fit {an.attrs.get('collapse_fit')}")
     return "\n".join(lines)

@@ -30,7 +30,14 @@ from sweepengine.analysis.mixing import fit_slope, gamma  # noqa: E402
 from sweepengine.features import INDEX  # noqa: E402
 
 COLOURS = {o: o.colour for o in Outcome}
-RGB = {Outcome.SCATTER: (0.12, 0.47, 0.71), Outcome.MILL: (0.84, 0.15, 0.16), Outcome.FLOCK: (0.17, 0.63, 0.17)}
+RGB = {
+    Outcome.SCATTER: (0.12, 0.47, 0.71),
+    Outcome.MILL: (0.84, 0.15, 0.16),
+    Outcome.FLOCK: (0.17, 0.63, 0.17),
+    Outcome.BOUND: (0.58, 0.40, 0.74),
+}
+#: the outcome map shows collision angles up to this (rad): the paper's Fig. 4 range
+OUTCOME_MAP_THETA = 0.5
 LENGTH = "(units of $l_a$)"
 
 
@@ -112,14 +119,15 @@ def polarization(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
 def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     """Outcome fractions at small theta as RGB (scatter blue, mill red, flock green), measured and theory lam_min."""
     sel = default_selection(an)
-    small = an["theta"].values <= float(an.attrs.get("small_theta_max", 0.5))
+    small = an["theta"].values <= OUTCOME_MAP_THETA
     if not small.any():
         small[:] = True
     fr = an["outcome_fraction"].sel(sel).isel(theta=np.flatnonzero(small)).transpose("theta", "lam", "kind").values
     img = np.zeros(fr.shape[:2] + (3,))
     for o, rgb in RGB.items():
         img += fr[..., int(o), None] * np.array(rgb)
-    img += fr[..., int(Outcome.DIVERGED), None] * 0.5
+    img += np.nan_to_num(fr[..., int(Outcome.DIVERGED), None]) * 0.5
+    img = np.nan_to_num(img, nan=0.8)
     lam, theta = an["lam"].values, an["theta"].values[small]
     log = _is_log(lam)
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -324,6 +332,46 @@ def gamma_figure(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     return _save(fig, out_dir, "gamma")
 
 
+def lam_min_curve(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
+    """lam_min(theta) with its 68 % bootstrap interval (replicas and grid spacing) for every N (and
+    N_B, alpha_B) at the default C, l, alpha, with each cell's constant-density theory as a line."""
+    if "lam_min" not in an:
+        raise ValueError("no lam_min in the analysis")
+    sel = {k: v for k, v in default_selection(an).items() if k in ("C", "l", "alpha")}
+    lm = an[["lam_min", "lam_min_lo", "lam_min_hi", "lam_min_theory"]].sel(sel)
+    rest = [d for d in lm["lam_min"].dims if d != "theta"]
+    theta = lm["theta"].values
+    fig, ax = plt.subplots(figsize=(6, 4))
+    markers = "osD^v<>p"
+    drawn = 0
+    for j, idx in enumerate(np.ndindex(*[lm.sizes[d] for d in rest])):
+        cell = {d: lm[d].values[i] for d, i in zip(rest, idx, strict=True)}
+        c = lm.sel(cell)
+        y, lo, hi = c["lam_min"].values, c["lam_min_lo"].values, c["lam_min_hi"].values
+        ok = np.isfinite(y)
+        label = _title(cell)
+        if ok.any():
+            hi_f = np.where(np.isfinite(hi), hi, np.nanmax(np.where(np.isfinite(hi), hi, y)) * 1.5)
+            yerr = np.stack([y - lo, hi_f - y])[:, ok]
+            line = ax.errorbar(theta[ok], y[ok], yerr=yerr, fmt=markers[j % len(markers)] + "-", ms=4, capsize=2,
+                               label=f"simulated, {label}")  # fmt: skip
+            drawn += 1
+            th = float(c["lam_min_theory"].values)
+            if np.isfinite(th):
+                ax.axhline(th, color=line[0].get_color(), ls="--", lw=1, label=f"theory, {label}")
+    if not drawn:
+        plt.close(fig)
+        raise ValueError("no lam_min found on the lam grid at the default parameters")
+    ax.axvspan(theta.min() - 0.01, float(an.attrs.get("small_theta_max", 0.1)), color="0.92", zorder=0,
+               label="small angles (theory applies)")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel(r"collision angle $\theta$ (rad)")
+    ax.set_ylabel(r"$\lambda_{min}$ (mill fraction 1/2; 68 % bootstrap interval)")
+    ax.set_title(f"Mill threshold against collision angle\n{_title(sel)}", fontsize=9)
+    ax.legend(fontsize=6, ncol=2)
+    return _save(fig, out_dir, "lam_min_curve")
+
+
 FIGURES: dict[str, Callable[[xr.Dataset, xr.Dataset, Path], list[Path]]] = {
     "polarization": polarization,
     "outcome_map": outcome_map,
@@ -332,6 +380,7 @@ FIGURES: dict[str, Callable[[xr.Dataset, xr.Dataset, Path], list[Path]]] = {
     "excursion": excursion,
     "collapse": collapse,
     "gamma": gamma_figure,
+    "lam_min_curve": lam_min_curve,
 }
 
 

@@ -17,8 +17,9 @@ value with a bound rotating orbit (``asymmetric_threshold``).
 
 Our choice (stated in docs/physics.md §4): the disk radius of a relaxed flock is the radius of the
 uniform disk with the same mean squared distance from the centre, R = sqrt(2 <|x - com|^2>)
-(``equivalent_radius``); where no flock shape is known, R_max from the notes' relaxed flocks is
-interpolated (``nominal_radius``). Pure NumPy.
+(``equivalent_radius`` = ``sweepengine.features.flock_radius``, the radius the engine records for
+every flock it relaxed), and the density is N / (pi R^2). There is no nominal radius: the caller
+passes the radius (or shape) of the flocks that were actually simulated. Pure NumPy.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+from sweepengine.features import flock_radius
 
 _S_NODES, _S_WEIGHTS = np.polynomial.legendre.leggauss(48)
 _N_PHI = 96
@@ -124,20 +127,14 @@ def flock_potential(
 
 
 def equivalent_radius(shape: np.ndarray) -> float:
-    """Radius of the uniform disk with the flock's mean squared distance from its centre: sqrt(2 <r^2>)."""
-    x = np.asarray(shape, dtype=np.float64)
-    x = x[np.all(np.isfinite(x), -1)]
-    return float(np.sqrt(2 * np.mean(np.sum((x - x.mean(0)) ** 2, -1))))
+    """Radius of the uniform disk with the flock's mean squared distance from its centre: sqrt(2 <r^2>)
+    (``sweepengine.features.flock_radius`` of one shape [n, 2]; NaN rows ignored)."""
+    return float(flock_radius(np.asarray(shape, dtype=np.float64)))
 
 
-def nominal_radius(N: np.ndarray) -> np.ndarray:
-    """R_max of relaxed flocks (docs/physics.md §2: 1.07 at N = 10, 1.32 at N = 100), log-interpolated in N.
-
-    Only for the default C = 10/9, l = 0.75; a fallback where no stored flock shape is available.
-    """
-    N = np.asarray(N, dtype=np.float64)
-    slope = np.log(1.32 / 1.07) / np.log(10.0)
-    return 1.07 * (N / 10.0) ** slope
+def disk_density(N: float, R: float) -> float:
+    """Agents per unit area of the constant-density disk: N / (pi R^2)."""
+    return float(N) / (np.pi * float(R) ** 2)
 
 
 @dataclass(frozen=True)
@@ -179,16 +176,18 @@ def symmetric_threshold(
 ) -> Threshold:
     """lam_min = v^2 / (N max_d h(d)), v^2 = alpha/beta, for two equal swarms of N agents.
 
-    The swarms are uniform disks of radius R (default ``nominal_radius(N)``) or, with ``shape``
-    [N, 2], copies of that relaxed flock.
+    The swarms are uniform disks of radius R (the relaxed flocks' ``equivalent_radius``) or, with
+    ``shape`` [N, 2], copies of that relaxed flock. One of the two is required.
     """
+    if shape is None and (R is None or not np.isfinite(R)):
+        raise ValueError("symmetric_threshold needs the flock radius R or its shape (no nominal radius)")
     if shape is not None:
 
         def fn(d):
             return 0.5 * d * flock_potential(d, C, l, shape, shape)[1]
 
     else:
-        radius = float(nominal_radius(N)) if R is None else float(R)
+        radius = float(R)
 
         def fn(d):
             return h_curve(d, C, l, radius)
@@ -242,8 +241,8 @@ def asymmetric_threshold(
     beta: float,
     C: float,
     l: float,
-    R1: float | None = None,
-    R2: float | None = None,
+    R1: float,
+    R2: float,
     *,
     T: float = 400.0,
     dt: float = 0.2,
@@ -266,8 +265,9 @@ def asymmetric_threshold(
     found; ``require_rotation=False`` then gives the smallest lam at which the swarms are captured
     (stay bound), which is what separates scatter from mill or flock in the simulations.
     """
-    R1 = float(nominal_radius(N1)) if R1 is None else float(R1)
-    R2 = float(nominal_radius(N2)) if R2 is None else float(R2)
+    R1, R2 = float(R1), float(R2)
+    if not (np.isfinite(R1) and np.isfinite(R2)):
+        raise ValueError("asymmetric_threshold needs both flocks' radii R1, R2 (no nominal radius)")
     d_table = np.linspace(0.0, 60.0, 3001)
     slope_table = disk_potential_derivative(d_table, C, l, R1, R2)
     h_sym = 0.5 * d_table * slope_table

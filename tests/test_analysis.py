@@ -17,6 +17,7 @@ from analysis_fixtures import make_store
 
 from sweepengine.analysis import pipeline
 from sweepengine.analysis.classify import Outcome, classify
+from sweepengine.analysis.plots import FIGURES
 from sweepengine.store import open_analysis, open_campaign
 
 REPO = Path(__file__).resolve().parents[1]
@@ -77,12 +78,15 @@ def test_pipeline_outcomes_equal_the_numpy_classifier_and_raw_data_is_untouched(
     ds = open_campaign(store)
     an = open_analysis(store)
     series = ds["series"].values  # small store: load it here to check the lazy path against NumPy
-    expected = classify(series, ds["time"].values)
+    kw = dict(flock_radius=ds["flock_radius"].values, relax_residual=ds["relax_residual"].values)
+    expected = classify(series, ds["time"].values, **kw)
     got = an["outcome"].transpose(*ds["diverged"].dims).values
     np.testing.assert_array_equal(got, expected)
     frac = an["outcome_fraction"].transpose(*ds["diverged"].dims[:-1], "kind").values
     for k in Outcome:
-        np.testing.assert_allclose(frac[..., int(k)], (expected == k).mean(-1))
+        if k != Outcome.UNRELAXED:  # none here: FIRE relaxed every flock
+            np.testing.assert_allclose(frac[..., int(k)], (expected == k).mean(-1))
+    assert not np.any(expected == Outcome.UNRELAXED)
     assert _raw_digest(store) == before
     assert "outcome" not in ds  # the analysis lives in its own group
 
@@ -100,7 +104,7 @@ def test_cli_plot_writes_every_figure(analysed, tmp_path):
     assert res.returncode == 0, res.stderr
     import matplotlib.image as mpimg
 
-    for name in ("polarization", "outcome_map", "snapshots", "trajectories", "excursion", "collapse", "gamma"):
+    for name in FIGURES:
         png, pdf = tmp_path / "figs" / f"{name}.png", tmp_path / "figs" / f"{name}.pdf"
         assert pdf.read_bytes()[:4] == b"%PDF"
         img = mpimg.imread(png)
@@ -130,7 +134,7 @@ def test_asymmetric_store_gets_the_two_body_theory(tmp_path):
     an = pipeline.analyze(open_campaign(store))
     th = an["lam_min_theory"].squeeze()
     assert set(th.dims) == {"N_B", "alpha_B"} and np.all(np.isfinite(th.values))
-    R = float(an["flock_radius"].sel(N_B=5, alpha_B=1.0).squeeze())
+    R = float(an["theory_radius"].sel(N_B=5, alpha_B=1.0).mean("swarm").squeeze())
     closed = symmetric_threshold(5, 1.0, 5.0, 10 / 9, 0.75, R=R).lam_min
     assert float(th.sel(N_B=5, alpha_B=1.0)) == pytest.approx(closed)
     # a faster swarm B needs a stronger coupling to be captured; more agents in B a weaker one

@@ -57,3 +57,31 @@ def test_collapse_recovers_a_known_scaling_exactly():
     assert collapse_spread(x, y_bad) > 0.05
     with pytest.raises(ValueError, match="two or more"):
         fit_power_law(np.ones(3), np.ones(3))
+
+
+def test_bootstrap_interval_covers_the_grid_bracket_and_widens_with_replica_noise():
+    from sweepengine.analysis.fits import lam_min_bootstrap
+
+    lam = np.array([0.1, 0.2, 0.3, 0.4, 0.5])
+    # every replica agrees: mill from lam = 0.3 on; the interval is exactly the bracket [0.2, 0.3]
+    clean = np.zeros((5, 8), bool)
+    clean[2:] = True
+    value, lo, hi = lam_min_bootstrap(lam, clean, np.ones_like(clean))
+    assert lo == pytest.approx(0.2) and hi == pytest.approx(0.3) and 0.2 <= value <= 0.3
+    # replicas disagree near the threshold: the interval reaches into the neighbouring brackets
+    noisy = clean.copy()
+    noisy[1, :3] = True  # 3/8 mill at lam = 0.2
+    noisy[2, :3] = False  # 5/8 mill at lam = 0.3
+    noisy[3, :2] = False  # 6/8 at 0.4
+    v2, lo2, hi2 = lam_min_bootstrap(lam, noisy, np.ones_like(noisy))
+    assert lo2 <= 0.2 and hi2 >= 0.3 and (lo2 < 0.2 or hi2 > 0.3)
+    assert lo2 <= v2 <= hi2
+    # replicas that do not count (unrelaxed) are left out: the mill fraction is over the rest
+    counted = np.ones_like(clean)
+    counted[2, :4] = False
+    clean_left_out = clean.copy()
+    clean_left_out[2, :4] = False  # the left-out replicas "did not mill", which must not matter
+    v3, lo3, hi3 = lam_min_bootstrap(lam, clean_left_out, counted)
+    assert (lo3, hi3) == (pytest.approx(0.2), pytest.approx(0.3))
+    # no crossing on the grid: NaN
+    assert np.isnan(lam_min_bootstrap(lam, np.zeros((5, 4), bool), np.ones((5, 4), bool))[0])
