@@ -15,7 +15,7 @@ from sweepengine.features import INDEX
 def test_trajectory_matches_committed_cpu_run(device):
     ref = np.load(FIXTURE)
     r = simulate(cross_device_batch(device))
-    # relaxation (2000 descent steps) and 200 RK4 steps in float32: agreement to ~1e-4 in position
+    # FIRE relaxation (to max|F| < 1e-4) and 200 RK4 steps in float32: agreement to ~1e-4 in position
     np.testing.assert_allclose(r.snapshot_x, ref["snapshot_x"], atol=2e-4, rtol=0)
     np.testing.assert_allclose(r.snapshot_v, ref["snapshot_v"], atol=2e-4, rtol=0)
     np.testing.assert_allclose(r.features, ref["features"], atol=2e-4, rtol=1e-4)
