@@ -110,7 +110,10 @@ def relax_flocks(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Relaxed centred flock shapes [K, max n, 2] of K swarms, their residual max|F| [K] and the FIRE
     iterations each used [K] (``iterations`` is the cap; iterations + 1 means not converged)."""
-    return _kernels().relax(
+    _kernels()
+    from sweepengine.kernels.relax import relax
+
+    return relax(
         np.asarray(n),
         np.asarray(C),
         np.asarray(l),
