@@ -52,6 +52,13 @@ def _run(name: str, tmp_path: Path):
     an = pipeline.analyze(ds).compute()
     text = pipeline.summary(an)
     assert "lam_min" in text and "theory" in text
+    # per (C, l, alpha, N): the small-angle lam_min and the minimum over theta, each with its theta
+    cells = [line for line in text.splitlines() if line.startswith("  C=")]
+    assert len(cells) == an["lam_min_all"].size
+    assert all("theta<=0.1:" in line and "min over theta:" in line and line.count(" @ ") == 2 for line in cells)
+    # every analysis variable says what it is and in which units
+    for var_name, var in an.data_vars.items():
+        assert var.attrs.get("units") and var.attrs.get("long_name"), var_name
     # every cell classified; the flocks were relaxed (none left out); theory from the simulated flocks
     oc = an["outcome"].values
     assert np.isin(oc, [int(o) for o in Outcome]).all() and not np.any(oc == Outcome.UNRELAXED)
