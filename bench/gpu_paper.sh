@@ -13,7 +13,8 @@
 # about 3-4 min in all. A step that would start after BUDGET seconds is skipped and says so.
 #
 # Writes (at most 8 files come back from the lead's device tool):
-#   $OUT/summaries.txt  device, per-step timings, every `analyze` summary, the reproduction numbers
+#   $OUT/summaries.txt  device, the FIRE residuals at N = 100/200/400 on this device, per-step timings,
+#                       every `analyze` summary, the reproduction numbers
 #   $OUT/figures.tgz    figures/<campaign>/*.png|pdf
 #   $OUT/analysis.tgz   each store's analysis group and attributes (small; for re-plotting)
 set -u
@@ -31,6 +32,11 @@ say() { echo "== $* (t = $(since) s)" >> "$S"; }
   nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader 2>&1; } > "$S"
 python3 -c "import sweepengine.kernels, sweepengine.analysis" 2>/dev/null \
   || pip install -q --no-deps --no-build-isolation -e . >> "$S" 2>&1
+# the FIRE relaxation on this device (residuals re-checked in float64, cost vs a collision; ~20 s)
+# and the committed CPU trajectory against this device (tests/test_cross_device.py)
+say "FIRE relaxation check"
+timeout 90 python3 bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 2>&1 | grep -v "^Module" >> "$S"
+timeout 90 python3 -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 STORES=()
 declare -A FIGS=(
