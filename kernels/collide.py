@@ -23,7 +23,7 @@
 # Layout: batch axis first. Per-agent arrays are [S, M] (M = the batch's padded agent count);
 # agents 0..n_a-1 of a system are swarm A, n_a..n_a+n_b-1 swarm B, the rest padding.
 ###########################################################################
-"""Warp kernels: Morse forces, self-propulsion, the batched RK4 integrator and flock relaxation."""
+"""Warp kernels: Morse forces, self-propulsion and the batched RK4 integrator (flock relaxation: kernels/relax.py)."""
 
 from __future__ import annotations
 
@@ -383,66 +383,6 @@ def integrate_kernel(fast_math: bool = False, max_registers: int | None = None) 
     return _VARIANTS[key]
 
 
-@wp.kernel
-def relax_flocks(
-    n: wp.array(dtype=int),
-    C: wp.array(dtype=float),
-    l: wp.array(dtype=float),
-    seed: wp.array(dtype=int),
-    radius: wp.array(dtype=float),
-    step: wp.array(dtype=float),
-    n_iter: int,
-    x_out: wp.array2d(dtype=wp.vec2),
-    residual: wp.array(dtype=float),
-):
-    """Draw n agents uniformly in a disk and descend the Morse energy (overdamped, x' = F).
-
-    One swarm per block. Velocities play no part: in a translating flock at velocity consensus the
-    self-propulsion term vanishes, so the co-moving equilibrium is a zero-force configuration,
-    which does not depend on lam, alpha or beta. Writes centred positions and max_i |F_i|.
-    """
-    s, i = wp.tid()
-    ns = n[s]
-    ls = l[s]
-    Cl = C[s] / ls
-    inv_l = 1.0 / ls
-    eta = step[s]
-    x = wp.vec2(0.0, 0.0)
-    if i < ns:
-        state = wp.rand_init(seed[s], i)
-        r = radius[s] * wp.sqrt(wp.randf(state))
-        phi = 6.283185307179586 * wp.randf(state)
-        x = wp.vec2(r * wp.cos(phi), r * wp.sin(phi))
-    f = wp.vec2(0.0, 0.0)
-    for it in range(n_iter + 1):
-        xt = wp.tile(x, preserve_type=True)
-        f = wp.vec2(0.0, 0.0)
-        for j in range(ns):
-            xj = xt[j]
-            if j != i:
-                f += morse_force(xj - x, Cl, inv_l)
-        if i < ns and it < n_iter:
-            x = x + eta * f
-    fmag = float(0.0)
-    xm = wp.vec2(0.0, 0.0)
-    if i < ns:
-        fmag = wp.length(f)
-        xm = x
-    fmax = wp.tile_max(wp.tile(fmag))[0]
-    com = wp.tile_sum(wp.tile(xm, preserve_type=True))[0] / float(ns)
-    if i < ns:
-        x_out[s, i] = x - com
-    if i == 0:
-        residual[s] = fmax
-
-
-def block_size(n_agents: int, device: str) -> int:
-    """Threads per block for one system of up to n_agents agents: a warp multiple on CUDA."""
-    if wp.get_device(device).is_cuda:
-        return max(32, -(-n_agents // 32) * 32)
-    return max(2, n_agents)
-
-
 def launch_shape(
     M: int, device: str, systems_per_block: int | None = None, block_dim: int | None = None
 ) -> tuple[int, int]:
@@ -590,42 +530,3 @@ def integrate(
             "v": v_out.numpy(),
             "exit_index": exit_index.numpy(),
         }
-
-
-def relax(
-    n: np.ndarray,
-    C: np.ndarray,
-    l: np.ndarray,
-    seed: np.ndarray,
-    *,
-    n_iter: int,
-    device: str = "cpu",
-) -> tuple[np.ndarray, np.ndarray]:
-    """Relaxed, centred flock shapes for swarms of n[k] agents: ([K, max n, 2], residual [K])."""
-    K = len(n)
-    M = int(n.max())
-    n = np.asarray(n, dtype=np.int32)
-    C = np.asarray(C, dtype=np.float32)
-    l = np.asarray(l, dtype=np.float32)
-    # initial disk of the compact catastrophic-regime flocks' size; stable explicit descent step
-    radius = (0.3 * np.sqrt(n) + 0.5).astype(np.float32)
-    step = (0.5 / (n * (C / l**2 + 1.0))).astype(np.float32)
-    with wp.ScopedDevice(device):
-        x_out = wp.zeros((K, M), dtype=wp.vec2)
-        residual = wp.zeros(K, dtype=float)
-        wp.launch_tiled(
-            relax_flocks,
-            dim=[K],
-            inputs=[
-                wp.array(n),
-                wp.array(C),
-                wp.array(l),
-                wp.array(np.asarray(seed, dtype=np.int32)),
-                wp.array(radius),
-                wp.array(step),
-                int(n_iter),
-            ],
-            outputs=[x_out, residual],
-            block_dim=block_size(M, device),
-        )
-        return x_out.numpy(), residual.numpy()

@@ -70,6 +70,7 @@ def compute_task(task: Task) -> dict[str, np.ndarray | float]:
         "diverged": result.diverged,
         "relax_residual": result.relax_residual,
         "exit_time": result.exit_time,
+        "flock_radius": result.flock_radius,
         "started": started,
         "finished": time.time(),
     }

@@ -102,7 +102,9 @@ class CollisionBatch:
     continuation (kernels/exit.py, docs/physics.md §3); False integrates every system to T (systems
     with a delay or noise always integrate to T). tau: communication delay (0, or at least dt) and
     noise: acceleration-noise intensity D_xi >= 0, per system; delay_scope "all" (every pair
-    delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md.
+    delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md. relax_iterations
+    caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
+    engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400).
     """
 
     n_a: np.ndarray

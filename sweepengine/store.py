@@ -10,7 +10,9 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   feature] float32``, ``diverged [grid...] bool``, ``relax_residual [grid..., swarm] float32``
   (max |F| left in each relaxed flock, docs/physics.md §2), ``exit_time [grid...] float32`` (when an
   early-exited run stopped integrating, NaN if never; later records are its rigid-translation
-  continuation, docs/physics.md §3), ``cell_seed [grid...] uint64``, optional
+  continuation, docs/physics.md §3), ``flock_radius [grid..., swarm] float32`` (each relaxed
+  flock's equivalent disk radius, the theory's R, docs/physics.md §4), ``cell_seed [grid...]
+  uint64``, optional
   ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
   completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
   ``unit_finished`` (Unix seconds).
@@ -53,6 +55,7 @@ UNIT_VARIABLES: tuple[str, ...] = (
     "diverged",
     "relax_residual",
     "exit_time",
+    "flock_radius",
     "snapshot_x",
     "snapshot_v",
 )
@@ -121,6 +124,7 @@ def create_campaign(
         "diverged": (axes, empty((), bool, False)),
         "relax_residual": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
         "exit_time": (axes, empty((), np.float32, np.nan)),
+        "flock_radius": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
         "cell_seed": (axes, cell_seed),
         "unit_done": (("unit",), da.zeros(n_units, dtype=bool, chunks=min(n_units, 4096))),
         "unit_cells": (("unit",), _unit_cells(shape, chunks).astype(np.int64)),
@@ -269,6 +273,8 @@ class CampaignWriter:
         for name in UNIT_VARIABLES:
             if (name.startswith("snapshot") and not self.has_snapshots) or name in self.optional:
                 continue
+            if name == "flock_radius" and name not in self._group.array_keys():
+                continue  # a store made before flock radii were recorded
             target = self.array(name)
             value = np.asarray(arrays[name], dtype=target.dtype)
             if name.startswith("snapshot") and value.shape[-2] < target.shape[-2]:

@@ -68,13 +68,13 @@ def test_nearest_cells_and_predicted_distribution(grid):
     assert sorted(c["coords"]["theta"] for c in g["cells"]) == THETAS
     assert all(c["coords"]["lam"] == 3.0 and c["seeds"] == 2 for c in g["cells"])
     for c in g["cells"]:
-        want = np.bincount(truth[c["index"]["theta"], 1], minlength=4) / 2
+        want = np.bincount(truth[c["index"]["theta"], 1], minlength=len(Outcome)) / 2
         assert [c["fractions"][o.name.lower()] for o in Outcome] == pytest.approx(want.tolist())
     # linear weights along theta: the experiment's estimated theta between 0 and 0.25
     theta = r.report["theta"]
     weight = {c["coords"]["theta"]: c["weight"] for c in g["cells"]}
     assert weight[0.25] == pytest.approx(theta / 0.25) and weight[0.0] == pytest.approx(1 - theta / 0.25)
-    want = sum(weight[t] * np.bincount(truth[k, 1], minlength=4) / 2 for k, t in enumerate(THETAS))
+    want = sum(weight[t] * np.bincount(truth[k, 1], minlength=len(Outcome)) / 2 for k, t in enumerate(THETAS))
     assert [g["fractions"][o.name.lower()] for o in Outcome] == pytest.approx(want.tolist())
     assert g["replicas"] == 4 and 2.0 <= g["effective_replicas"] <= 4.0
     assert g["observed"] == "mill"
