@@ -1,8 +1,11 @@
 """A small scatter-and-mill batch whose pre-early-exit kernel output is committed.
 
-``tests/data/early_exit_off.npz`` was written by ``python tests/early_exit_case.py`` with the kernel
-as it was before early exit existed (commit f164135); ``tests/test_early_exit.py`` holds the
-current kernel with ``early_exit=False`` to it bit for bit (CPU).
+``tests/data/early_exit_off.npz`` holds the batch's initial state (relaxed flocks placed by the
+geometry) and what the integrator as it was before early exit existed (``kernels/collide.py`` at
+commit f164135, run from git history on that initial state, CPU) made of it;
+``tests/test_early_exit.py`` holds ``engine.integrate(..., early_exit=False)`` on the same initial
+state to it bit for bit. Starting from the stored state keeps the check about the integrator alone,
+whatever the flock relaxation does.
 """
 
 from __future__ import annotations
@@ -27,10 +30,28 @@ def scatter_and_mill_kwargs(device: str = "cpu", T: float = 100.0) -> dict:
     )  # fmt: skip
 
 
-if __name__ == "__main__":
-    from sweepengine.engine import simulate
+def initial_state(device: str = "cpu") -> tuple[np.ndarray, np.ndarray, tuple, dict]:
+    """x0, v0 [S, M, 2], the per-agent / per-system arguments and the timing of ``engine.integrate``."""
+    from sweepengine.engine import per_agent, prepare_initial_state
 
-    r = simulate(CollisionBatch(**scatter_and_mill_kwargs()))
-    FIXTURE.parent.mkdir(exist_ok=True)
-    np.savez_compressed(FIXTURE, features=r.features, x=r.x, v=r.v)
-    print(f"wrote {FIXTURE}")
+    b = CollisionBatch(**scatter_and_mill_kwargs(device))
+    x0, v0, _, _ = prepare_initial_state(b)
+    M = x0.shape[1]
+    speed_limit = b.speed_limit_factor * np.maximum(np.maximum(b.flock_speed_a, b.flock_speed_b), 1.0)
+    args = (
+        per_agent(b.alpha_a, b.alpha_b, b.n_a, M), per_agent(b.lam_a, b.lam_b, b.n_a, M),
+        b.n_a, b.n_b, b.beta, b.C, b.l, speed_limit,
+    )  # fmt: skip
+    return x0, v0, args, dict(dt=b.dt, n_steps=b.n_steps, save_every=b.save_every)
+
+
+def integrate_kwargs(device: str = "cpu") -> dict:
+    """Keywords of ``engine.integrate`` for the committed initial state, early exit off."""
+    ref = np.load(FIXTURE)
+    _, _, args, kw = initial_state(device)
+    names = ("alpha", "lam", "n_a", "n_b", "beta", "C", "l", "speed_limit")
+    return dict(x0=ref["x0"], v0=ref["v0"], **dict(zip(names, args, strict=True)), **kw, device=device)
+
+
+if __name__ == "__main__":
+    print("regenerate with the pre-early-exit integrator from git history (see the module docstring)")

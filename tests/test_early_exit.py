@@ -7,10 +7,10 @@ import functools
 import numpy as np
 import pytest
 from conftest import device_params
-from early_exit_case import FIXTURE, scatter_and_mill_kwargs
+from early_exit_case import FIXTURE, integrate_kwargs, scatter_and_mill_kwargs
 
 from sweepengine.analysis.classify import Outcome, classify, window_statistics
-from sweepengine.engine import exit_cutoffs, per_agent, prepare_initial_state, simulate
+from sweepengine.engine import exit_cutoffs, integrate, per_agent, prepare_initial_state, simulate
 from sweepengine.features import feature_record, swarm_labels
 from sweepengine.kernels.exit import FLOAT32_RESOLUTION, interaction_cutoff
 from sweepengine.kernels.reference import morse_derivative
@@ -46,7 +46,7 @@ def test_cutoff_puts_the_cross_swarm_force_below_float32_resolution_of_self_prop
 @pytest.mark.parametrize("device", [p for p in DEVICES if p.id == "cpu"])
 def test_early_exit_off_is_bit_identical_to_the_kernel_before_it(device):
     ref = np.load(FIXTURE)
-    r = simulate(CollisionBatch(**scatter_and_mill_kwargs(device), early_exit=False))
+    r = integrate(**integrate_kwargs(device), early_exit=False)
     assert np.array_equal(r.features, ref["features"])
     assert np.array_equal(r.x, ref["x"]) and np.array_equal(r.v, ref["v"])
     assert np.all(np.isnan(r.exit_time))
@@ -101,7 +101,7 @@ def test_a_block_of_several_systems_exits_with_its_last_system():
     import sweepengine.kernels.collide as collide
 
     batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
-    x0, v0, _ = prepare_initial_state(batch)
+    x0, v0, _, _ = prepare_initial_state(batch)
     M = x0.shape[1]
     alpha = per_agent(batch.alpha_a, batch.alpha_b, batch.n_a, M)
     lam = per_agent(batch.lam_a, batch.lam_b, batch.n_a, M)
