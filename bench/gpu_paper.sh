@@ -30,13 +30,13 @@ since() { echo $(( $(date +%s) - T0 )); }
 say() { echo "== $* (t = $(since) s)" >> "$S"; }
 { echo "bench/gpu_paper.sh $(date -u +%FT%TZ) device $DEV"; git rev-parse HEAD 2>/dev/null
   nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader 2>&1; } > "$S"
-python3 -c "import sweepengine.kernels, sweepengine.analysis" 2>/dev/null \
-  || pip install -q --no-deps --no-build-isolation -e . >> "$S" 2>&1
+# the one sweepengine namespace from this checkout, without pip (bench/gpu_env.sh); hence python3 -P
+source "$(dirname "$0")/gpu_env.sh"
 # the FIRE relaxation on this device (residuals re-checked in float64, cost vs a collision; ~20 s)
 # and the committed CPU trajectory against this device (tests/test_cross_device.py)
 say "FIRE relaxation check"
-timeout 90 python3 bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 2>&1 | grep -v "^Module" >> "$S"
-timeout 90 python3 -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
+timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 2>&1 | grep -v "^Module" >> "$S"
+timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 STORES=()
 declare -A FIGS=(
@@ -50,20 +50,20 @@ for c in fig_outcome fig_collapse fig_limitcycle fig_asymmetric fig_polarization
   if [ "$(since)" -gt "$BUDGET" ]; then say "$c SKIPPED: over the ${BUDGET} s budget"; continue; fi
   st=$W/$c.zarr
   say "$c run"
-  python3 -m sweepengine run "$CAMPAIGNS/$c.toml" --store "$st" --device "$DEV" --dry-run >> "$S" 2>&1
-  timeout 240 python3 -m sweepengine run "$CAMPAIGNS/$c.toml" --store "$st" --device "$DEV" --no-progress >> "$S" 2>&1 \
+  python3 -P -m sweepengine run "$CAMPAIGNS/$c.toml" --store "$st" --device "$DEV" --dry-run >> "$S" 2>&1
+  timeout 240 python3 -P -m sweepengine run "$CAMPAIGNS/$c.toml" --store "$st" --device "$DEV" --no-progress >> "$S" 2>&1 \
     || { say "$c run FAILED or timed out (rc $?)"; continue; }
-  python3 -m sweepengine status "$st" >> "$S" 2>&1
+  python3 -P -m sweepengine status "$st" >> "$S" 2>&1
   say "$c analyze"
-  timeout 150 python3 -m sweepengine analyze "$st" >> "$S" 2>&1 || { say "$c analyze FAILED (rc $?)"; continue; }
+  timeout 150 python3 -P -m sweepengine analyze "$st" >> "$S" 2>&1 || { say "$c analyze FAILED (rc $?)"; continue; }
   STORES+=("$st")
   say "$c plot"
   figs=(); for f in ${FIGS[$c]}; do figs+=(--figure "$f"); done
-  timeout 120 python3 -m sweepengine plot "$st" --out "$W/figures/$c" "${figs[@]}" >> "$S" 2>&1 \
+  timeout 120 python3 -P -m sweepengine plot "$st" --out "$W/figures/$c" "${figs[@]}" >> "$S" 2>&1 \
     || say "$c plot rc $? (a figure was skipped, see its warning above, or plotting failed)"
 done
 say "reproduction numbers"
-[ ${#STORES[@]} -gt 0 ] && timeout 120 python3 bench/paper_numbers.py "${STORES[@]}" >> "$S" 2>&1
+[ ${#STORES[@]} -gt 0 ] && timeout 120 python3 -P bench/paper_numbers.py "${STORES[@]}" >> "$S" 2>&1
 tar -czf "$OUT/figures.tgz" -C "$W" figures
 tar -czf "$OUT/analysis.tgz" -C "$W" $(cd "$W" && for s in *.zarr; do echo "$s/analysis $s/zarr.json"; done) 2>> "$S"
 say "done"
