@@ -4,11 +4,21 @@ One entry point, ``simulate(batch)``: relax each swarm's flock in isolation (``r
 place the two flocks with the collision geometry (``geometry.place_swarms``), integrate every
 system in one kernel launch (``integrate``) and return NumPy arrays. Warp is imported lazily, so
 that importing ``sweepengine`` (and the analysis layer above it) never needs Warp.
+
+Segments: given ``on_segment``, ``integrate`` runs the time loop as several launches of the same
+kernel, each resuming from the previous one's final state (``x_out``/``v_out``) and covering a run
+of save points, so that a caller hears about progress (and can abandon the batch by raising from
+the callback) every ``segment_seconds`` or so. A launch starts with the feature record of its
+initial state, which is the previous launch's last record recomputed from the same float32 state,
+so it is dropped; a diverged system is frozen and its record says so again at every launch start.
+The segmented result equals the single launch's bit for bit (tests/test_progress.py).
 """
 
 from __future__ import annotations
 
 import functools
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,8 +132,19 @@ def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int)
     return np.where(np.arange(M)[None, :] < n_a[:, None], value_a[:, None], value_b[:, None])
 
 
-def simulate(batch: CollisionBatch) -> BatchResult:
-    """Run every collision of ``batch`` and return its features (and snapshots)."""
+#: a segment callback: (save intervals done, save intervals in all) after each launch; raising
+#: from it abandons the batch
+SegmentCallback = Callable[[int, int], None]
+
+
+def simulate(
+    batch: CollisionBatch, *, on_segment: SegmentCallback | None = None, segment_seconds: float = 1.0
+) -> BatchResult:
+    """Run every collision of ``batch`` and return its features (and snapshots).
+
+    on_segment: run the time loop in segments of about ``segment_seconds`` of wall time each and
+    call ``on_segment(done, total)`` (save intervals) after each (module docstring); None: one launch.
+    """
     x0, v0, residual = prepare_initial_state(batch)
     M = x0.shape[1]
     speed_limit = batch.speed_limit_factor * np.maximum(np.maximum(batch.flock_speed_a, batch.flock_speed_b), 1.0)
@@ -145,8 +166,47 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         snapshot_stride=batch.snapshot_stride,
         device=batch.device,
         fast_math=batch.fast_math,
+        on_segment=on_segment,
+        segment_seconds=segment_seconds,
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual})
+
+
+def _segmented(
+    args: tuple, limit: np.ndarray, dt: float, n_saves: int, launch: dict, on_segment, segment_seconds: float
+) -> dict[str, np.ndarray]:
+    """The kernel's outputs for ``n_saves`` save points, computed as several resuming launches.
+
+    A segment spans a whole number of snapshot strides (so that every launch starts on a snapshot
+    save point and the kernel's local snapshot index maps onto the global one); its length adapts
+    to the measured wall time per save interval, starting at one stride.
+    """
+    stride = int(launch["snapshot_stride"])
+    total = n_saves - 1  # save intervals to integrate
+    x, v = args[0], args[1]
+    feats, snap_x, snap_v = [], [], []
+    done, length = 0, stride
+    while done < total:
+        m = min(length, total - done)
+        t0 = time.perf_counter()
+        out = _kernels().integrate(x, v, *args[2:], limit, dt=dt, n_saves=m + 1, **launch)
+        elapsed = time.perf_counter() - t0
+        first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
+        feats.append(out["features"][:, first:])
+        snap_x.append(out["snap_x"][:, first:])
+        snap_v.append(out["snap_v"][:, first:])
+        x, v = out["x"], out["v"]
+        done += m
+        per_interval = max(elapsed / m, 1e-9)
+        length = max(stride, int(segment_seconds / per_interval) // stride * stride)
+        on_segment(done, total)
+    return {
+        "features": np.concatenate(feats, axis=1),
+        "snap_x": np.concatenate(snap_x, axis=1),
+        "snap_v": np.concatenate(snap_v, axis=1),
+        "x": x,
+        "v": v,
+    }
 
 
 def integrate(
@@ -168,12 +228,15 @@ def integrate(
     snapshot_stride: int = 1,
     device: str = "cpu",
     fast_math: bool = False,
+    on_segment: SegmentCallback | None = None,
+    segment_seconds: float = 1.0,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
+    on_segment / segment_seconds: segmented time loop with a progress callback (module docstring).
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -205,25 +268,19 @@ def integrate(
     steps_of(float(snapshot_stride), 1.0, "snapshot_stride")
     slot = np.full(S, -1, dtype=np.int32)
     slot[list(snapshot_systems)] = np.arange(len(snapshot_systems))
-    out = _kernels().integrate(
-        x0,
-        v0,
-        alpha,
-        lam,
-        n_a,
-        n_b,
-        per_sys["beta"],
-        per_sys["C"],
-        per_sys["l"],
-        np.minimum(per_sys["speed_limit"], np.finfo(np.float32).max),
-        dt=dt,
-        n_saves=n_saves,
+    args = (x0, v0, alpha, lam, n_a, n_b, per_sys["beta"], per_sys["C"], per_sys["l"])
+    limit = np.minimum(per_sys["speed_limit"], np.finfo(np.float32).max)
+    launch = dict(
         save_every=save_every,
         snapshot_slot=slot,
         snapshot_stride=snapshot_stride,
         device=resolve_device(device),
         fast_math=bool(fast_math),
     )
+    if on_segment is None or n_saves <= 1:
+        out = _kernels().integrate(*args, limit, dt=dt, n_saves=n_saves, **launch)
+    else:
+        out = _segmented(args, limit, dt, n_saves, launch, on_segment, segment_seconds)
     features = out["features"]
     n_snap = len(snapshot_systems)
     snapshot_saves = np.arange(0, n_saves, snapshot_stride)
