@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shlex
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from sweepengine.specs import check_device
 from sweepengine.store import StoreError
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 PROG = "sweepengine"
 log = logging.getLogger("sweepengine")
 
@@ -141,7 +143,7 @@ def _run(args: argparse.Namespace) -> int:
         return _error(str(exc))
     try:
         with make_scheduler(args.workers, args.scheduler, gpus=gpus) as scheduler:
-            runner.run_campaign(
+            report = runner.run_campaign(
                 spec, args.store, scheduler=scheduler, progress=not args.no_progress, max_units=args.max_units
             )
     except (StoreError, ValueError) as exc:
@@ -149,9 +151,27 @@ def _run(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _error(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc))
     except KeyboardInterrupt:
-        log.warning("interrupted; finished units are stored - rerun the same command to resume")
-        return 130
+        log.warning(f"interrupted; finished units are stored - to resume, run: {_resume_command(args)}")
+        return EXIT_INTERRUPTED
+    if report.interrupted:
+        log.warning(
+            f"interrupted: {report.units_written} units written now, {report.cells_done} of {report.cells_total} "
+            f"cells stored; work not started was cancelled - to resume, run: {_resume_command(args)}"
+        )
+        return EXIT_INTERRUPTED
     return 0
+
+
+def _resume_command(args: argparse.Namespace) -> str:
+    """The ``sweepengine run`` command line that resumes this run."""
+    parts = [PROG, "run"] + ([args.campaign] if args.campaign else []) + ["--store", args.store]
+    if args.device is not None:
+        parts += ["--device", args.device]
+    if args.workers is not None:
+        parts += ["--workers", str(args.workers)]
+    if args.scheduler is not None:
+        parts += ["--scheduler", args.scheduler]
+    return shlex.join(parts)
 
 
 def _status_arguments(p: argparse.ArgumentParser) -> None:

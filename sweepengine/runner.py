@@ -10,24 +10,27 @@ resumed or parallel run gives the same store values as an uninterrupted in-proce
 from __future__ import annotations
 
 import datetime
+import functools
 import hashlib
 import importlib.metadata
 import subprocess
-import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from sweepengine.campaign import CampaignSpec
+from sweepengine.claims import Claims
 from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
-from sweepengine.scheduling import Pipelined
+from sweepengine.progress import Progress, ProgressCallback, cell_costs, interrupt_guard, unit_costs
+from sweepengine.scheduling import Cancelled, Pipelined
 from sweepengine.specs import CollisionBatch
-from sweepengine.store import CampaignWriter, StoreError, create_campaign, is_campaign, read_attrs
+from sweepengine.store import CampaignWriter, StoreError, StoreExists, create_campaign, is_campaign, read_attrs
 
 #: assumed CPU throughput for --dry-run estimates: directed pair-force evaluations per second per
 #: process (RK4: 4 evaluations per step; relaxation: 1 per iteration); measured: the quickstart, 1.1e9
@@ -55,15 +58,38 @@ class RunReport:
     cells_total: int
     seconds: float
     already_complete: bool
+    interrupted: bool = False
+    held_elsewhere: int = 0  # pending units other live drivers were computing when this run ended
 
 
-def compute_task(task: Task) -> dict[str, np.ndarray | float]:
-    """Simulate one task (runs on a worker; imports the engine here, never at module import)."""
+def compute_task(
+    task: Task,
+    progress: Callable[[float], None] | None = None,
+    stop: threading.Event | None = None,
+    segment_seconds: float = 1.0,
+) -> dict[str, np.ndarray | float]:
+    """Simulate one task (runs on a worker; imports the engine here, never at module import).
+
+    progress(fraction) is called after every engine segment of about ``segment_seconds`` (in
+    process only); once ``stop`` is set the task gives up at the next segment (``Cancelled``).
+    Without either, the time loop is one kernel launch.
+    """
     from sweepengine.engine import simulate
 
     started = time.time()
     batch = CollisionBatch(**task.kwargs)
-    result = simulate(batch)
+    on_segment = None
+    if progress is not None or stop is not None:
+
+        def on_segment(done: int, total: int) -> None:
+            if stop is not None and stop.is_set():
+                raise Cancelled(f"units {task.units}")
+            if progress is not None:
+                progress(done / max(total, 1))
+
+    if stop is not None and stop.is_set():
+        raise Cancelled(f"units {task.units}")
+    result = simulate(batch, on_segment=on_segment, segment_seconds=segment_seconds)
     out = {
         "final": result.final,
         "series": result.features,
@@ -190,16 +216,20 @@ def open_or_create(spec: CampaignSpec, path: str | Path, device: str, device_nam
             n_snap = round(spec.T / spec.snapshot_interval) + 1
             snap_times = np.arange(n_snap) * spec.snapshot_interval
             n_agents = max(spec.axes["N"]) + max(spec.axes.get("N_B", spec.axes["N"]))
-        create_campaign(
-            path,
-            grid=spec.coords(),
-            unit_chunks=dict(zip(grid.axes, grid.chunks, strict=True)),
-            times=times,
-            cell_seed=cell_seeds(spec),
-            attrs=store_attrs(spec, device, device_name),
-            snap_times=snap_times,
-            n_agents=n_agents,
-        )
+        try:
+            create_campaign(
+                path,
+                grid=spec.coords(),
+                unit_chunks=dict(zip(grid.axes, grid.chunks, strict=True)),
+                times=times,
+                cell_seed=cell_seeds(spec),
+                attrs=store_attrs(spec, device, device_name),
+                snap_times=snap_times,
+                n_agents=n_agents,
+            )
+        except StoreExists:  # another driver created it first: use theirs if it is this campaign's
+            attrs = check_store(spec.with_device(device), path)
+            grid = make_grid(spec, chunks=attrs["unit_chunks"])
     return CampaignWriter(path), grid
 
 
@@ -259,55 +289,133 @@ def run_campaign(
     progress: bool = True,
     max_units: int | None = None,
     log: Callable[[str], None] = print,
+    on_progress: ProgressCallback | None = None,
+    stop: threading.Event | None = None,
+    segment_seconds: float = 1.0,
 ) -> RunReport:
     """Run (or resume) ``spec`` into ``store``; see the module docstring.
 
     scheduler: a ``Pipelined`` (default: in-process, the next batch computes while this one is
     written), ``InProcess`` or ``DaskScheduler`` (the device is resolved on a worker);
     max_units: stop after writing that many units (the rest stay pending for a later run);
-    log: where one-line messages go.
+    log: where one-line messages go; on_progress(done, total): pair evaluations (``progress``),
+    called as in-process batches advance (every engine segment of about ``segment_seconds``)
+    and as results are written; stop: set it to stop early (as the first Ctrl-C does in the main
+    thread): batches not started are cancelled, the running one gives up at its next segment, what
+    is computed is written; the report says ``interrupted``.
+
+    Units are claimed before they are computed (``sweepengine.claims``), so several drivers, on
+    one machine or many, fill one store without computing a unit twice.
     """
     t0 = time.time()
     scheduler = scheduler or Pipelined()
     device, name = scheduler.call(device_info, spec.device)
     spec = spec.with_device(device)
     writer, grid = open_or_create(spec, store, device, name)
-    writer.clean_partials()
+    claims = Claims(store)
+    writer.clean_partials(older_than=60.0 if claims.others_active() else 0.0)
     done = writer.done()
     unit_cells = np.asarray(writer.array("unit_cells")[:])
     cells_done = int(unit_cells[done].sum())
     pending = [int(u) for u in np.flatnonzero(~done)]
     if not pending:
+        claims.close()
         log(f"{store}: campaign already complete ({grid.n_cells} cells); nothing to do")
         return RunReport(0, 0, cells_done, grid.n_cells, time.time() - t0, True)
-    if max_units is not None:
-        pending = pending[:max_units]
     seeds = np.asarray(writer.array("cell_seed")[:])
-    tasks = make_tasks(spec, grid, pending, seeds)
+    costs = unit_costs(cell_costs(spec.coords(), grid.axes, round(spec.T / spec.dt)), grid.chunks)
     log(
         f"{store}: {len(pending)} of {grid.n_units} units pending ({grid.n_cells - cells_done} of {grid.n_cells} "
         f"cells) on {device}, {scheduler.description}"
     )
-    from tqdm import tqdm
-
-    bar = tqdm(total=grid.n_cells, initial=cells_done, unit="cell", disable=not progress, file=sys.stderr)
+    stop = stop if stop is not None else threading.Event()
+    bar = Progress(costs.sum(), costs[done].sum(), grid.n_cells, cells_done, bar=progress, on_progress=on_progress)
+    in_process = getattr(scheduler, "supports_stop", False)
+    fn = compute_task
+    if in_process:  # progress inside a batch, and a way to abandon it
+        fn = functools.partial(_compute_reporting, bar=bar, stop=stop, segment_seconds=segment_seconds)
+    tasks = _claimed_tasks(spec, grid, pending, seeds, writer, claims, max_units, stop)
     units_written = cells_written = 0
     try:
-        for task, result in scheduler.map_unordered(compute_task, tasks):
-            for unit, arrays in split_result(task, result):
-                writer.write_unit(
-                    unit, grid.unit_region(unit), arrays, started=result["started"], finished=result["finished"]
-                )
-                units_written += 1
-                cells_written += int(unit_cells[unit])
-            bar.update(sum(task.counts))
+        with interrupt_guard(stop):
+            results = scheduler.map_unordered(fn, _started(tasks, bar, costs), **({"stop": stop} if in_process else {}))
+            for task, result in results:
+                for unit, arrays in split_result(task, result):
+                    writer.write_unit(
+                        unit, grid.unit_region(unit), arrays, started=result["started"], finished=result["finished"]
+                    )
+                    claims.record_write(unit)
+                    claims.release(unit)
+                    units_written += 1
+                    cells_written += int(unit_cells[unit])
+                bar.finish(task.units, sum(task.counts))
     finally:
         bar.close()
+        claims.close()  # releases the claims of units not written (cancelled, abandoned, failed)
+    interrupted = stop.is_set()
     cells_done += cells_written
+    held = 0 if interrupted else _held_elsewhere(writer, claims)
     seconds = time.time() - t0
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
     log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
-    return RunReport(units_written, cells_written, cells_done, grid.n_cells, seconds, False)
+    if held:
+        log(f"{store}: {held} pending units are being computed by other drivers (sweepengine status {store})")
+    return RunReport(units_written, cells_written, cells_done, grid.n_cells, seconds, False, interrupted, held)
+
+
+def _compute_reporting(task: Task, *, bar: Progress, stop: threading.Event, segment_seconds: float) -> dict:
+    """``compute_task`` in process, reporting each segment to ``bar``."""
+    try:
+        return compute_task(task, lambda f: bar.advance(task.units, f), stop, segment_seconds)
+    except BaseException:
+        bar.abandon(task.units)
+        raise
+
+
+def _started(tasks: Iterator[Task], bar: Progress, costs: np.ndarray) -> Iterator[Task]:
+    for task in tasks:
+        bar.start(task.units, float(costs[list(task.units)].sum()))
+        yield task
+
+
+def _claimed_tasks(
+    spec: CampaignSpec,
+    grid: Grid,
+    pending: list[int],
+    seeds: np.ndarray,
+    writer: CampaignWriter,
+    claims: Claims,
+    max_units: int | None,
+    stop: threading.Event,
+) -> Iterator[Task]:
+    """Tasks of pending units this driver has claimed, claimed lazily as the scheduler asks.
+
+    Units are taken in ``make_tasks``' grouping (one agent count per task, up to
+    systems_per_batch cells); a unit another live driver holds is skipped, and one finished since
+    the first read of the completion record is released again.
+    """
+    taken = 0
+    for planned in make_tasks(spec, grid, pending, seeds):
+        mine = []
+        for u in planned.units:
+            if stop.is_set() or (max_units is not None and taken >= max_units):
+                break
+            if not claims.try_claim(u):
+                continue
+            if bool(writer.array("unit_done")[u]):
+                claims.release(u)
+                continue
+            mine.append(u)
+            taken += 1
+        if mine:
+            yield from make_tasks(spec, grid, mine, seeds)
+        if stop.is_set() or (max_units is not None and taken >= max_units):
+            return
+
+
+def _held_elsewhere(writer: CampaignWriter, claims: Claims) -> int:
+    done = writer.done()
+    return sum(1 for u in np.flatnonzero(~done) if claims.holder(int(u)) is not None)
 
 
 def estimate(spec: CampaignSpec) -> dict[str, float]:
@@ -380,10 +488,13 @@ def _duration(s: float) -> str:
 
 
 def status(path: str | Path) -> dict[str, float]:
-    """Progress of the store at ``path``: cells done/total, active seconds, throughput, ETA.
+    """Progress of the store at ``path``: cells and pair evaluations done/total, active seconds,
+    throughput, ETA.
 
     Active seconds are the union of the units' [started, finished] intervals (parallel units count
-    once, idle time between runs not at all); throughput = cells done / active seconds.
+    once, idle time between runs not at all); throughput and ETA are in pair evaluations
+    (``progress.cell_costs``: (N + N_B)^2 x steps per cell), so units of larger swarms weigh more;
+    both are NaN until a unit has finished.
     """
     writer = CampaignWriter(path, mode="r")
     done = writer.done()
@@ -393,16 +504,24 @@ def status(path: str | Path) -> dict[str, float]:
     active = _union_length(started, finished)
     n_done = int(cells[done].sum())
     total = int(cells.sum())
-    rate = n_done / active if active > 0 else float("nan")
+    fixed = writer.attrs["fixed"]
+    coords = {a: np.asarray(writer.array(a)[:]) for a in writer.grid_axes}
+    chunks = [int(writer.attrs["unit_chunks"][a]) for a in writer.grid_axes]
+    costs = unit_costs(cell_costs(coords, writer.grid_axes, round(fixed["T"] / fixed["dt"])), chunks)
+    cost_done, cost_total = float(costs[done].sum()), float(costs.sum())
+    rate = cost_done / active if active > 0 and cost_done > 0 else float("nan")
     diverged = int(np.asarray(writer.array("diverged")[:]).sum())
     return {
         "cells_done": n_done,
         "cells_total": total,
         "units_done": int(done.sum()),
         "units_total": int(done.size),
+        "pairs_done": cost_done,
+        "pairs_total": cost_total,
         "active_seconds": active,
-        "cells_per_second": rate,
-        "eta_seconds": (total - n_done) / rate if rate > 0 else float("nan"),
+        "cells_per_second": n_done / active if active > 0 else float("nan"),
+        "pairs_per_second": rate,
+        "eta_seconds": (cost_total - cost_done) / rate if rate > 0 else float("nan"),
         "diverged": diverged,
         "last_write": float(finished.max()) if finished.size else float("nan"),
     }
@@ -412,12 +531,17 @@ def format_status(path: str | Path) -> str:
     """Human-readable ``status`` (the ``sweepengine status`` output)."""
     s = status(path)
     attrs = read_attrs(path)
-    pct = 100.0 * s["cells_done"] / max(1, s["cells_total"])
-    eta = (
-        "done"
-        if s["cells_done"] == s["cells_total"]
-        else (_duration(s["eta_seconds"]) if np.isfinite(s["eta_seconds"]) else "unknown (nothing done yet)")
-    )
+    pct = 100.0 * s["pairs_done"] / max(1.0, s["pairs_total"])
+    if s["cells_done"] == s["cells_total"]:
+        eta = "done"
+    elif np.isfinite(s["eta_seconds"]):
+        eta = _duration(s["eta_seconds"])
+    else:
+        eta = "unknown (no unit finished yet)"
+    if np.isfinite(s["pairs_per_second"]):
+        speed = f"throughput: {s['pairs_per_second']:.3g} pair evaluations/s ({s['cells_per_second']:.3g} cells/s)"
+    else:
+        speed = "throughput: no unit finished yet"
     last = "never"
     if np.isfinite(s["last_write"]):
         last = datetime.datetime.fromtimestamp(s["last_write"], datetime.UTC).isoformat(timespec="seconds")
@@ -426,10 +550,9 @@ def format_status(path: str | Path) -> str:
             f"store {path}: campaign {attrs.get('campaign_name') or '(unnamed)'} hash {attrs['campaign_hash'][:12]}",
             f"device {attrs['device']} ({attrs['device_name']}), created {attrs['created']}, "
             f"code {attrs['code_version']} (source {attrs.get('source_digest', 'unknown')})",
-            f"cells done: {s['cells_done']} / {s['cells_total']} ({pct:.1f} %), units {s['units_done']} / "
-            f"{s['units_total']}, diverged {s['diverged']}",
-            f"elapsed (active): {_duration(s['active_seconds'])}, throughput: {s['cells_per_second']:.3g} cells/s, "
-            f"ETA: {eta}, last write {last}",
+            f"cells done: {s['cells_done']} / {s['cells_total']}, units {s['units_done']} / {s['units_total']}, "
+            f"work {pct:.1f} % of {s['pairs_total']:.3g} pair evaluations, diverged {s['diverged']}",
+            f"elapsed (active): {_duration(s['active_seconds'])}, {speed}, ETA: {eta}, last write {last}",
         ]
     )
 

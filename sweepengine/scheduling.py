@@ -9,12 +9,19 @@ starting a cluster with one worker per GPU (``CUDA_VISIBLE_DEVICES``) and on SLU
 from __future__ import annotations
 
 import collections
+import queue
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
+from concurrent.futures import wait as wait_futures
 from typing import Any
 
 _END = object()
+
+
+class Cancelled(Exception):
+    """Raised inside a task that gives up because its run was asked to stop (Ctrl-C)."""
 
 
 class InProcess:
@@ -49,35 +56,102 @@ class Pipelined(InProcess):
     too. Results are yielded in task order; ``intervals`` (compute start, end per task, from the
     result's ``started``/``finished`` when present) and ``write_seconds`` (time the driver spent
     between taking a result and asking for the next) are kept for benchmarks.
+
+    Stopping: when the ``stop`` Event given to ``map_unordered`` is set, tasks not started are
+    cancelled (and never taken from ``tasks``), results already computed are still yielded, and
+    the running task is waited for ``grace`` seconds (a task that checks ``stop``, as the runner's
+    does at every engine segment, raises ``Cancelled`` and is skipped); after that it is abandoned
+    on its daemon thread, which ends with the process, so a launch that cannot be interrupted
+    never holds the driver's exit.
     """
 
-    def __init__(self, depth: int = 2) -> None:
+    supports_stop = True
+
+    def __init__(self, depth: int = 2, grace: float = 2.0) -> None:
         if depth < 1:
             raise ValueError(f"depth must be >= 1, got {depth}")
         self.depth = depth
+        self.grace = grace
         self.description = f"in-process, compute overlapped with writes ({depth} batches queued)"
         self.intervals: list[tuple[float, float]] = []
         self.write_seconds = 0.0
 
-    def map_unordered(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
+    def map_unordered(
+        self, fn: Callable[[Any], Any], tasks: Iterable[Any], stop: threading.Event | None = None
+    ) -> Iterator[tuple[Any, Any]]:
         tasks = iter(tasks)
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="sweepengine-compute") as pool:
-            queue: collections.deque = collections.deque()
-            for task in tasks:
-                queue.append((task, pool.submit(fn, task)))
-                if len(queue) >= self.depth:
-                    break
-            while queue:
-                task, future = queue.popleft()
-                result = future.result()
-                nxt = next(tasks, _END)
-                if nxt is not _END:
-                    queue.append((nxt, pool.submit(fn, nxt)))
+        stop = stop if stop is not None else threading.Event()
+        jobs: queue.SimpleQueue = queue.SimpleQueue()
+
+        def work() -> None:
+            while (item := jobs.get()) is not None:
+                task, future = item
+                if not future.set_running_or_notify_cancel():
+                    continue
+                try:
+                    future.set_result(fn(task))
+                except BaseException as exc:  # noqa: BLE001 - handed to the driver
+                    future.set_exception(exc)
+
+        thread = threading.Thread(target=work, name="sweepengine-compute", daemon=True)
+        thread.start()
+        pending: collections.deque[tuple[Any, Future]] = collections.deque()
+
+        def submit() -> None:
+            if stop.is_set():
+                return
+            task = next(tasks, _END)
+            if task is not _END:
+                future: Future = Future()
+                pending.append((task, future))
+                jobs.put((task, future))
+
+        try:
+            for _ in range(self.depth):
+                submit()
+            while pending:
+                task, future = pending[0]
+                if not self._wait(future, stop):
+                    break  # stopping, and the running task did not give up in time: abandon it
+                pending.popleft()
+                if stop.is_set():
+                    for _, f in pending:
+                        f.cancel()
+                else:
+                    submit()
+                if future.cancelled():
+                    continue
+                try:
+                    result = future.result()
+                except Cancelled:
+                    continue
                 if isinstance(result, dict) and "started" in result and "finished" in result:
                     self.intervals.append((result["started"], result["finished"]))
                 t0 = time.time()
                 yield task, result  # the driver writes this one now
                 self.write_seconds += time.time() - t0
+        finally:
+            if pending:  # the driver stopped early (stop, an error, or it closed us)
+                stop.set()
+                for _, f in pending:
+                    f.cancel()
+            jobs.put(None)
+
+    def _wait(self, future: Future, stop: threading.Event) -> bool:
+        """Wait for ``future``; False if ``stop`` has been set for ``grace`` s and it is still running."""
+        stopped_at = None
+        while True:
+            if wait_futures([future], timeout=0.05).done:
+                return True
+            if future.cancelled():
+                return True
+            if stop.is_set():
+                stopped_at = stopped_at or time.monotonic()
+                if not future.running():
+                    future.cancel()
+                    return True
+                if time.monotonic() - stopped_at > self.grace:
+                    return False
 
 
 class DaskScheduler:

@@ -27,8 +27,12 @@ live in a separate group (``write_analysis``) and never touch the raw results.
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
+import socket
+import tempfile
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
@@ -38,6 +42,7 @@ import numpy as np
 import xarray as xr
 import zarr
 
+from sweepengine.claims import store_lock
 from sweepengine.features import FEATURE_NAMES
 
 #: every grid axis a store can have, in store order; N_B and alpha_B only when a campaign has them
@@ -50,6 +55,10 @@ UNIT_VARIABLES: tuple[str, ...] = ("final", "series", "diverged", "relax_residua
 
 class StoreError(ValueError):
     """A store that is missing, not a campaign store, or not the one asked for."""
+
+
+class StoreExists(StoreError):
+    """``create_campaign`` found a store at its path (another driver made it first)."""
 
 
 @contextmanager
@@ -89,7 +98,7 @@ def create_campaign(
     """
     path = Path(path)
     if path.exists():
-        raise StoreError(f"{path}: already exists")
+        raise StoreExists(f"{path}: already exists")
     axes = _grid_axes(grid)
     shape = tuple(len(grid[a]) for a in axes)
     chunks = tuple(int(unit_chunks[a]) for a in axes)
@@ -135,11 +144,41 @@ def create_campaign(
     }
     encoding["cell_seed"] = {"chunks": chunks}
     encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
-    staging = path.with_name(f".{path.name}.creating")
-    shutil.rmtree(staging, ignore_errors=True)
-    with _quiet():
-        ds.to_zarr(staging, compute=False, zarr_format=3, consolidated=True, encoding=encoding)
-    os.rename(staging, path)
+    _remove_dead_staging(path)
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{path.name}.creating-{socket.gethostname()}-{os.getpid()}-", dir=path.parent)
+    )
+    try:
+        with _quiet():
+            ds.to_zarr(staging, mode="w", compute=False, zarr_format=3, consolidated=True, encoding=encoding)
+        os.rename(staging, path)  # atomic; fails if another driver's store is there already
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        if path.exists():
+            raise StoreExists(f"{path}: already exists (created by another driver meanwhile)") from None
+        raise exc
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def _remove_dead_staging(path: Path) -> None:
+    """Remove the staging folders of store creations that died: the old fixed name, and ours of
+    this host whose pid is gone (``.NAME.creating-HOST-PID-XXXX``)."""
+    shutil.rmtree(path.with_name(f".{path.name}.creating"), ignore_errors=True)
+    host = socket.gethostname()
+    for staging in path.parent.glob(f".{glob.escape(path.name)}.creating-*"):
+        rest = staging.name[len(f".{path.name}.creating-") :]
+        owner, _, tail = rest.rpartition("-")
+        h, _, pid = owner.rpartition("-")
+        if h != host or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(staging, ignore_errors=True)
+        except PermissionError:
+            pass
 
 
 def _unit_cells(shape: tuple[int, ...], chunks: tuple[int, ...]) -> np.ndarray:
@@ -231,11 +270,21 @@ class CampaignWriter:
         """Completion record [n_units] bool."""
         return np.asarray(self.array("unit_done")[:], dtype=bool)
 
-    def clean_partials(self) -> int:
-        """Remove temporary chunk files a killed writer left behind; returns how many."""
-        stray = list(self.path.rglob("*.partial"))
-        for p in stray:
-            p.unlink(missing_ok=True)
+    def clean_partials(self, older_than: float = 0.0) -> int:
+        """Remove temporary chunk files a killed writer left behind; returns how many.
+
+        older_than (s): only files not modified for that long (another live driver may be
+        writing a chunk right now).
+        """
+        now = time.time()
+        stray = []
+        for p in self.path.rglob("*.partial"):
+            try:
+                if now - p.stat().st_mtime >= older_than:
+                    p.unlink(missing_ok=True)
+                    stray.append(p)
+            except FileNotFoundError:
+                pass
         return len(stray)
 
     def write_unit(
@@ -262,6 +311,8 @@ class CampaignWriter:
                 pad = target.shape[-2] - value.shape[-2]
                 value = np.pad(value, [(0, 0)] * (value.ndim - 2) + [(0, pad), (0, 0)], constant_values=np.nan)
             target[region] = value
-        self.array("unit_started")[unit] = started
-        self.array("unit_finished")[unit] = finished
-        self.array("unit_done")[unit] = True
+        # many units share a chunk of these: read-modify-write under the store's lock (other drivers)
+        with store_lock(self.path):
+            self.array("unit_started")[unit] = started
+            self.array("unit_finished")[unit] = finished
+            self.array("unit_done")[unit] = True

@@ -1,0 +1,151 @@
+"""Cost-based progress of a run, and the driver's Ctrl-C handling (core layer, no zarr, no Warp).
+
+Cost: a cell's work is counted in pair evaluations, ``(N + N_B)^2 x steps`` (the RK4 pair loop
+dominates; relaxation and the feature record are ignored), so that a unit of 20-agent cells
+counts four times one of 10-agent cells and the ETA follows the work, not the cell count.
+``unit_costs`` sums it over the store's work units (store chunks, C order, as ``unit_cells``).
+
+``Progress`` is what the runner reports to: the bar (tqdm, in pair evaluations, cells done as its
+postfix) and an optional ``on_progress(done, total)`` callback. In-process tasks report inside a
+batch at every engine segment (``engine.simulate(on_segment=...)``); tasks on Dask workers
+report when their result arrives.
+
+``interrupt_guard`` turns the first SIGINT into a request to stop (an Event the compute thread
+checks at every segment) instead of a KeyboardInterrupt in the middle of a store write; a second
+SIGINT raises KeyboardInterrupt at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+
+import numpy as np
+
+log = logging.getLogger("sweepengine")
+
+#: on_progress(done, total): pair evaluations done (finished or in progress) and in all
+ProgressCallback = Callable[[float, float], None]
+
+
+def cell_costs(coords: Mapping[str, np.ndarray], axes: Sequence[str], n_steps: int) -> np.ndarray:
+    """Pair evaluations of every cell [grid...] float64: (N + N_B)^2 x n_steps (N_B = N if absent)."""
+    shape = tuple(len(coords[a]) for a in axes)
+
+    def along(name: str) -> np.ndarray:
+        values = np.asarray(coords[name], dtype=np.float64)
+        return values.reshape([-1 if a == name else 1 for a in axes])
+
+    total = along("N") + (along("N_B") if "N_B" in axes else along("N"))
+    return np.broadcast_to(total**2 * float(n_steps), shape).astype(np.float64)
+
+
+def unit_costs(costs: np.ndarray, chunks: Sequence[int]) -> np.ndarray:
+    """Sum of ``costs`` [grid...] over each chunk (work unit) [n_units], chunks in C order."""
+    out = np.asarray(costs, dtype=np.float64)
+    for axis, c in enumerate(chunks):
+        out = np.add.reduceat(out, np.arange(0, out.shape[axis], int(c)), axis=axis)
+    return out.reshape(-1)
+
+
+class Progress:
+    """Thread-safe progress in pair evaluations: a tqdm bar and/or a callback.
+
+    ``advance(key, fraction)`` records that task ``key`` (of cost ``cost``, ``start(key, cost)``)
+    is ``fraction`` done (it may be called from the compute thread); ``finish(key, cells)`` marks
+    it done and written. Increments never go backwards and never exceed a task's cost.
+    """
+
+    def __init__(
+        self,
+        total: float,
+        done: float,
+        cells_total: int,
+        cells_done: int,
+        *,
+        bar: bool = True,
+        on_progress: ProgressCallback | None = None,
+    ) -> None:
+        self.total, self.done = float(total), float(done)
+        self.cells_total, self.cells_done = int(cells_total), int(cells_done)
+        self.on_progress = on_progress
+        self._lock = threading.Lock()
+        self._tasks: dict[object, list[float]] = {}  # key -> [cost, fraction reported]
+        self._bar = None
+        if bar:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.total, initial=self.done, unit="pair", unit_scale=True, file=sys.stderr, smoothing=0.1
+            )
+            self._bar.set_postfix_str(self._cells(), refresh=False)
+
+    def _cells(self) -> str:
+        return f"{self.cells_done}/{self.cells_total} cells"
+
+    def start(self, key: object, cost: float) -> None:
+        with self._lock:
+            self._tasks[key] = [float(cost), 0.0]
+
+    def advance(self, key: object, fraction: float) -> None:
+        """Task ``key`` is ``fraction`` (0..1) done."""
+        with self._lock:
+            entry = self._tasks.get(key)
+            if entry is None:
+                return
+            fraction = min(max(float(fraction), entry[1]), 1.0)
+            delta = (fraction - entry[1]) * entry[0]
+            entry[1] = fraction
+            self._add(delta)
+
+    def finish(self, key: object, cells: int) -> None:
+        """Task ``key`` is written: count what is left of its cost and its cells."""
+        with self._lock:
+            entry = self._tasks.pop(key, None)
+            self.cells_done += int(cells)
+            if self._bar is not None:
+                self._bar.set_postfix_str(self._cells(), refresh=False)
+            self._add(0.0 if entry is None else (1.0 - entry[1]) * entry[0])
+
+    def abandon(self, key: object) -> None:
+        """Task ``key`` was cancelled or abandoned: take back what it reported."""
+        with self._lock:
+            entry = self._tasks.pop(key, None)
+            if entry is not None:
+                self._add(-entry[1] * entry[0])
+
+    def _add(self, delta: float) -> None:
+        self.done += delta
+        if self._bar is not None:
+            self._bar.update(delta)
+        if self.on_progress is not None:
+            self.on_progress(self.done, self.total)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+@contextmanager
+def interrupt_guard(stop: threading.Event) -> Iterator[threading.Event]:
+    """While active (main thread only), the first SIGINT sets ``stop``; a second one raises
+    KeyboardInterrupt. Elsewhere (a non-main thread) it does nothing. Yields ``stop``."""
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def handler(signum, frame) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+        log.warning("interrupted: cancelling the batches not started, finishing the writes (Ctrl-C again to quit now)")
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGINT, previous)

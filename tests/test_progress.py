@@ -1,0 +1,90 @@
+"""Progress from cost (issue 11, item 5): pair evaluations, a bar that moves inside one batch.
+
+The engine's segmented time loop (several resuming launches) gives the single launch's result
+bit for bit; a campaign that is one engine batch of several seconds reports progress several
+times before it ends; ``status`` weighs units by their cost and says "no unit finished yet"
+before the first one.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sweepengine.campaign import load_campaign, parse_campaign
+from sweepengine.cli import main
+from sweepengine.engine import simulate
+from sweepengine.grid import batch_kwargs, cell_seeds, make_grid
+from sweepengine.progress import cell_costs, unit_costs
+from sweepengine.runner import open_or_create, run_campaign, status
+from sweepengine.specs import CollisionBatch
+
+DATA = Path(__file__).parent / "data" / "campaigns"
+TINY = DATA / "tiny.toml"
+
+
+def test_segmented_time_loop_equals_one_launch():
+    spec = load_campaign(TINY)
+    flat = np.arange(spec.n_cells)
+    kw = batch_kwargs(spec, flat, cell_seeds(spec).reshape(-1))
+    lam = kw["lam_a"].copy()
+    lam[1], lam[2] = 3e4, 3e3  # two systems diverge and freeze mid-run
+    kw |= {"lam_a": lam, "lam_b": lam, "T": 21.0, "snapshot_interval": 3.0, "snapshot_systems": (0, 1, 5)}
+    batch = CollisionBatch(**kw)
+    one = simulate(batch)
+    calls = []
+    seg = simulate(batch, on_segment=lambda done, total: calls.append((done, total)), segment_seconds=0.0)
+    assert one.diverged[1] and one.diverged[2] and not one.diverged[0]
+    assert len(calls) == 7 and calls[-1] == (21, 21)  # 21 save intervals in strides of 3
+    for name in ("features", "diverged", "x", "v", "snapshot_x", "snapshot_v", "snapshot_times", "times"):
+        a, b = getattr(one, name), getattr(seg, name)
+        assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
+
+
+def test_a_single_batch_campaign_reports_progress_while_it_runs(tmp_path):
+    spec = load_campaign(DATA / "long_batch.toml")
+    assert make_grid(spec).n_units == 1 and spec.n_cells <= spec.systems_per_batch  # one engine batch
+    calls: list[tuple[float, float, float]] = []
+    t0 = time.time()
+    report = run_campaign(
+        spec,
+        tmp_path / "long.zarr",
+        progress=False,
+        log=lambda s: None,
+        on_progress=lambda done, total: calls.append((time.time() - t0, done, total)),
+    )
+    print(f"one batch of {spec.n_cells} cells: {report.seconds:.1f} s, {len(calls)} progress reports")
+    assert report.cells_done == spec.n_cells
+    total = calls[-1][2]
+    assert total == pytest.approx(spec.n_cells * 20**2 * 40000)
+    inside = [done for _, done, _ in calls if 0 < done < total]
+    assert len(inside) >= 2, calls  # moved at least twice before the batch ended
+    assert all(b >= a for a, b in zip(inside, inside[1:], strict=False))
+    assert calls[-1][1] == pytest.approx(total)
+
+
+def test_unit_costs_weigh_agent_counts():
+    spec = parse_campaign(TINY.read_text().replace("N = 5", "N = [5, 10]"))
+    grid = make_grid(spec)
+    costs = cell_costs(spec.coords(), grid.axes, round(spec.T / spec.dt))
+    assert costs.shape == spec.shape
+    per_unit = unit_costs(costs, grid.chunks)
+    assert per_unit.shape == (grid.n_units,) and per_unit.sum() == pytest.approx(costs.sum())
+    assert set(np.round(per_unit / per_unit.min(), 6)) == {1.0, 4.0}  # (20/10)^2 = 4
+
+
+def test_status_before_the_first_unit_and_after(tmp_path, capsys):
+    spec = load_campaign(TINY)
+    path = tmp_path / "s.zarr"
+    open_or_create(spec, path, "cpu", "CPU")
+    assert main(["status", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "no unit finished yet" in out and "nan" not in out
+    run_campaign(spec, path, progress=False, max_units=2, log=lambda s: None)
+    s = status(path)
+    assert s["pairs_done"] == pytest.approx(s["pairs_total"] * 2 / 6) and np.isfinite(s["eta_seconds"])
+    assert main(["status", str(path)]) == 0
+    assert "pair evaluations/s" in capsys.readouterr().out
