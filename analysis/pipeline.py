@@ -34,6 +34,16 @@ from sweepengine.analysis.mixing import slope_over_time
 from sweepengine.features import INDEX
 
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
+#: outcome code of a cell whose work unit has not been computed (``analyze(..., partial)``): kept
+#: outside the classifier's ``Outcome`` codes (all >= 0), so that it can never read as one of them
+#: and any outcome the classifier adds later cannot collide with it
+NOT_RUN = -1
+
+
+class IncompleteStore(ValueError):
+    """The store's campaign has cells not computed yet (analyse them with ``partial=True``)."""
+
+
 #: collision angles up to this (rad) count as "small theta" for lam_min
 SMALL_THETA = 0.5
 #: gamma(r) slopes are computed only for stores with at least this many snapshots per cell
@@ -82,11 +92,21 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
         kwargs={"times": times, "thresholds": thresholds}, dask="parallelized", output_dtypes=[np.float32],
         dask_gufunc_kwargs={"output_sizes": {"stat": 3}},
     )  # fmt: skip
-    fractions = xr.concat([(outcome == k).mean("seed") for k in Outcome], dim="kind").transpose(..., "kind")
+    # cells not run yet (a partial store): outcome NOT_RUN, no flags, NaN statistics, and left
+    # out of the fractions (over the seeds that ran; NaN where none did)
+    from sweepengine.store import cells_done
+
+    done = cells_done(ds)
+    outcome = xr.where(done, outcome, np.int8(NOT_RUN)).astype(np.int8)
+    flag = xr.where(done, flag, np.uint8(0)).astype(np.uint8)
+    stats = stats.where(done)
+    fractions = xr.concat([(outcome == k).where(done).mean("seed") for k in Outcome], dim="kind")
+    fractions = fractions.transpose(..., "kind")
     out = xr.Dataset(
         {
             "outcome": outcome,
             "flags": flag,
+            "done": done,
             "polarization_late": stats.isel(stat=0),
             "angular_momentum_late": stats.isel(stat=1),
             "excursion": stats.isel(stat=2),
@@ -251,11 +271,28 @@ def write(path: str | os.PathLike, result: xr.Dataset, group: str = "analysis") 
     write_analysis(path, clean, group=group)
 
 
-def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS, group: str = "analysis"):
-    """Open the store, analyse it lazily, write the analysis group, and return the analysis Dataset."""
-    from sweepengine.store import open_analysis, open_campaign
+def run(
+    path: str | os.PathLike,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+    group: str = "analysis",
+    partial: bool = False,
+):
+    """Open the store, analyse it lazily, write the analysis group, and return the analysis Dataset.
+
+    A store whose campaign is not finished is refused (``IncompleteStore``: ``k of n cells
+    done``) unless ``partial``: then the finished cells are analysed and the rest get the outcome
+    ``NOT_RUN`` (``done`` False, NaN statistics, left out of the fractions).
+    """
+    from sweepengine.store import cells_done, open_analysis, open_campaign
 
     ds = open_campaign(path)
+    done = cells_done(ds)
+    k, n = int(done.sum()), int(done.size)
+    if k < n and not partial:
+        raise IncompleteStore(
+            f"{path}: {k} of {n} cells done; finish the run (sweepengine run ... --store {path}) "
+            "or analyse the finished cells only with --partial"
+        )
     write(path, analyze(ds, thresholds), group=group)
     return open_analysis(path, group=group)
 
@@ -263,7 +300,10 @@ def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRE
 def summary(an) -> str:
     """A few lines: outcome counts, lam_min per parameter cell against theory, collapse fit."""
     oc = np.asarray(an["outcome"].values)
-    lines = ["outcomes: " + ", ".join(f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome)]
+    counts = [f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome]
+    if (oc == NOT_RUN).any():
+        counts.append(f"not run {int((oc == NOT_RUN).sum())} (of {oc.size} cells)")
+    lines = ["outcomes: " + ", ".join(counts)]
     fl = np.asarray(an["flags"].values)
     lines.append(
         "flagged cells: " + ", ".join(f"{name} {int((fl & bit != 0).sum())}" for bit, name in FLAG_NAMES.items())

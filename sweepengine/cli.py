@@ -198,6 +198,9 @@ def _analyze_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--group", default="analysis", help="analysis group to write (default: analysis)")
     p.add_argument("--late-fraction", type=float, help="classifier late window, fraction of T (default 0.25)")
     p.add_argument("--flock-polarization", type=float, help="classifier flock threshold on P (default 0.7)")
+    p.add_argument(
+        "--partial", action="store_true", help="analyse the finished cells of an unfinished store (the rest: not run)"
+    )
 
 
 def _analyze(args: argparse.Namespace) -> int:
@@ -206,7 +209,7 @@ def _analyze(args: argparse.Namespace) -> int:
 
     kw = {k: getattr(args, k) for k in ("late_fraction", "flock_polarization") if getattr(args, k) is not None}
     try:
-        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group)
+        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group, partial=args.partial)
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
     print(f"{args.store}: analysis written to group {args.group!r}")

@@ -218,6 +218,18 @@ def open_campaign(path: str | os.PathLike) -> xr.Dataset:
         return xr.open_zarr(path, consolidated=True)
 
 
+def cells_done(ds: xr.Dataset) -> xr.DataArray:
+    """Which cells are finished [grid...] bool, from the completion record ``unit_done`` of the
+    campaign Dataset ``ds`` (``open_campaign``): a cell is done when its work unit is."""
+    axes = [str(a) for a in ds.attrs["grid_axes"]]
+    chunks = ds.attrs["unit_chunks"]
+    n_chunks = [-(-ds.sizes[a] // int(chunks[a])) for a in axes]
+    index = np.ix_(*[np.arange(ds.sizes[a]) // int(chunks[a]) for a in axes])
+    unit = np.ravel_multi_index(np.broadcast_arrays(*index), n_chunks)
+    done = np.asarray(ds["unit_done"].values, dtype=bool)[unit]
+    return xr.DataArray(done, dims=axes, coords={a: ds[a] for a in axes}, name="done")
+
+
 def write_analysis(path: str | os.PathLike, dataset: xr.Dataset, group: str = "analysis") -> None:
     """Write ``dataset`` to the group ``group`` of the store at ``path``, replacing that group only.
 
