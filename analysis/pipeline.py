@@ -44,6 +44,37 @@ class IncompleteStore(ValueError):
     """The store's campaign has cells not computed yet (analyse them with ``partial=True``)."""
 
 
+#: CF long_name and units of the analysis variables (set by ``analyze``; coordinates get the
+#: store's table, ``sweepengine.store.VARIABLE_ATTRS``); a new analysis variable needs its entry
+ANALYSIS_ATTRS: dict[str, dict[str, str]] = {
+    "outcome": {"long_name": "outcome of the collision (classifier; not_run: cell not computed)", "units": "1"},
+    "flags": {"long_name": "suspect-result bit field (classifier)", "units": "1"},
+    "done": {"long_name": "cell computed (its work unit is finished)", "units": "1"},
+    "polarization_late": {"long_name": "mean polarization over the late window", "units": "1"},
+    "angular_momentum_late": {"long_name": "mean |normalised angular momentum| over the late window", "units": "1"},
+    "excursion": {
+        "long_name": "largest x of swarm A's centre of mass relative to the midpoint of the two",
+        "units": "1",
+        "comment": "units of l_a",
+    },
+    "outcome_fraction": {"long_name": "fraction of the replicas (that ran) ending in each outcome", "units": "1"},
+    "kind": {"long_name": "outcome of outcome_fraction", "units": "1"},
+    "lam_min": {"long_name": "critical coupling lambda_min (mill fraction reaches 1/2)", "units": "1"},
+    "lam_min_err": {"long_name": "uncertainty of lam_min", "units": "1"},
+    "lam_min_best": {"long_name": "smallest lam_min over the small collision angles", "units": "1"},
+    "lam_min_best_err": {"long_name": "uncertainty of lam_min_best", "units": "1"},
+    "lam_min_best_theta": {"long_name": "collision angle of lam_min_best", "units": "rad"},
+    "lam_min_theory": {"long_name": "lambda_min of the constant-density theory", "units": "1"},
+    "orbit_radius_theory": {"long_name": "mill orbit radius d*/2 of the theory", "units": "1", "comment": "l_a"},
+    "flock_radius": {"long_name": "flock radius used by the theory", "units": "1", "comment": "units of l_a"},
+    "collapse_x": {"long_name": "collapse abscissa C/l - 1", "units": "1"},
+    "collapse_y": {"long_name": "collapse ordinate N lam_min / v^2", "units": "1"},
+    "collapse_y_err": {"long_name": "uncertainty of collapse_y", "units": "1"},
+    "collapse_y_theory": {"long_name": "collapse ordinate of the theory", "units": "1"},
+    "gamma_slope": {"long_name": "late-window slope mu of gamma(r)", "units": "1"},
+    "gamma_slope_err": {"long_name": "spread of the gamma(r) slope over the late snapshots", "units": "1"},
+}
+
 #: collision angles up to this (rad) count as "small theta" for lam_min
 SMALL_THETA = 0.5
 #: gamma(r) slopes are computed only for stores with at least this many snapshots per cell
@@ -115,7 +146,7 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     )
     out = out.assign_coords(kind=OUTCOME_NAMES)
     out.attrs["thresholds"] = json.dumps(thresholds.__dict__)
-    out.attrs["outcome_codes"] = json.dumps({o.name.lower(): int(o) for o in Outcome})
+    out.attrs["outcome_codes"] = json.dumps({"not_run": NOT_RUN} | {o.name.lower(): int(o) for o in Outcome})
     return out
 
 
@@ -228,6 +259,19 @@ def analyze(
             out.attrs["collapse_fit"] = json.dumps(None)
     if "snapshot_x" in ds and ds.sizes["snap_time"] >= MIN_GAMMA_SNAPSHOTS:
         out["gamma_slope"], out["gamma_slope_err"] = _gamma_slopes(ds)
+    return _cf_attrs(out)
+
+
+def _cf_attrs(out: xr.Dataset) -> xr.Dataset:
+    """Every variable and coordinate of ``out`` with long_name and units; CF flag attributes on
+    ``outcome`` (flag_values / flag_meanings, NOT_RUN included) and ``flags`` (flag_masks)."""
+    from sweepengine.store import VARIABLE_ATTRS, with_cf_attrs
+
+    with_cf_attrs(out, VARIABLE_ATTRS | ANALYSIS_ATTRS)
+    out["outcome"].attrs["flag_values"] = np.array([NOT_RUN] + [int(o) for o in Outcome], dtype=np.int8)
+    out["outcome"].attrs["flag_meanings"] = " ".join(["not_run"] + OUTCOME_NAMES)
+    out["flags"].attrs["flag_masks"] = np.array(list(FLAG_NAMES), dtype=np.uint8)
+    out["flags"].attrs["flag_meanings"] = " ".join(FLAG_NAMES.values())
     return out
 
 

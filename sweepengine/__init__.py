@@ -3,6 +3,8 @@
 Importing this package does not import Warp; the engine loads it on first use.
 """
 
+import os
+
 from sweepengine.features import FEATURE_NAMES, feature_record
 from sweepengine.specs import CollisionBatch
 
@@ -16,4 +18,12 @@ def simulate(batch: CollisionBatch):
     return _simulate(batch)
 
 
-__all__ = ["FEATURE_NAMES", "CollisionBatch", "feature_record", "simulate", "__version__"]
+def open_results(store: str | os.PathLike, group: str = "analysis"):
+    """Cells, parameters and outcomes of a campaign store as one Dataset (``sweepengine.results``);
+    ``sweepengine.open_results("q.zarr").to_dataframe()`` is the tidy table, a row per cell."""
+    from sweepengine.results import open_results as _open_results
+
+    return _open_results(store, group=group)
+
+
+__all__ = ["FEATURE_NAMES", "CollisionBatch", "feature_record", "open_results", "simulate", "__version__"]

@@ -38,6 +38,30 @@ FEATURE_NAMES: tuple[str, ...] = (
 )
 N_FEATURES = len(FEATURE_NAMES)
 INDEX: dict[str, int] = {name: k for k, name in enumerate(FEATURE_NAMES)}
+#: long name and quantity of every feature, in ``FEATURE_NAMES`` order (the CF metadata of the
+#: store's ``feature`` coordinate and of ``sweepengine.open_results``' per-feature variables). The
+#: model is dimensionless (lengths in units of the attraction length l_a, times in units of the
+#: time scale tau, docs/physics.md §1), so every feature's CF ``units`` is "1"; the quantity says
+#: what it measures.
+FEATURE_ATTRS: dict[str, tuple[str, str]] = {
+    "com_a_x": ("x of the centre of mass of swarm A", "length"),
+    "com_a_y": ("y of the centre of mass of swarm A", "length"),
+    "com_b_x": ("x of the centre of mass of swarm B", "length"),
+    "com_b_y": ("y of the centre of mass of swarm B", "length"),
+    "vel_a_x": ("x of the mean velocity of swarm A", "velocity"),
+    "vel_a_y": ("y of the mean velocity of swarm A", "velocity"),
+    "vel_b_x": ("x of the mean velocity of swarm B", "velocity"),
+    "vel_b_y": ("y of the mean velocity of swarm B", "velocity"),
+    "polarization": ("polarization |sum v| / sum |v| of both swarms", "ratio in [0, 1]"),
+    "polarization_a": ("polarization of swarm A", "ratio in [0, 1]"),
+    "polarization_b": ("polarization of swarm B", "ratio in [0, 1]"),
+    "angular_momentum": ("normalised angular momentum about the combined centre of mass", "ratio in [-1, 1]"),
+    "separation": ("distance between the centres of mass of the two swarms", "length"),
+    "com_speed": ("speed of the combined centre of mass", "velocity"),
+    "mean_speed": ("mean agent speed", "velocity"),
+    "max_speed": ("largest agent speed", "velocity"),
+    "finite": ("1 when the state is finite and below the speed limit, else 0", "flag"),
+}
 
 _TINY = 1e-30
 

@@ -17,12 +17,18 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   ``device_name``, ``created``, ``feature_names``,
   plus ``grid_axes`` and ``unit_chunks`` (the chunk size of each grid axis).
 
-Write discipline: the store is created atomically (built beside the target, then renamed), all of
-its metadata is written once by the driver at creation, and afterwards only chunk data changes:
-a unit's data chunks first, then its ``unit_done`` flag. Zarr's local store writes every chunk to a
-temporary file and renames it, so a SIGKILL leaves either the old or the new chunk (plus, at
-worst, a stray ``*.partial`` file that ``CampaignWriter.clean_partials`` removes). Analysis results
-live in a separate group (``write_analysis``) and never touch the raw results.
+Write discipline: the store is created atomically (built in a staging folder of its own beside
+the target, then renamed; a driver that loses that race gets ``StoreExists`` and adopts the
+winner's store once it has checked it is the same campaign's), all of its metadata is written
+once at creation, and afterwards only chunk data changes: a unit's data chunks first, then its
+``unit_done`` flag (under ``claims.store_lock``: several drivers share the record's chunks). Zarr's
+local store writes every chunk to a temporary file and renames it, so a SIGKILL leaves either the
+old or the new chunk (plus, at worst, a stray ``*.partial`` file that
+``CampaignWriter.clean_partials`` removes). Analysis results live in a separate group
+(``write_analysis``) and never touch the raw results; writing one refreshes the root's
+consolidated metadata so that plain xarray finds the group. ``_claims/`` (not a Zarr node) holds
+the drivers' unit claims and the writes log (``sweepengine.claims``). Every variable carries CF
+``long_name`` / ``units`` from ``VARIABLE_ATTRS``.
 """
 
 from __future__ import annotations
@@ -42,8 +48,8 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from sweepengine.claims import store_lock
-from sweepengine.features import FEATURE_NAMES
+from sweepengine.claims import CLAIMS_DIR, store_lock
+from sweepengine.features import FEATURE_ATTRS, FEATURE_NAMES
 
 #: every grid axis a store can have, in store order; N_B and alpha_B only when a campaign has them
 ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "seed")
@@ -51,6 +57,51 @@ ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B",
 REQUIRED_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "seed")
 #: per-cell result variables a work unit writes (snapshots only when the store has them)
 UNIT_VARIABLES: tuple[str, ...] = ("final", "series", "diverged", "relax_residual", "snapshot_x", "snapshot_v")
+
+_MODEL = "dimensionless model units (docs/physics.md §1)"
+#: CF ``long_name`` and ``units`` (and a comment where useful) of every variable and coordinate of
+#: the root group, the one table: ``create_campaign`` writes it, ``open_campaign`` fills it into
+#: stores made before it existed. The model is dimensionless, hence units "1" throughout; a new
+#: store variable needs its entry here (tests/test_cf.py checks every variable has one).
+VARIABLE_ATTRS: dict[str, dict[str, str]] = {
+    "theta": {"long_name": "collision angle (0 = head-on)", "units": "rad"},
+    "lam": {"long_name": "coupling strength lambda", "units": "1", "comment": _MODEL},
+    "C": {"long_name": "Morse repulsion strength C (attraction = 1)", "units": "1", "comment": _MODEL},
+    "l": {"long_name": "Morse repulsion length l (units of the attraction length l_a)", "units": "1"},
+    "alpha": {"long_name": "self-propulsion alpha of swarm A", "units": "1", "comment": _MODEL},
+    "alpha_B": {"long_name": "self-propulsion alpha of swarm B", "units": "1", "comment": _MODEL},
+    "N": {"long_name": "number of agents of swarm A", "units": "1"},
+    "N_B": {"long_name": "number of agents of swarm B", "units": "1"},
+    "seed": {"long_name": "replica index", "units": "1"},
+    "time": {"long_name": "model time of the save point", "units": "1", "comment": "units of tau; " + _MODEL},
+    "snap_time": {"long_name": "model time of the snapshot", "units": "1", "comment": "units of tau; " + _MODEL},
+    "feature": {
+        "long_name": "observable of the per-system feature record",
+        "units": "1",
+        "comment": "; ".join(f"{k}: {v[0]} ({v[1]})" for k, v in FEATURE_ATTRS.items()),
+    },
+    "swarm": {"long_name": "swarm label", "units": "1"},
+    "xy": {"long_name": "Cartesian component", "units": "1"},
+    "final": {"long_name": "feature record at t = T", "units": "1", "comment": "per feature: see feature"},
+    "series": {"long_name": "feature record at every save point", "units": "1", "comment": "see feature"},
+    "diverged": {"long_name": "run diverged (state not finite or faster than the speed limit)", "units": "1"},
+    "relax_residual": {"long_name": "largest force left in each relaxed flock", "units": "1", "comment": _MODEL},
+    "cell_seed": {"long_name": "engine seed of the cell", "units": "1"},
+    "snapshot_x": {"long_name": "agent positions (NaN: padding)", "units": "1", "comment": "units of l_a"},
+    "snapshot_v": {"long_name": "agent velocities (NaN: padding)", "units": "1", "comment": "units of l_a / tau"},
+    "unit_done": {"long_name": "work unit finished and written", "units": "1"},
+    "unit_cells": {"long_name": "cells in the work unit", "units": "1"},
+    "unit_started": {"long_name": "wall-clock start of the work unit's batch", "units": "s", "comment": "Unix time"},
+    "unit_finished": {"long_name": "wall-clock end of the work unit's batch", "units": "s", "comment": "Unix time"},
+}
+
+
+def with_cf_attrs(ds: xr.Dataset, table: Mapping[str, Mapping[str, str]] = VARIABLE_ATTRS) -> xr.Dataset:
+    """``ds`` with ``table``'s attributes set on its variables where they are missing."""
+    for name, attrs in table.items():
+        if name in ds.variables:
+            ds[name].attrs = dict(attrs) | dict(ds[name].attrs)
+    return ds
 
 
 class StoreError(ValueError):
@@ -67,6 +118,8 @@ def _quiet():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
         warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+        # the claims folder (sweepengine.claims) is a plain folder inside the store, not a Zarr node
+        warnings.filterwarnings("ignore", message=f".*{CLAIMS_DIR} is not recognized as a component of a Zarr.*")
         yield
 
 
@@ -139,6 +192,7 @@ def create_campaign(
         coords=coords,
         attrs=dict(attrs) | {"grid_axes": list(axes), "unit_chunks": dict(zip(axes, chunks, strict=True))},
     )
+    with_cf_attrs(ds)
     encoding = {
         name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
     }
@@ -215,7 +269,7 @@ def open_campaign(path: str | os.PathLike) -> xr.Dataset:
     if not is_campaign(path):
         raise StoreError(f"{path}: not a sweepengine campaign store")
     with _quiet():
-        return xr.open_zarr(path, consolidated=True)
+        return with_cf_attrs(xr.open_zarr(path, consolidated=True))
 
 
 def cells_done(ds: xr.Dataset) -> xr.DataArray:
@@ -246,6 +300,9 @@ def write_analysis(path: str | os.PathLike, dataset: xr.Dataset, group: str = "a
         if group.split("/")[0] in root.array_keys():
             raise ValueError(f"group={group!r} is a variable of the raw results")
         dataset.to_zarr(path, group=group, mode="w", zarr_format=3, consolidated=False)
+        # the root's consolidated metadata lists every group: refresh it, so that plain
+        # xr.open_zarr(path, group=...) and xr.open_datatree(path) see the new group
+        zarr.consolidate_metadata(path)
 
 
 def open_analysis(path: str | os.PathLike, group: str = "analysis") -> xr.Dataset:

@@ -7,6 +7,7 @@ is made through the real runner once for this module (about 20 s on one core).
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -28,12 +29,21 @@ def store(tmp_path_factory) -> Path:
 
 
 def _raw_digest(path: Path) -> str:
+    """Every file of the raw results; of the root's zarr.json, all but the consolidated metadata
+    of the analysis groups (refreshed when a group is written, so that xarray finds it)."""
     h = hashlib.sha256()
     for f in sorted(
         p for p in path.rglob("*") if p.is_file() and not p.relative_to(path).parts[0].startswith("analysis")
     ):
         h.update(str(f.relative_to(path)).encode())
-        h.update(f.read_bytes())
+        if f == path / "zarr.json":
+            meta = json.loads(f.read_bytes())
+            listed = meta.get("consolidated_metadata", {}).get("metadata", {})
+            for key in [k for k in listed if k.startswith("analysis")]:
+                del listed[key]
+            h.update(json.dumps(meta, sort_keys=True).encode())
+        else:
+            h.update(f.read_bytes())
     return h.hexdigest()
 
 
