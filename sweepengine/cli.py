@@ -33,6 +33,7 @@ from sweepengine.specs import check_device
 from sweepengine.store import StoreError
 
 EXIT_USAGE = 2
+EXIT_FAILED = 1  # the verb could not do what was asked (not bad input)
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 PROG = "sweepengine"
 log = logging.getLogger("sweepengine")
@@ -241,14 +242,19 @@ def _plot(args: argparse.Namespace) -> int:
         done = make_figures(ds, an, Path(args.out), list(args.figure or FIGURES))
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
-    skipped = 0
+    # a figure the store has no data for is skipped and reported; only one asked for by name
+    # (--figure NAME) that cannot be drawn is a failure
+    asked = set(args.figure or ())
+    failed = 0
     for name, result in done.items():
-        if isinstance(result, str):
-            skipped += 1
-            log.warning(f"{name}: skipped ({result})")
-        else:
+        if not isinstance(result, str):
             print(f"{name}: " + ", ".join(str(p) for p in result))
-    return 1 if skipped else 0
+        elif name in asked:
+            failed += 1
+            log.error(f"--figure {name}: cannot be drawn ({result})")
+        else:
+            log.warning(f"{name}: skipped ({result})")
+    return EXIT_FAILED if failed else 0
 
 
 def _replay_arguments(p: argparse.ArgumentParser) -> None:
