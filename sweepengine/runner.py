@@ -5,10 +5,17 @@ Data flow (architecture.md): CampaignSpec -> grid cells -> work units (= store c
 -> ``engine.simulate`` on a worker -> arrays back to the driver -> one chunk write per unit, then
 its ``unit_done`` flag. The engine is deterministic per system whatever the batch, so on CPU a
 resumed or parallel run gives the same store values as an uninterrupted in-process one.
+
+A driver computes only units it has claimed (``sweepengine.claims``), claimed lazily as tasks are
+handed to the scheduler, so several drivers fill one store between them. Progress is counted in
+pair evaluations (``sweepengine.progress``); in process the engine runs each batch's time loop in
+segments of about a second, which moves the bar inside a batch and lets Ctrl-C (``stop``) end the
+run within a segment, keeping every unit already written.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import functools
 import hashlib
@@ -337,7 +344,9 @@ def run_campaign(
     tasks = _claimed_tasks(spec, grid, pending, seeds, writer, claims, max_units, stop)
     units_written = cells_written = 0
     try:
-        with interrupt_guard(stop):
+        # in process, the first Ctrl-C asks the compute thread to stop (see Pipelined); on Dask it
+        # stays a KeyboardInterrupt (closing the client cancels the cluster's work)
+        with interrupt_guard(stop) if in_process else contextlib.nullcontext():
             results = scheduler.map_unordered(fn, _started(tasks, bar, costs), **({"stop": stop} if in_process else {}))
             for task, result in results:
                 for unit, arrays in split_result(task, result):
