@@ -228,6 +228,24 @@ class Claims:
         self.close()
 
 
+def live_claims(store: str | os.PathLike, stale_seconds: float = STALE_SECONDS) -> list[dict]:
+    """The unexpired claims on the store at ``store`` (their contents); reads only."""
+    host, now, out = socket.gethostname(), time.time(), []
+    for p in sorted(claims_dir(store).glob("unit-*.json")):
+        content = _read(p)
+        try:
+            mtime = p.stat().st_mtime
+        except FileNotFoundError:
+            continue
+        if content is None or now - mtime > stale_seconds:
+            continue
+        pid = content.get("pid")
+        if content.get("host") == host and isinstance(pid, int) and not _pid_alive(pid):
+            continue
+        out.append(content)
+    return out
+
+
 def read_writes(store: str | os.PathLike) -> list[dict]:
     """The writes log of the store at ``store``: one dict per unit written (empty if none)."""
     p = claims_dir(store) / WRITES_LOG

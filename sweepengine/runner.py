@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from sweepengine.campaign import CampaignSpec
-from sweepengine.claims import Claims
+from sweepengine.claims import Claims, live_claims
 from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
@@ -563,7 +563,16 @@ def format_status(path: str | Path) -> str:
             f"work {pct:.1f} % of {s['pairs_total']:.3g} pair evaluations, diverged {s['diverged']}",
             f"elapsed (active): {_duration(s['active_seconds'])}, {speed}, ETA: {eta}, last write {last}",
         ]
+        + _claims_line(path)
     )
+
+
+def _claims_line(path: str | Path) -> list[str]:
+    held = live_claims(path)
+    if not held:
+        return []
+    drivers = sorted({f"pid {c.get('pid')} on {c.get('host')}" for c in held})
+    return [f"being computed now: {len(held)} units by {len(drivers)} driver(s) ({', '.join(drivers)})"]
 
 
 def _union_length(start: np.ndarray, end: np.ndarray) -> float:
