@@ -34,7 +34,7 @@ def main() -> None:
     p.add_argument("--systems", type=int, nargs="+", default=[8192])
     p.add_argument("--agents", type=int, nargs="+", default=[10])
     p.add_argument("--T", type=float, default=300.0)
-    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--repeat", type=int, default=2)
     args = p.parse_args()
     for S in args.systems:
         for n in args.agents:
@@ -48,11 +48,13 @@ def main() -> None:
             )  # fmt: skip
             cases = {"one launch": {}, "segments of ~1 s": {"segment_seconds": 1.0}, "a launch per save": {}}
             cases["a launch per save"] = {"segment_seconds": 0.0}
+            warm = kw | {"n_steps": 2 * b.save_every}  # compiles the kernel (the same for every case)
+            per_system = ("alpha", "lam", "n_a", "n_b", "beta", "C", "l")
+            integrate(x0[:64], v0[:64], **(warm | {k: kw[k][:64] for k in per_system}))
             ref = None
             for name, seg in cases.items():
                 calls = []
                 extra = {"on_segment": lambda d, t, calls=calls: calls.append(d), **seg} if seg else {}
-                integrate(x0, v0, **kw, **extra)  # warm-up (compile)
                 best = np.inf
                 for _ in range(args.repeat):
                     calls.clear()
