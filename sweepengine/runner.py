@@ -362,7 +362,7 @@ def run_campaign(
         bar.close()
         claims.close()  # releases the claims of units not written (cancelled, abandoned, failed)
     interrupted = stop.is_set()
-    cells_done += cells_written
+    cells_done = int(unit_cells[writer.done()].sum())  # other drivers' units included
     held = 0 if interrupted else _held_elsewhere(writer, claims)
     seconds = time.time() - t0
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
