@@ -59,7 +59,7 @@ def test_a_single_batch_campaign_reports_progress_while_it_runs(tmp_path):
     print(f"one batch of {spec.n_cells} cells: {report.seconds:.1f} s, {len(calls)} progress reports")
     assert report.cells_done == spec.n_cells
     total = calls[-1][2]
-    assert total == pytest.approx(spec.n_cells * 20**2 * 40000)
+    assert total == pytest.approx(spec.n_cells * 20**2 * round(spec.T / spec.dt))
     inside = [done for _, done, _ in calls if 0 < done < total]
     assert len(inside) >= 2, calls  # moved at least twice before the batch ended
     assert all(b >= a for a, b in zip(inside, inside[1:], strict=False))
