@@ -352,12 +352,14 @@ def outcome_fractions(outcomes: np.ndarray, axis: int = -1) -> np.ndarray:
     """Fractions [..., len(Outcome)] of each ``Outcome`` along ``axis`` (the seed axis).
 
     Over the counted replicas (``COUNTED``: diverged included, UNRELAXED left out); the UNRELAXED
-    column is the fraction of all replicas left out. NaN where no replica counts.
+    column is the fraction left out of the replicas that hold an ``Outcome`` code at all (a code
+    outside ``Outcome``, such as the analysis's not-run marker, is no replica). NaN where no
+    replica counts.
     """
     outcomes = np.asarray(outcomes)
     counts = np.stack([(outcomes == k).sum(axis=axis) for k in Outcome], axis=-1).astype(np.float64)
     counted = counts[..., [int(k) for k in COUNTED]].sum(-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = counts / counted
-    out[..., int(Outcome.UNRELAXED)] = counts[..., int(Outcome.UNRELAXED)] / max(outcomes.shape[axis], 1)
+        out[..., int(Outcome.UNRELAXED)] = counts[..., int(Outcome.UNRELAXED)] / counts.sum(-1)
     return out

@@ -35,6 +35,24 @@ from sweepengine.analysis.mixing import slope_over_time
 from sweepengine.features import INDEX, flock_radius
 
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
+#: outcome code of a cell whose work unit has not been computed (``analyze(..., partial)``): kept
+#: outside the classifier's ``Outcome`` codes (all >= 0), so that it can never read as one of them
+#: and any outcome the classifier adds later cannot collide with it
+NOT_RUN = -1
+
+
+class IncompleteStore(ValueError):
+    """The store's campaign has cells not computed yet (analyse them with ``partial=True``)."""
+
+
+#: CF long_name and units of the analysis variables not set where they are made (``_attrs``);
+#: coordinates get the store's table (``sweepengine.store.VARIABLE_ATTRS``)
+ANALYSIS_ATTRS: dict[str, dict[str, str]] = {
+    "done": {"long_name": "cell computed (its work unit is finished)", "units": "1"},
+    "kind": {"long_name": "outcome of outcome_fraction", "units": "1"},
+}
+
+
 #: collision angles up to this (rad) count as "small theta": the paper's theory applies there, and the
 #: headline lam_min (``lam_min_best``: the collapse, the comparison with theory) is taken over them
 SMALL_THETA = 0.1
@@ -134,6 +152,14 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
         kwargs={"times": times, "thresholds": thresholds}, dask="parallelized", output_dtypes=[np.float32],
         dask_gufunc_kwargs={"output_sizes": {"stat": 3}},
     )  # fmt: skip
+    # cells not run yet (a partial store): outcome NOT_RUN, no flags, NaN statistics, and left
+    # out of the fractions (over the seeds that ran; NaN where none did)
+    from sweepengine.store import cells_done
+
+    done = cells_done(ds)
+    outcome = xr.where(done, outcome, np.int8(NOT_RUN)).astype(np.int8)
+    flag = xr.where(done, flag, np.uint8(0)).astype(np.uint8)
+    stats = stats.where(done)
     fractions = xr.apply_ufunc(
         outcome_fractions, outcome, input_core_dims=[["seed"]], output_core_dims=[["kind"]], dask="parallelized",
         output_dtypes=[np.float64], dask_gufunc_kwargs={"output_sizes": {"kind": len(Outcome)}},
@@ -142,8 +168,9 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     bits = ", ".join(f"{b} {n}" for b, n in FLAG_NAMES.items())
     out = xr.Dataset(
         {
-            "outcome": _attrs(outcome, "1", f"collision outcome code ({codes})"),
+            "outcome": _attrs(outcome, "1", f"collision outcome code ({NOT_RUN} not_run, {codes})"),
             "flags": _attrs(flag, "1", f"suspect-cell bit mask ({bits})"),
+            "done": done,
             "polarization_late": _attrs(stats.isel(stat=0), "1", "mean polarization over the late window"),
             "angular_momentum_late": _attrs(
                 stats.isel(stat=1), "1", "mean absolute normalised angular momentum over the late window"
@@ -158,7 +185,7 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     )
     out = out.assign_coords(kind=OUTCOME_NAMES)
     out.attrs["thresholds"] = json.dumps(thresholds.__dict__)
-    out.attrs["outcome_codes"] = json.dumps({o.name.lower(): int(o) for o in Outcome})
+    out.attrs["outcome_codes"] = json.dumps({"not_run": NOT_RUN} | {o.name.lower(): int(o) for o in Outcome})
     return out
 
 
@@ -322,6 +349,19 @@ def analyze(
         mu, mu_err = _gamma_slopes(ds)
         out["gamma_slope"] = _attrs(mu, "1", "late-window slope of log gamma(r) against log r")
         out["gamma_slope_err"] = _attrs(mu_err, "1", "spread of the gamma(r) slope over late snapshots")
+    return _cf_attrs(out)
+
+
+def _cf_attrs(out: xr.Dataset) -> xr.Dataset:
+    """Every variable and coordinate of ``out`` with long_name and units; CF flag attributes on
+    ``outcome`` (flag_values / flag_meanings, NOT_RUN included) and ``flags`` (flag_masks)."""
+    from sweepengine.store import VARIABLE_ATTRS, with_cf_attrs
+
+    with_cf_attrs(out, VARIABLE_ATTRS | ANALYSIS_ATTRS)
+    out["outcome"].attrs["flag_values"] = np.array([NOT_RUN] + [int(o) for o in Outcome], dtype=np.int8)
+    out["outcome"].attrs["flag_meanings"] = " ".join(["not_run"] + OUTCOME_NAMES)
+    out["flags"].attrs["flag_masks"] = np.array(list(FLAG_NAMES), dtype=np.uint8)
+    out["flags"].attrs["flag_meanings"] = " ".join(FLAG_NAMES.values())
     return out
 
 
@@ -365,11 +405,28 @@ def write(path: str | os.PathLike, result: xr.Dataset, group: str = "analysis") 
     write_analysis(path, clean, group=group)
 
 
-def run(path: str | os.PathLike, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS, group: str = "analysis"):
-    """Open the store, analyse it lazily, write the analysis group, and return the analysis Dataset."""
-    from sweepengine.store import open_analysis, open_campaign
+def run(
+    path: str | os.PathLike,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+    group: str = "analysis",
+    partial: bool = False,
+):
+    """Open the store, analyse it lazily, write the analysis group, and return the analysis Dataset.
+
+    A store whose campaign is not finished is refused (``IncompleteStore``: ``k of n cells
+    done``) unless ``partial``: then the finished cells are analysed and the rest get the outcome
+    ``NOT_RUN`` (``done`` False, NaN statistics, left out of the fractions).
+    """
+    from sweepengine.store import cells_done, open_analysis, open_campaign
 
     ds = open_campaign(path)
+    done = cells_done(ds)
+    k, n = int(done.sum()), int(done.size)
+    if k < n and not partial:
+        raise IncompleteStore(
+            f"{path}: {k} of {n} cells done; finish the run (sweepengine run ... --store {path}) "
+            "or analyse the finished cells only with --partial"
+        )
     write(path, analyze(ds, thresholds), group=group)
     return open_analysis(path, group=group)
 
@@ -382,7 +439,10 @@ def summary(an) -> str:
     """A few lines: outcome counts, flags, per parameter cell lam_min at small theta and over all theta
     (each with its theta and 68 % interval) against the theory, and the collapse fit."""
     oc = np.asarray(an["outcome"].values)
-    lines = ["outcomes: " + ", ".join(f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome)]
+    counts = [f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome]
+    if (oc == NOT_RUN).any():
+        counts.append(f"not run {int((oc == NOT_RUN).sum())} (of {oc.size} cells)")
+    lines = ["outcomes: " + ", ".join(counts)]
     fl = np.asarray(an["flags"].values)
     lines.append(
         "flagged cells: " + ", ".join(f"{name} {int((fl & bit != 0).sum())}" for bit, name in FLAG_NAMES.items())

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shlex
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +33,8 @@ from sweepengine.specs import check_device
 from sweepengine.store import StoreError
 
 EXIT_USAGE = 2
+EXIT_FAILED = 1  # the verb could not do what was asked (not bad input)
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
 PROG = "sweepengine"
 log = logging.getLogger("sweepengine")
 
@@ -157,7 +160,7 @@ def _run(args: argparse.Namespace) -> int:
         return _error(str(exc))
     try:
         with make_scheduler(args.workers, args.scheduler, gpus=gpus) as scheduler:
-            runner.run_campaign(
+            report = runner.run_campaign(
                 spec, args.store, scheduler=scheduler, progress=not args.no_progress, max_units=args.max_units
             )
     except (StoreError, ValueError) as exc:
@@ -165,9 +168,27 @@ def _run(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _error(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc))
     except KeyboardInterrupt:
-        log.warning("interrupted; finished units are stored - rerun the same command to resume")
-        return 130
+        log.warning(f"interrupted; finished units are stored - to resume, run: {_resume_command(args)}")
+        return EXIT_INTERRUPTED
+    if report.interrupted:
+        log.warning(
+            f"interrupted: {report.units_written} units written now, {report.cells_done} of {report.cells_total} "
+            f"cells stored; work not started was cancelled - to resume, run: {_resume_command(args)}"
+        )
+        return EXIT_INTERRUPTED
     return 0
+
+
+def _resume_command(args: argparse.Namespace) -> str:
+    """The ``sweepengine run`` command line that resumes this run."""
+    parts = [PROG, "run"] + ([args.campaign] if args.campaign else []) + ["--store", args.store]
+    if args.device is not None:
+        parts += ["--device", args.device]
+    if args.workers is not None:
+        parts += ["--workers", str(args.workers)]
+    if args.scheduler is not None:
+        parts += ["--scheduler", args.scheduler]
+    return shlex.join(parts)
 
 
 def _status_arguments(p: argparse.ArgumentParser) -> None:
@@ -194,6 +215,9 @@ def _analyze_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--group", default="analysis", help="analysis group to write (default: analysis)")
     p.add_argument("--late-fraction", type=float, help="classifier late window, fraction of T (default 0.25)")
     p.add_argument("--flock-polarization", type=float, help="classifier flock threshold on P (default 0.7)")
+    p.add_argument(
+        "--partial", action="store_true", help="analyse the finished cells of an unfinished store (the rest: not run)"
+    )
 
 
 def _analyze(args: argparse.Namespace) -> int:
@@ -210,7 +234,7 @@ def _analyze(args: argparse.Namespace) -> int:
             return _error(str(exc))
         return 0
     try:
-        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group)
+        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group, partial=args.partial)
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
     print(f"{args.store}: analysis written to group {args.group!r}")
@@ -242,14 +266,19 @@ def _plot(args: argparse.Namespace) -> int:
         done = make_figures(ds, an, Path(args.out), list(args.figure or FIGURES))
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
-    skipped = 0
+    # a figure the store has no data for is skipped and reported; only one asked for by name
+    # (--figure NAME) that cannot be drawn is a failure
+    asked = set(args.figure or ())
+    failed = 0
     for name, result in done.items():
-        if isinstance(result, str):
-            skipped += 1
-            log.warning(f"{name}: skipped ({result})")
-        else:
+        if not isinstance(result, str):
             print(f"{name}: " + ", ".join(str(p) for p in result))
-    return 1 if skipped else 0
+        elif name in asked:
+            failed += 1
+            log.error(f"--figure {name}: cannot be drawn ({result})")
+        else:
+            log.warning(f"{name}: skipped ({result})")
+    return EXIT_FAILED if failed else 0
 
 
 def _replay_arguments(p: argparse.ArgumentParser) -> None:

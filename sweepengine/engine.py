@@ -4,11 +4,23 @@ One entry point, ``simulate(batch)``: relax each swarm's flock in isolation (``r
 place the two flocks with the collision geometry (``geometry.place_swarms``), integrate every
 system in one kernel launch (``integrate``) and return NumPy arrays. Warp is imported lazily, so
 that importing ``sweepengine`` (and the analysis layer above it) never needs Warp.
+
+Segments: given ``on_segment``, ``integrate`` runs the time loop as several launches of the same
+kernel, each resuming from the previous one's final state (``x_out``/``v_out``) and covering a run
+of save points, so that a caller hears about progress (and can abandon the batch by raising from
+the callback) every ``segment_seconds`` or so. A launch starts with the feature record of its
+initial state, which is the previous launch's last record recomputed from the same float32 state,
+so it is dropped; a diverged system is frozen and its record says so again at every launch start.
+Without early exit the segmented result equals the single launch's bit for bit
+(tests/test_progress.py); with it, see ``_segmented``. Batches with a delay or noise run in one
+launch per history chunk.
 """
 
 from __future__ import annotations
 
 import functools
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,8 +176,19 @@ def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int)
     return np.where(np.arange(M)[None, :] < n_a[:, None], value_a[:, None], value_b[:, None])
 
 
-def simulate(batch: CollisionBatch) -> BatchResult:
-    """Run every collision of ``batch`` and return its features (and snapshots)."""
+#: a segment callback: (save intervals done, save intervals in all) after each launch; raising
+#: from it abandons the batch
+SegmentCallback = Callable[[int, int], None]
+
+
+def simulate(
+    batch: CollisionBatch, *, on_segment: SegmentCallback | None = None, segment_seconds: float = 1.0
+) -> BatchResult:
+    """Run every collision of ``batch`` and return its features (and snapshots).
+
+    on_segment: run the time loop in segments of about ``segment_seconds`` of wall time each and
+    call ``on_segment(done, total)`` (save intervals) after each (module docstring); None: one launch.
+    """
     x0, v0, residual, radius = prepare_initial_state(batch)
     M = x0.shape[1]
     speed_limit = batch.speed_limit_factor * np.maximum(np.maximum(batch.flock_speed_a, batch.flock_speed_b), 1.0)
@@ -192,8 +215,54 @@ def simulate(batch: CollisionBatch) -> BatchResult:
         noise=batch.noise,
         delay_scope=batch.delay_scope,
         noise_seed=noise_seeds(batch.seed),
+        on_segment=on_segment,
+        segment_seconds=segment_seconds,
     )
     return BatchResult(**{**result.__dict__, "relax_residual": residual, "flock_radius": radius.astype(np.float32)})
+
+
+def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_seconds: float) -> dict:
+    """The kernel's outputs for ``launch["n_saves"]`` save points, as several resuming launches.
+
+    ``args``: the kernel's positional arguments (x0, v0 first). A segment spans a whole number of
+    snapshot strides (so that every launch starts on a snapshot save point and the kernel's local
+    snapshot index maps onto the global one); its length adapts to the measured wall time per save
+    interval, starting at one stride. With early exit, a system keeps the exit save point of the
+    segment it first exited in; a later launch resumes it from its continued state and it exits
+    again after that launch's first save interval, so its records stay the rigid-translation continuation
+    (to float32 round-off: one launch and segments then differ in the last bits only).
+    """
+    stride = int(launch["snapshot_stride"])
+    n_saves = int(launch["n_saves"])
+    total = n_saves - 1  # save intervals to integrate
+    x, v = args[0], args[1]
+    feats, snap_x, snap_v = [], [], []
+    exit_index = np.full(len(x), -1, dtype=np.int32)
+    done, length = 0, stride
+    while done < total:
+        m = min(length, total - done)
+        t0 = time.perf_counter()
+        out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}))
+        elapsed = time.perf_counter() - t0
+        first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
+        feats.append(out["features"][:, first:])
+        snap_x.append(out["snap_x"][:, first:])
+        snap_v.append(out["snap_v"][:, first:])
+        fresh = (exit_index < 0) & (out["exit_index"] >= 0)
+        exit_index[fresh] = out["exit_index"][fresh] + done
+        x, v = out["x"], out["v"]
+        done += m
+        per_interval = max(elapsed / m, 1e-9)
+        length = max(stride, int(segment_seconds / per_interval) // stride * stride)
+        on_segment(done, total)
+    return {
+        "features": np.concatenate(feats, axis=1),
+        "snap_x": np.concatenate(snap_x, axis=1),
+        "snap_v": np.concatenate(snap_v, axis=1),
+        "x": x,
+        "v": v,
+        "exit_index": exit_index,
+    }
 
 
 def integrate(
@@ -221,6 +290,8 @@ def integrate(
     delay_scope: str = "all",
     noise_seed: np.ndarray | None = None,
     history_budget: int | None = None,
+    on_segment: SegmentCallback | None = None,
+    segment_seconds: float = 1.0,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
@@ -235,6 +306,7 @@ def integrate(
     half the device's free memory); ValueError naming the bytes if one system's history alone does
     not fit. noise_seed [S] int32 seeds the noise streams (default:
     ``seeds.noise_seeds(arange(S))``).
+    on_segment / segment_seconds: segmented time loop with a progress callback (module docstring).
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -290,7 +362,10 @@ def integrate(
     device = resolve_device(device)
     timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
     plain = (tau == 0) & (noise == 0)
-    if plain.all():
+    if plain.all() and on_segment is not None and n_saves > 1:
+        launch = dict(snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing)
+        out = _segmented(args, launch, on_segment, segment_seconds)
+    elif plain.all():
         out = _kernels().integrate(
             *args, snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing
         )
@@ -323,6 +398,8 @@ def integrate(
                 out = delay.integrate_delayed(*sub, snapshot_slot=slot[rows], fast_math=bool(fast_math), **kw, **timing)
                 parts.append((rows, out))
         out = _merge(parts, S, slot)
+        if on_segment is not None:  # the delay path runs in one launch per history chunk
+            on_segment(n_saves - 1, n_saves - 1)
     features = out["features"]
     n_snap = len(snapshot_systems)
     snapshot_saves = np.arange(0, n_saves, snapshot_stride)

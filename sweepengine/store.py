@@ -21,18 +21,28 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   ``device_name``, ``created``, ``feature_names``,
   plus ``grid_axes`` and ``unit_chunks`` (the chunk size of each grid axis).
 
-Write discipline: the store is created atomically (built beside the target, then renamed), all of
-its metadata is written once by the driver at creation, and afterwards only chunk data changes:
-a unit's data chunks first, then its ``unit_done`` flag. Zarr's local store writes every chunk to a
-temporary file and renames it, so a SIGKILL leaves either the old or the new chunk (plus, at
-worst, a stray ``*.partial`` file that ``CampaignWriter.clean_partials`` removes). Analysis results
-live in a separate group (``write_analysis``) and never touch the raw results.
+Write discipline: the store is created atomically (built in a staging folder of its own beside
+the target, then renamed; a driver that loses that race gets ``StoreExists`` and adopts the
+winner's store once it has checked it is the same campaign's), all of its metadata is written
+once at creation, and afterwards only chunk data changes: a unit's data chunks first, then its
+``unit_done`` flag (under ``claims.store_lock``: several drivers share the record's chunks). Zarr's
+local store writes every chunk to a temporary file and renames it, so a SIGKILL leaves either the
+old or the new chunk (plus, at worst, a stray ``*.partial`` file that
+``CampaignWriter.clean_partials`` removes). Analysis results live in a separate group
+(``write_analysis``) and never touch the raw results; writing one refreshes the root's
+consolidated metadata so that plain xarray finds the group. ``_claims/`` (not a Zarr node) holds
+the drivers' unit claims and the writes log (``sweepengine.claims``). Every variable carries CF
+``long_name`` / ``units`` from ``VARIABLE_ATTRS``.
 """
 
 from __future__ import annotations
 
+import glob
 import os
 import shutil
+import socket
+import tempfile
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
@@ -42,7 +52,8 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from sweepengine.features import FEATURE_NAMES
+from sweepengine.claims import CLAIMS_DIR, store_lock
+from sweepengine.features import FEATURE_ATTRS, FEATURE_NAMES
 
 #: every grid axis a store can have, in store order; N_B, alpha_B, tau, noise only when a campaign has them
 ALL_GRID_AXES: tuple[str, ...] = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "tau", "noise", "seed")
@@ -60,9 +71,70 @@ UNIT_VARIABLES: tuple[str, ...] = (
     "snapshot_v",
 )
 
+_MODEL = "dimensionless model units (docs/physics.md §1)"
+#: CF ``long_name`` and ``units`` (and a comment where useful) of every variable and coordinate of
+#: the root group, the one table: ``create_campaign`` writes it, ``open_campaign`` fills it into
+#: stores made before it existed. The model is dimensionless, hence units "1" throughout; a new
+#: store variable needs its entry here (tests/test_cf.py checks every variable has one).
+VARIABLE_ATTRS: dict[str, dict[str, str]] = {
+    "theta": {"long_name": "collision angle (0 = head-on)", "units": "rad"},
+    "lam": {"long_name": "coupling strength lambda", "units": "1", "comment": _MODEL},
+    "C": {"long_name": "Morse repulsion strength C (attraction = 1)", "units": "1", "comment": _MODEL},
+    "l": {"long_name": "Morse repulsion length l (units of the attraction length l_a)", "units": "1"},
+    "alpha": {"long_name": "self-propulsion alpha of swarm A", "units": "1", "comment": _MODEL},
+    "alpha_B": {"long_name": "self-propulsion alpha of swarm B", "units": "1", "comment": _MODEL},
+    "N": {"long_name": "number of agents of swarm A", "units": "1"},
+    "N_B": {"long_name": "number of agents of swarm B", "units": "1"},
+    "seed": {"long_name": "replica index", "units": "1"},
+    "time": {"long_name": "model time of the save point", "units": "1", "comment": "units of tau; " + _MODEL},
+    "snap_time": {"long_name": "model time of the snapshot", "units": "1", "comment": "units of tau; " + _MODEL},
+    "feature": {
+        "long_name": "observable of the per-system feature record",
+        "units": "1",
+        "comment": "; ".join(f"{k}: {v[0]} ({v[1]})" for k, v in FEATURE_ATTRS.items()),
+    },
+    "swarm": {"long_name": "swarm label", "units": "1"},
+    "xy": {"long_name": "Cartesian component", "units": "1"},
+    "final": {"long_name": "feature record at t = T", "units": "1", "comment": "per feature: see feature"},
+    "series": {"long_name": "feature record at every save point", "units": "1", "comment": "see feature"},
+    "diverged": {"long_name": "run diverged (state not finite or faster than the speed limit)", "units": "1"},
+    "relax_residual": {"long_name": "largest force left in each relaxed flock", "units": "1", "comment": _MODEL},
+    "exit_time": {
+        "long_name": "model time the run stopped integrating by early exit (NaN: integrated to T)",
+        "units": "1",
+        "comment": "units of tau; later records are the rigid-translation continuation; " + _MODEL,
+    },
+    "flock_radius": {
+        "long_name": "equivalent disk radius sqrt(2 <r^2>) of each relaxed flock",
+        "units": "1",
+        "comment": "units of l_a",
+    },
+    "tau": {"long_name": "communication delay tau", "units": "1", "comment": "model time units; " + _MODEL},
+    "noise": {"long_name": "acceleration-noise intensity D_xi", "units": "1", "comment": _MODEL},
+    "cell_seed": {"long_name": "engine seed of the cell", "units": "1"},
+    "snapshot_x": {"long_name": "agent positions (NaN: padding)", "units": "1", "comment": "units of l_a"},
+    "snapshot_v": {"long_name": "agent velocities (NaN: padding)", "units": "1", "comment": "units of l_a / tau"},
+    "unit_done": {"long_name": "work unit finished and written", "units": "1"},
+    "unit_cells": {"long_name": "cells in the work unit", "units": "1"},
+    "unit_started": {"long_name": "wall-clock start of the work unit's batch", "units": "s", "comment": "Unix time"},
+    "unit_finished": {"long_name": "wall-clock end of the work unit's batch", "units": "s", "comment": "Unix time"},
+}
+
+
+def with_cf_attrs(ds: xr.Dataset, table: Mapping[str, Mapping[str, str]] = VARIABLE_ATTRS) -> xr.Dataset:
+    """``ds`` with ``table``'s attributes set on its variables where they are missing."""
+    for name, attrs in table.items():
+        if name in ds.variables:
+            ds[name].attrs = dict(attrs) | dict(ds[name].attrs)
+    return ds
+
 
 class StoreError(ValueError):
     """A store that is missing, not a campaign store, or not the one asked for."""
+
+
+class StoreExists(StoreError):
+    """``create_campaign`` found a store at its path (another driver made it first)."""
 
 
 @contextmanager
@@ -71,6 +143,8 @@ def _quiet():
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
         warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+        # the claims folder (sweepengine.claims) is a plain folder inside the store, not a Zarr node
+        warnings.filterwarnings("ignore", message=f".*{CLAIMS_DIR} is not recognized as a component of a Zarr.*")
         yield
 
 
@@ -102,7 +176,7 @@ def create_campaign(
     """
     path = Path(path)
     if path.exists():
-        raise StoreError(f"{path}: already exists")
+        raise StoreExists(f"{path}: already exists")
     axes = _grid_axes(grid)
     shape = tuple(len(grid[a]) for a in axes)
     chunks = tuple(int(unit_chunks[a]) for a in axes)
@@ -145,16 +219,47 @@ def create_campaign(
         coords=coords,
         attrs=dict(attrs) | {"grid_axes": list(axes), "unit_chunks": dict(zip(axes, chunks, strict=True))},
     )
+    with_cf_attrs(ds)
     encoding = {
         name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
     }
     encoding["cell_seed"] = {"chunks": chunks}
     encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
-    staging = path.with_name(f".{path.name}.creating")
-    shutil.rmtree(staging, ignore_errors=True)
-    with _quiet():
-        ds.to_zarr(staging, compute=False, zarr_format=3, consolidated=True, encoding=encoding)
-    os.rename(staging, path)
+    _remove_dead_staging(path)
+    staging = Path(
+        tempfile.mkdtemp(prefix=f".{path.name}.creating-{socket.gethostname()}-{os.getpid()}-", dir=path.parent)
+    )
+    try:
+        with _quiet():
+            ds.to_zarr(staging, mode="w", compute=False, zarr_format=3, consolidated=True, encoding=encoding)
+        os.rename(staging, path)  # atomic; fails if another driver's store is there already
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        if path.exists():
+            raise StoreExists(f"{path}: already exists (created by another driver meanwhile)") from None
+        raise exc
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def _remove_dead_staging(path: Path) -> None:
+    """Remove the staging folders of store creations that died: the old fixed name, and ours of
+    this host whose pid is gone (``.NAME.creating-HOST-PID-XXXX``)."""
+    shutil.rmtree(path.with_name(f".{path.name}.creating"), ignore_errors=True)
+    host = socket.gethostname()
+    for staging in path.parent.glob(f".{glob.escape(path.name)}.creating-*"):
+        rest = staging.name[len(f".{path.name}.creating-") :]
+        owner, _, tail = rest.rpartition("-")
+        h, _, pid = owner.rpartition("-")
+        if h != host or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(staging, ignore_errors=True)
+        except PermissionError:
+            pass
 
 
 def _unit_cells(shape: tuple[int, ...], chunks: tuple[int, ...]) -> np.ndarray:
@@ -191,7 +296,19 @@ def open_campaign(path: str | os.PathLike) -> xr.Dataset:
     if not is_campaign(path) or is_search_store(path):
         raise StoreError(f"{path}: not a sweepengine campaign store" + (" (a search store)" * is_search_store(path)))
     with _quiet():
-        return xr.open_zarr(path, consolidated=True)
+        return with_cf_attrs(xr.open_zarr(path, consolidated=True))
+
+
+def cells_done(ds: xr.Dataset) -> xr.DataArray:
+    """Which cells are finished [grid...] bool, from the completion record ``unit_done`` of the
+    campaign Dataset ``ds`` (``open_campaign``): a cell is done when its work unit is."""
+    axes = [str(a) for a in ds.attrs["grid_axes"]]
+    chunks = ds.attrs["unit_chunks"]
+    n_chunks = [-(-ds.sizes[a] // int(chunks[a])) for a in axes]
+    index = np.ix_(*[np.arange(ds.sizes[a]) // int(chunks[a]) for a in axes])
+    unit = np.ravel_multi_index(np.broadcast_arrays(*index), n_chunks)
+    done = np.asarray(ds["unit_done"].values, dtype=bool)[unit]
+    return xr.DataArray(done, dims=axes, coords={a: ds[a] for a in axes}, name="done")
 
 
 def write_analysis(path: str | os.PathLike, dataset: xr.Dataset, group: str = "analysis") -> None:
@@ -210,6 +327,9 @@ def write_analysis(path: str | os.PathLike, dataset: xr.Dataset, group: str = "a
         if group.split("/")[0] in root.array_keys():
             raise ValueError(f"group={group!r} is a variable of the raw results")
         dataset.to_zarr(path, group=group, mode="w", zarr_format=3, consolidated=False)
+        # the root's consolidated metadata lists every group: refresh it, so that plain
+        # xr.open_zarr(path, group=...) and xr.open_datatree(path) see the new group
+        zarr.consolidate_metadata(path)
 
 
 def open_analysis(path: str | os.PathLike, group: str = "analysis") -> xr.Dataset:
@@ -248,11 +368,21 @@ class CampaignWriter:
         """Completion record [n_units] bool."""
         return np.asarray(self.array("unit_done")[:], dtype=bool)
 
-    def clean_partials(self) -> int:
-        """Remove temporary chunk files a killed writer left behind; returns how many."""
-        stray = list(self.path.rglob("*.partial"))
-        for p in stray:
-            p.unlink(missing_ok=True)
+    def clean_partials(self, older_than: float = 0.0) -> int:
+        """Remove temporary chunk files a killed writer left behind; returns how many.
+
+        older_than (s): only files not modified for that long (another live driver may be
+        writing a chunk right now).
+        """
+        now = time.time()
+        stray = []
+        for p in self.path.rglob("*.partial"):
+            try:
+                if now - p.stat().st_mtime >= older_than:
+                    p.unlink(missing_ok=True)
+                    stray.append(p)
+            except FileNotFoundError:
+                pass
         return len(stray)
 
     def write_unit(
@@ -281,9 +411,11 @@ class CampaignWriter:
                 pad = target.shape[-2] - value.shape[-2]
                 value = np.pad(value, [(0, 0)] * (value.ndim - 2) + [(0, pad), (0, 0)], constant_values=np.nan)
             target[region] = value
-        self.array("unit_started")[unit] = started
-        self.array("unit_finished")[unit] = finished
-        self.array("unit_done")[unit] = True
+        # many units share a chunk of these: read-modify-write under the store's lock (other drivers)
+        with store_lock(self.path):
+            self.array("unit_started")[unit] = started
+            self.array("unit_finished")[unit] = finished
+            self.array("unit_done")[unit] = True
 
 
 # ---- search stores (sweepengine.search): one self-contained Zarr group per finished round ----
