@@ -101,7 +101,7 @@ FLAG_NAMES = {
 class ClassifierThresholds:
     """Named thresholds of the classifier (lengths in units of the attraction length, l_a = 1).
 
-    Each one's reasoning is in docs/physics.md §8 (from docs/classifier-thresholds.md).
+    Each one's reasoning is in docs/physics.md §8.
 
     late_fraction: the late window is the last ``late_fraction`` of the run (at least 4 points).
     flock_polarization: merged swarms with mean P above this are a FLOCK.

@@ -1,6 +1,6 @@
 """Lazy Dask analysis of a campaign store: outcomes, fractions, lam_min, theory, collapse, gamma(r).
 
-Physics notes §3-§5. Input: the campaign Dataset of ``sweepengine.store.open_campaign`` (dims
+docs/physics.md §3-§5. Input: the campaign Dataset of ``sweepengine.store.open_campaign`` (dims
 ``theta, lam, C, l, alpha, N, [N_B], [alpha_B], seed, time, feature``; dask-backed). Per cell, the
 classifier (``sweepengine.analysis.classify.classify``, the same function replay uses) maps over the stored
 ``series`` chunk by chunk (``xarray.apply_ufunc(..., dask="parallelized")``): nothing is loaded

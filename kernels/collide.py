@@ -136,6 +136,10 @@ def _make_integrate(fast: bool):
         slot_size: int,
         early_exit: int,
         exit_distance: wp.array(dtype=float),
+        exit_start: wp.array(dtype=int),
+        k_start: int,
+        x_exit_in: wp.array2d(dtype=wp.vec2),
+        v_swarm_in: wp.array2d(dtype=wp.vec2),
         settle_tol: float,
         systems_per_block: int,
         features: wp.array3d(dtype=float),
@@ -144,6 +148,8 @@ def _make_integrate(fast: bool):
         x_out: wp.array2d(dtype=wp.vec2),
         v_out: wp.array2d(dtype=wp.vec2),
         exit_index: wp.array(dtype=int),
+        x_exit_out: wp.array2d(dtype=wp.vec2),
+        v_swarm_out: wp.array2d(dtype=wp.vec2),
     ):
         """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
@@ -153,7 +159,11 @@ def _make_integrate(fast: bool):
         in the block-wide tile gathers but compute and write nothing. With early_exit != 0 a decided
         system (kernels/exit.py) stops integrating, its later records follow the rigid-translation
         continuation, exit_index[s] is its exit save point (-1: never), and a block stops stepping
-        once none of its systems integrates; with early_exit = 0 nothing of this runs.
+        once none of its systems integrates; with early_exit = 0 nothing of this runs. A launch
+        can resume a longer run: its save point 0 is the run's save point k_start, and a system
+        with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in (the
+        previous launch's x_exit_out / v_swarm_out), so that resumed launches give the single
+        launch's records bit for bit; exit_index is then the run's save point too.
         """
         b, lane = wp.tid()
         g = lane / slot_size
@@ -187,10 +197,18 @@ def _make_integrate(fast: bool):
         if valid:
             slot = snapshot_slot[sr]
         alive = int(1)
-        exited = int(-1)  # save point at which this system exited (early exit), -1 while integrating
+        has_exited = int(0)  # early exit: this system stopped integrating
+        exited = int(0)  # this launch's save point of the exit (< 0: in an earlier launch)
         busy = int(1)  # some system of this block still integrates (block-uniform)
         x_exit = wp.vec2(0.0, 0.0)
         v_swarm = wp.vec2(0.0, 0.0)
+        if valid:
+            if exit_start[sr] >= 0:
+                has_exited = 1
+                exited = exit_start[sr] - k_start
+                if i < n:
+                    x_exit = x_exit_in[sr, i]
+                    v_swarm = v_swarm_in[sr, i]
         for k in range(n_saves):
             # With one system per block ``alive`` is uniform over the block and a diverged system
             # stops early; with several, every lane keeps joining the gathers and only the update
@@ -228,11 +246,11 @@ def _make_integrate(fast: bool):
                         sum_kv += weight * kv
                         xk = x + (c * h) * kx
                         vk = v + (c * h) * kv
-                    if i < n and alive == 1 and exited < 0:
+                    if i < n and alive == 1 and has_exited == 0:
                         x = x + (h / 6.0) * sum_kx
                         v = v + (h / 6.0) * sum_kv
 
-            if exited >= 0 and i < n:
+            if has_exited == 1 and i < n:
                 x = rigid_translation(x_exit, v_swarm, float(k - exited) * (float(save_every) * h))
 
             # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
@@ -316,13 +334,14 @@ def _make_integrate(fast: bool):
                 for j in range(n):
                     e = wp.tile_extract(st, base + j)
                     spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
-                if valid and k > 0 and exited < 0 and alive == 1:
+                if valid and k > 0 and has_exited == 0 and alive == 1:
                     if swarms_decided(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, exit_distance[sr], settle_tol):
+                        has_exited = 1
                         exited = k
                         x_exit = x
                         v_swarm = wp.where(i < na, sva / fa1, svb / fb1)
                 still = float(0.0)
-                if valid and alive == 1 and exited < 0:
+                if valid and alive == 1 and has_exited == 0:
                     still = 1.0
                 busy = wp.where(wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
             if slot >= 0 and i < n:
@@ -332,8 +351,10 @@ def _make_integrate(fast: bool):
         if i < n:
             x_out[s, i] = x
             v_out[s, i] = v
+            x_exit_out[s, i] = x_exit
+            v_swarm_out[s, i] = v_swarm
         if valid and i == 0:
-            exit_index[s] = exited
+            exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
 
     return _integrate_collisions
 
@@ -456,6 +477,8 @@ def integrate(
     max_registers: int | None = None,
     exit_distance: np.ndarray | None = None,
     settle_tol: float = SETTLE_TOLERANCE,
+    resume: dict[str, np.ndarray] | None = None,
+    k_start: int = 0,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -470,6 +493,9 @@ def integrate(
     thread on CUDA (``integrate_kernel``). ``exit_distance`` [S] (kernels/exit.py's
     ``interaction_cutoff``) turns early exit on with tolerance ``settle_tol``; None integrates every
     system to the end. ``exit_index`` [S] is each system's exit save point (-1: never).
+    ``resume`` (a previous launch's outputs, x0/v0 its ``x``/``v``) and ``k_start`` (the run's
+    save point of this launch's first record) continue a longer run in several launches, bit for
+    bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that.
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
@@ -486,6 +512,12 @@ def integrate(
         x_out = wp.zeros((S, M), dtype=wp.vec2)
         v_out = wp.zeros((S, M), dtype=wp.vec2)
         exit_index = wp.full(S, -1, dtype=int)
+        x_exit_out = wp.zeros((S, M), dtype=wp.vec2)
+        v_swarm_out = wp.zeros((S, M), dtype=wp.vec2)
+        start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
+        zeros = np.zeros((S, M, 2), f32)
+        x_exit_in = zeros if resume is None else resume["x_exit"]
+        v_swarm_in = zeros if resume is None else resume["v_swarm"]
         cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(f32).max)
         launch = dict(
             kernel=kernel,
@@ -510,17 +542,21 @@ def integrate(
                 int(M),
                 int(exit_distance is not None),
                 arr(cutoff),
+                arr(start, np.int32),
+                int(k_start),
+                arr2(x_exit_in),
+                arr2(v_swarm_in),
                 float(settle_tol),
                 int(spb),  # last: benchmarks read it back as inputs[-1]
             ],
-            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index],
+            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index, x_exit_out, v_swarm_out],
             block_dim=B,
             device=device,
         )
         wp.launch_tiled(**launch)
         if arrays:
             out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
-            out["exit_index"] = exit_index
+            out |= {"exit_index": exit_index, "x_exit": x_exit_out, "v_swarm": v_swarm_out}
             return {**out, "launch": launch}
         return {
             "features": features.numpy(),
@@ -529,4 +565,6 @@ def integrate(
             "x": x_out.numpy(),
             "v": v_out.numpy(),
             "exit_index": exit_index.numpy(),
+            "x_exit": x_exit_out.numpy(),
+            "v_swarm": v_swarm_out.numpy(),
         }

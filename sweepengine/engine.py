@@ -11,9 +11,9 @@ of save points, so that a caller hears about progress (and can abandon the batch
 the callback) every ``segment_seconds`` or so. A launch starts with the feature record of its
 initial state, which is the previous launch's last record recomputed from the same float32 state,
 so it is dropped; a diverged system is frozen and its record says so again at every launch start.
-Without early exit the segmented result equals the single launch's bit for bit
-(tests/test_progress.py); with it, see ``_segmented``. Batches with a delay or noise run in one
-launch per history chunk.
+The segmented result equals the single launch's bit for bit, early exit included (the kernel
+resumes its exit state; tests/test_progress.py). Batches with a delay or noise run in one launch
+per history chunk.
 """
 
 from __future__ import annotations
@@ -227,29 +227,25 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
     ``args``: the kernel's positional arguments (x0, v0 first). A segment spans a whole number of
     snapshot strides (so that every launch starts on a snapshot save point and the kernel's local
     snapshot index maps onto the global one); its length adapts to the measured wall time per save
-    interval, starting at one stride. With early exit, a system keeps the exit save point of the
-    segment it first exited in; a later launch resumes it from its continued state and it exits
-    again after that launch's first save interval, so its records stay the rigid-translation continuation
-    (to float32 round-off: one launch and segments then differ in the last bits only).
+    interval, starting at one stride. A later launch resumes the early-exit state too (the
+    kernel's ``resume``), so the result is the single launch's bit for bit.
     """
     stride = int(launch["snapshot_stride"])
     n_saves = int(launch["n_saves"])
     total = n_saves - 1  # save intervals to integrate
     x, v = args[0], args[1]
     feats, snap_x, snap_v = [], [], []
-    exit_index = np.full(len(x), -1, dtype=np.int32)
+    out = None
     done, length = 0, stride
     while done < total:
         m = min(length, total - done)
         t0 = time.perf_counter()
-        out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}))
+        out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}), resume=out, k_start=done)
         elapsed = time.perf_counter() - t0
         first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
         feats.append(out["features"][:, first:])
         snap_x.append(out["snap_x"][:, first:])
         snap_v.append(out["snap_v"][:, first:])
-        fresh = (exit_index < 0) & (out["exit_index"] >= 0)
-        exit_index[fresh] = out["exit_index"][fresh] + done
         x, v = out["x"], out["v"]
         done += m
         per_interval = max(elapsed / m, 1e-9)
@@ -261,7 +257,7 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
         "snap_v": np.concatenate(snap_v, axis=1),
         "x": x,
         "v": v,
-        "exit_index": exit_index,
+        "exit_index": out["exit_index"],
     }
 
 

@@ -36,6 +36,7 @@ round. The result, lam_min with the final bracket as its interval, is ``search_r
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -434,18 +435,30 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
 
 
 def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float | None]:
-    """``seed_bracket`` for ``run_search`` from ``threshold(N, alpha, beta, C, l).lam_min`` (the
-    constant-density theory, analysis/theory.py ``symmetric_threshold``), for symmetric cells."""
+    """``seed_bracket`` for ``run_search`` from ``threshold(N, alpha, beta, C, l, R=R).lam_min`` (the
+    constant-density theory, analysis/theory.py ``symmetric_threshold``), for symmetric cells. R
+    is the equivalent disk radius of a flock relaxed for the cell's N, C, l as the engine relaxes
+    them (``engine.relax_flocks``, ``features.flock_radius``; docs/physics.md §4)."""
+    from sweepengine.engine import relax_flocks
+    from sweepengine.features import flock_radius
+
     coords = {a: np.asarray(spec.base.axes[a]) for a in spec.cell_axes}
+
+    @functools.cache
+    def radius(N: int, C: float, l: float) -> float:  # noqa: E741
+        n = np.array([N])
+        shapes, _, _ = relax_flocks(
+            n, np.array([C]), np.array([l]), np.array([0]), iterations=spec.base.relax_iterations, device="cpu"
+        )
+        return float(flock_radius(shapes, n)[0])
 
     def seed(cell: int) -> float | None:
         p = {a: coords[a][i] for a, i in zip(spec.cell_axes, np.unravel_index(cell, spec.cell_shape), strict=True)}
         if p.get("N_B", p["N"]) != p["N"] or p.get("alpha_B", p["alpha"]) != p["alpha"]:
             return None
+        N, C, l = int(p["N"]), float(p["C"]), float(p["l"])  # noqa: E741
         try:
-            return float(
-                threshold(int(p["N"]), float(p["alpha"]), spec.base.beta, float(p["C"]), float(p["l"])).lam_min
-            )
+            return float(threshold(N, float(p["alpha"]), spec.base.beta, C, l, R=radius(N, C, l)).lam_min)
         except (ValueError, RuntimeError):
             return None
 

@@ -175,3 +175,18 @@ def test_a_campaign_with_and_without_early_exit_stores_the_same_outcomes(tmp_pat
     late_on, late_off = window_statistics(series_on, on.time.values), window_statistics(series_off, off.time.values)
     np.testing.assert_allclose(late_on["separation"], late_off["separation"], rtol=1e-2)
     np.testing.assert_allclose(late_on["separation_trend"], late_off["separation_trend"], rtol=1e-2, atol=1e-3)
+
+
+def test_a_segmented_run_resumes_early_exit_bit_for_bit():
+    """The progress path (several resuming launches) gives the single launch's exits and
+    continued records exactly, whatever the segment lengths (CPU)."""
+    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
+    one = simulate(batch)
+    calls = []
+    seg = simulate(batch, on_segment=lambda done, total: calls.append(done), segment_seconds=0.0)
+    assert len(calls) == 150  # one save interval per launch: every exit falls inside a segment
+    exited = np.isfinite(one.exit_time)
+    assert exited.sum() >= 3 and (one.exit_time[exited] < 100.0).sum() >= 2  # some continue for >= 50 launches
+    np.testing.assert_array_equal(seg.exit_time, one.exit_time)
+    for name in ("features", "x", "v"):
+        assert np.array_equal(getattr(seg, name), getattr(one, name)), name
