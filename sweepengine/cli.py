@@ -160,8 +160,14 @@ def _run(args: argparse.Namespace) -> int:
         return _error(str(exc))
     try:
         with make_scheduler(args.workers, args.scheduler, gpus=gpus) as scheduler:
+            log.debug(f"campaign {spec.name!r} on {spec.device}, scheduler {type(scheduler).__name__}")
             report = runner.run_campaign(
-                spec, args.store, scheduler=scheduler, progress=not args.no_progress, max_units=args.max_units
+                spec,
+                args.store,
+                scheduler=scheduler,
+                progress=not args.no_progress,
+                max_units=args.max_units,
+                log=log.info,
             )
     except (StoreError, ValueError) as exc:
         return _error(str(exc))

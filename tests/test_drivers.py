@@ -78,10 +78,10 @@ def test_drivers_joining_a_half_filled_store_being_filled(reference, tmp_path):
     while a.poll() is None and int(xr.open_zarr(path).unit_done.values.sum()) < 6 and time.time() < deadline:
         time.sleep(0.02)
     b = _start(path)  # ... and b joins while a is filling it
-    (out_a, err_a), (out_b, err_b) = a.communicate(timeout=600), b.communicate(timeout=600)
+    (_, err_a), (_, err_b) = a.communicate(timeout=600), b.communicate(timeout=600)
     assert a.returncode == 0, err_a
     assert b.returncode == 0, err_b
-    assert "7 of 12 units pending" in out_a and " of 12 units pending" in out_b
+    assert "7 of 12 units pending" in err_a and " of 12 units pending" in err_b  # logged (stderr)
     assert _writes_per_unit(path) == collections.Counter(range(12))
     by_pid = collections.Counter(w["pid"] for w in read_writes(path))
     print(f"units written: in-process {by_pid[os.getpid()]}, a {by_pid[a.pid]}, b {by_pid[b.pid]}")
@@ -113,7 +113,7 @@ def test_claims_of_dead_drivers_expire_and_live_ones_are_respected(reference, tm
     proc = _start(path)
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
-    assert "1 pending units are being computed by other drivers" in out
+    assert "1 pending units are being computed by other drivers" in err  # logged (stderr)
     writes = _writes_per_unit(path)
     assert writes == collections.Counter(u for u in range(12) if u != 2)
     assert not bool(xr.open_zarr(path).unit_done.values[2]) and live.exists()

@@ -63,5 +63,5 @@ def test_sigint_exits_within_5_s_keeps_finished_units_and_resumes(tmp_path, reco
 
     again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert f"{n_units - done} of {n_units} units pending" in again.stdout
+    assert f"{n_units - done} of {n_units} units pending" in again.stderr  # logged
     assert_same_store(path, ref)

@@ -76,7 +76,7 @@ def test_rerunning_a_finished_campaign_does_nothing(reference, capsys):
     _, ref = reference
     before = tree_hash(ref)
     assert main(["run", str(DATA / "tiny.toml"), "--store", str(ref), "--no-progress"]) == 0
-    assert "already complete" in capsys.readouterr().out
+    assert "already complete" in capsys.readouterr().err  # logged
     assert tree_hash(ref) == before
 
 

@@ -42,7 +42,7 @@ def in_process(tmp_path_factory) -> Path:
 def test_two_dask_workers_give_the_same_store(in_process, tmp_path, capsys):
     path = tmp_path / "dask.zarr"
     assert main(["run", str(TINY), "--store", str(path), "--workers", "2", "--no-progress"]) == 0
-    assert "LocalCluster, 2 worker processes" in capsys.readouterr().out
+    assert "LocalCluster, 2 worker processes" in capsys.readouterr().err  # logged
     assert_same_cells(path, in_process)
     x, y = xr.open_zarr(path), xr.open_zarr(in_process)
     assert bool(x.unit_done.all()) and x.unit_done.size == y.unit_done.size
@@ -105,7 +105,7 @@ def test_scheduler_address_joins_an_existing_cluster(in_process, tmp_path, capsy
         path = tmp_path / "remote.zarr"
         rc = main(["run", str(TINY), "--store", str(path), "--scheduler", cluster.scheduler_address, "--no-progress"])
         assert rc == 0
-        assert f"Dask scheduler {cluster.scheduler_address} (1 workers)" in capsys.readouterr().out
+        assert f"Dask scheduler {cluster.scheduler_address} (1 workers)" in capsys.readouterr().err  # logged
     assert_same_cells(path, in_process)
 
 
