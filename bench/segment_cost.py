@@ -39,7 +39,7 @@ def main() -> None:
     for S in args.systems:
         for n in args.agents:
             b = batch(S, n, args.T, args.device)
-            x0, v0, _ = prepare_initial_state(b)
+            x0, v0, _, _ = prepare_initial_state(b)
             M = x0.shape[1]
             kw = dict(
                 alpha=per_agent(b.alpha_a, b.alpha_b, b.n_a, M), lam=per_agent(b.lam_a, b.lam_b, b.n_a, M),
