@@ -82,6 +82,17 @@ def _read(path: Path) -> dict | None:
         return {}
 
 
+def _read_claim(p: Path) -> tuple[dict, float] | None:
+    """A claim file's content and mtime, or None if it is gone (or unreadable)."""
+    content = _read(p)
+    if content is None:
+        return None
+    try:
+        return content, p.stat().st_mtime
+    except FileNotFoundError:
+        return None
+
+
 class Claims:
     """This driver's claims on the units of the store at ``store`` (module docstring)."""
 
@@ -121,15 +132,8 @@ class Claims:
 
     def holder(self, unit: int) -> dict | None:
         """The live owner of ``unit``'s claim (content), or None if unclaimed or expired."""
-        p = self.path(unit)
-        content = _read(p)
-        if content is None:
-            return None
-        try:
-            mtime = p.stat().st_mtime
-        except FileNotFoundError:
-            return None
-        return None if self.expired(content, mtime) else content
+        claim = _read_claim(self.path(unit))
+        return None if claim is None or self.expired(*claim) else claim[0]
 
     def others_active(self) -> int:
         """How many units other live drivers hold now."""
@@ -160,15 +164,12 @@ class Claims:
     def _break_if_expired(self, unit: int) -> bool:
         """Remove ``unit``'s claim if it has expired; True if it is gone now (claim again)."""
         p = self.path(unit)
-        content = _read(p)
-        if content is None:
+        claim = _read_claim(p)
+        if claim is None:
             return True
-        try:
-            mtime = p.stat().st_mtime
-        except FileNotFoundError:
-            return True
-        if not self.expired(content, mtime):
+        if not self.expired(*claim):
             return False
+        content = claim[0]
         aside = p.with_name(f"{p.name}.expired-{self.token}")
         try:
             os.rename(p, aside)

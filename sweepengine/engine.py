@@ -358,13 +358,11 @@ def integrate(
     device = resolve_device(device)
     timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
     plain = (tau == 0) & (noise == 0)
+    launch = dict(snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing)
     if plain.all() and on_segment is not None and n_saves > 1:
-        launch = dict(snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing)
         out = _segmented(args, launch, on_segment, segment_seconds)
     elif plain.all():
-        out = _kernels().integrate(
-            *args, snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing
-        )
+        out = _kernels().integrate(*args, **launch)
     else:
         delay = _delay_kernels()
         need = history_bytes_per_system(tau, float(dt), M)
@@ -374,18 +372,8 @@ def integrate(
         if plain.any():
             rows = np.flatnonzero(plain)
             sub = [a[rows] for a in args]
-            parts.append(
-                (
-                    rows,
-                    _kernels().integrate(
-                        *sub,
-                        snapshot_slot=slot[rows],
-                        fast_math=bool(fast_math),
-                        exit_distance=None if exit_distance is None else exit_distance[rows],
-                        **timing,
-                    ),
-                )
-            )
+            cut = {"snapshot_slot": slot[rows], "exit_distance": None if exit_distance is None else exit_distance[rows]}
+            parts.append((rows, _kernels().integrate(*sub, **(launch | cut))))
         for rows in chunks:
             rows = rows[~plain[rows]]
             if rows.size:
