@@ -206,14 +206,27 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
     """Constant-density predictions per parameter cell from the flocks simulated there: lam_min_theory,
     orbit_radius_theory, and the theory's inputs theory_radius, theory_density [params..., swarm]."""
     radii, dims, how = parameter_radii(ds)
-    shape = tuple(ds.sizes[d] for d in dims)
     beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
+    return theory_from_radii({d: ds[d].values for d in dims}, radii, beta, how)
+
+
+def theory_from_radii(coords: dict[str, np.ndarray], radii: np.ndarray | None, beta: float, how: str) -> xr.Dataset:
+    """The constant-density theory per parameter cell (``theory_dataset``'s variables, [params...]).
+
+    coords: param dim -> values, in dim order (N, alpha, C, l and, where present, N_B, alpha_B
+    give each cell's parameters); radii [params..., 2] the mean equivalent disk radii (l_a) of the
+    cell's simulated flocks A, B, or None (then every prediction is NaN); beta the friction
+    coefficient; how: where the radii came from (attribute ``theory_radius``). Grid stores
+    (``theory_dataset``) and search stores (``search_pipeline``) both come here.
+    """
+    dims = list(coords)
+    shape = tuple(len(coords[d]) for d in dims)
     lam_t = np.full(shape, np.nan)
     orbit = np.full(shape, np.nan)
     radius = np.full(shape + (2,), np.nan) if radii is None else radii
     density = np.full(shape + (2,), np.nan)
     for idx in np.ndindex(*shape):
-        sel = {d: ds[d].values[i] for d, i in zip(dims, idx, strict=True)}
+        sel = {d: coords[d][i] for d, i in zip(dims, idx, strict=True)}
         N1 = int(sel["N"])
         N2 = int(sel.get("N_B", N1))
         a1 = float(sel["alpha"])
@@ -232,7 +245,6 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
         except (ValueError, RuntimeError):
             continue
         lam_t[idx], orbit[idx] = t.lam_min, t.orbit_radius
-    coords = {d: ds[d].values for d in dims} | {"swarm": ["A", "B"]}
     out = xr.Dataset(
         {
             "lam_min_theory": _attrs(xr.DataArray(lam_t, dims=dims), "1", "constant-density theory lam_min"),
@@ -244,7 +256,7 @@ def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
                 xr.DataArray(density, dims=dims + ["swarm"]), "l_a-2", "agents per unit area of the theory's disk"
             ),
         },
-        coords=coords,
+        coords=dict(coords) | {"swarm": ["A", "B"]},
     )
     out.attrs["theory_radius"] = how
     return out
@@ -298,6 +310,18 @@ def lam_min_dataset(cells: xr.Dataset, ds: xr.Dataset, max_theta: float = SMALL_
             ),
         }
     )
+    return add_theta_extremes(lm, max_theta)
+
+
+def add_theta_extremes(lm: xr.Dataset, max_theta: float = SMALL_THETA) -> xr.Dataset:
+    """``lm`` with the summaries of lam_min over theta per parameter cell [params...]:
+    ``lam_min_best`` (smallest lam_min over theta <= ``max_theta``) and ``lam_min_all`` (over every
+    theta), each with ``_lo``, ``_hi``, ``_err`` and ``_theta`` (rad) of the cell it came from.
+
+    ``lm`` holds lam_min, lam_min_lo, lam_min_hi, lam_min_err [theta, params...] (NaN where a
+    cell has no lam_min: it never wins); grid stores (``lam_min_dataset``) and search stores
+    (``search_pipeline``) both come here.
+    """
     theta = lm["theta"].values
     for name, mask, words in (
         ("lam_min_best", theta <= max_theta, f"smallest lam_min over theta <= {max_theta:g}"),
@@ -325,31 +349,42 @@ def analyze(
     out.attrs["theory_radius"] = th.attrs["theory_radius"]
     out.attrs["small_theta_max"] = max_theta
     beta = float(ds.attrs.get("fixed", {}).get("beta", 5.0))
-    if "lam_min_best" in out:
-        best = out["lam_min_best"]
-        C, l, N, alpha = (xr.broadcast(out[k], best)[0].transpose(*best.dims) for k in ("C", "l", "N", "alpha"))
-        x, y = fits.collapse(best.values, N.values, alpha.values, beta, C.values, l.values)
-        dims = best.dims
-        xb = _attrs(xr.DataArray(x, dims=dims, coords=best.coords), "1", "repulsion at contact C/l - 1")
-        yb = _attrs(xr.DataArray(y, dims=dims, coords=best.coords), "1", "N lam_min / v^2 (small theta)")
-        out["collapse_x"] = xb
-        out["collapse_y"] = yb
-        scale = out["N"] * beta / out["alpha"]
-        out["collapse_y_err"] = _attrs(out["lam_min_best_err"] * scale, "1", "uncertainty of N lam_min / v^2")
-        out["collapse_y_lo"] = _attrs(out["lam_min_best_lo"] * scale, "1", "N lam_min / v^2, 68 % interval low")
-        out["collapse_y_hi"] = _attrs(out["lam_min_best_hi"] * scale, "1", "N lam_min / v^2, 68 % interval high")
-        out["collapse_y_theory"] = _attrs(out["lam_min_theory"] * scale, "1", "theory N lam_min / v^2")
-        out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
-        try:
-            fit = fits.fit_power_law(xb.values, yb.values)
-            out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
-        except ValueError:
-            out.attrs["collapse_fit"] = json.dumps(None)
+    add_collapse(out, beta)
     if "snapshot_x" in ds and ds.sizes["snap_time"] >= MIN_GAMMA_SNAPSHOTS:
         mu, mu_err = _gamma_slopes(ds)
         out["gamma_slope"] = _attrs(mu, "1", "late-window slope of log gamma(r) against log r")
         out["gamma_slope_err"] = _attrs(mu_err, "1", "spread of the gamma(r) slope over late snapshots")
     return _cf_attrs(out)
+
+
+def add_collapse(out: xr.Dataset, beta: float, interval: str = "68 % interval") -> xr.Dataset:
+    """``out`` with the scaling collapse of its small-theta lam_min (in place; nothing without
+    ``lam_min_best``): collapse_x = C/l - 1 and collapse_y = N lam_min_best / v^2 (v^2 = alpha/beta,
+    ``fits.collapse``) [params...], collapse_y_err, _lo, _hi from lam_min_best's, collapse_y_theory
+    from lam_min_theory, and the attributes collapse_spread and collapse_fit (JSON power law or
+    null). ``interval`` names what lam_min_best_lo/_hi are (in the long names)."""
+    if "lam_min_best" not in out:
+        return out
+    best = out["lam_min_best"]
+    C, l, N, alpha = (xr.broadcast(out[k], best)[0].transpose(*best.dims) for k in ("C", "l", "N", "alpha"))
+    x, y = fits.collapse(best.values, N.values, alpha.values, beta, C.values, l.values)
+    dims = best.dims
+    xb = _attrs(xr.DataArray(x, dims=dims, coords=best.coords), "1", "repulsion at contact C/l - 1")
+    yb = _attrs(xr.DataArray(y, dims=dims, coords=best.coords), "1", "N lam_min / v^2 (small theta)")
+    out["collapse_x"] = xb
+    out["collapse_y"] = yb
+    scale = out["N"] * beta / out["alpha"]
+    out["collapse_y_err"] = _attrs(out["lam_min_best_err"] * scale, "1", "uncertainty of N lam_min / v^2")
+    out["collapse_y_lo"] = _attrs(out["lam_min_best_lo"] * scale, "1", f"N lam_min / v^2, {interval} low")
+    out["collapse_y_hi"] = _attrs(out["lam_min_best_hi"] * scale, "1", f"N lam_min / v^2, {interval} high")
+    out["collapse_y_theory"] = _attrs(out["lam_min_theory"] * scale, "1", "theory N lam_min / v^2")
+    out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
+    try:
+        fit = fits.fit_power_law(xb.values, yb.values)
+        out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
+    except ValueError:
+        out.attrs["collapse_fit"] = json.dumps(None)
+    return out
 
 
 def _cf_attrs(out: xr.Dataset) -> xr.Dataset:
