@@ -8,6 +8,8 @@ the largest excursion of a centre of mass at lam_min against C with the theory's
 collapse N lam_min / v^2 against C/l - 1 with theory and fit; gamma(r) with its fitted slope.
 Theory is drawn wherever it predicts. Lengths are in units of the attraction length l_a, times in
 model time units; lam and theta (rad) as in the campaign. Each figure is written as PNG and PDF.
+A search store's analysis (``search_pipeline``) feeds ``lam_min_curve`` and ``collapse`` through
+the same functions (``SEARCH_FIGURES``); the figures of a dense lam grid are skipped for it.
 """
 
 from __future__ import annotations
@@ -276,7 +278,7 @@ def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
 
 def collapse(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     """N lam_min / v^2 against C/l - 1 for every N and alpha, with theory points and the power-law fit."""
-    if "collapse_x" not in an:
+    if "collapse_x" not in an or not np.isfinite(an["collapse_y"].values).any():
         raise ValueError("no lam_min at small theta in this store: nothing to collapse")
     x = an["collapse_x"].values
     y = an["collapse_y"].values
@@ -334,11 +336,16 @@ def gamma_figure(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
 
 def lam_min_curve(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     """lam_min(theta) with its 68 % bootstrap interval (replicas and grid spacing) for every N (and
-    N_B, alpha_B) at the default C, l, alpha, with each cell's constant-density theory as a line."""
+    N_B, alpha_B) at the default C, l, alpha, with each cell's constant-density theory as a line.
+
+    From a search store's analysis (``search_pipeline``) the bars are the search's final bracket
+    and the shaded band its replica confidence interval (``lam_min_ci_lo``, ``lam_min_ci_hi``);
+    cells without a crossing (NaN) are left out, not drawn at the range's end."""
     if "lam_min" not in an:
         raise ValueError("no lam_min in the analysis")
     sel = {k: v for k, v in default_selection(an).items() if k in ("C", "l", "alpha")}
-    lm = an[["lam_min", "lam_min_lo", "lam_min_hi", "lam_min_theory"]].sel(sel)
+    band = [k for k in ("lam_min_ci_lo", "lam_min_ci_hi") if k in an]  # a search's replica interval
+    lm = an[["lam_min", "lam_min_lo", "lam_min_hi", "lam_min_theory", *band]].sel(sel)
     rest = [d for d in lm["lam_min"].dims if d != "theta"]
     theta = lm["theta"].values
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -356,18 +363,25 @@ def lam_min_curve(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
             line = ax.errorbar(theta[ok], y[ok], yerr=yerr, fmt=markers[j % len(markers)] + "-", ms=4, capsize=2,
                                label=f"simulated, {label}")  # fmt: skip
             drawn += 1
+            if band:
+                ax.fill_between(theta, c["lam_min_ci_lo"].values, c["lam_min_ci_hi"].values, color=line[0].get_color(),
+                                alpha=0.2, lw=0)  # fmt: skip
             th = float(c["lam_min_theory"].values)
             if np.isfinite(th):
                 ax.axhline(th, color=line[0].get_color(), ls="--", lw=1, label=f"theory, {label}")
     if not drawn:
         plt.close(fig)
-        raise ValueError("no lam_min found on the lam grid at the default parameters")
+        raise ValueError("no lam_min found at the default parameters")
     ax.axvspan(theta.min() - 0.01, float(an.attrs.get("small_theta_max", 0.1)), color="0.92", zorder=0,
                label="small angles (theory applies)")  # fmt: skip
     ax.set_yscale("log")
     ax.set_xlabel(r"collision angle $\theta$ (rad)")
-    ax.set_ylabel(r"$\lambda_{min}$ (mill fraction 1/2; 68 % bootstrap interval)")
-    ax.set_title(f"Mill threshold against collision angle\n{_title(sel)}", fontsize=9)
+    searched = an.attrs.get("store_kind") == "search"
+    label = an.attrs.get("lam_min_label", "mill fraction 1/2; 68 % bootstrap interval")
+    ax.set_ylabel(rf"$\lambda_{{min}}$ ({label})")
+    bars = f" ({an.attrs['lam_min_bars']})" if "lam_min_bars" in an.attrs else ""
+    what = "Capture" if searched else "Mill"
+    ax.set_title(f"{what} threshold against collision angle{bars}\n{_title(sel)}", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     return _save(fig, out_dir, "lam_min_curve")
 
@@ -384,15 +398,26 @@ FIGURES: dict[str, Callable[[xr.Dataset, xr.Dataset, Path], list[Path]]] = {
 }
 
 
+#: the figures drawn from a search store's analysis (``search_pipeline``: lam_min per cell, no lam grid)
+SEARCH_FIGURES = ("lam_min_curve", "collapse")
+
+
 def make_figures(ds: xr.Dataset, an: xr.Dataset, out_dir: str | Path, names: list[str] | None = None) -> dict:
-    """Write the figures ``names`` (default: all) to ``out_dir``; returns name -> paths or the reason it was skipped."""
+    """Write the figures ``names`` (default: all) to ``out_dir``; returns name -> paths or the reason it was skipped.
+
+    For a search store's analysis (``an.attrs["store_kind"] == "search"``; ``ds`` may then be
+    empty) only ``SEARCH_FIGURES`` are drawn; the others need a dense lam grid and are skipped."""
     out_dir = Path(out_dir)
     names = list(FIGURES) if not names else names
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure {unknown[0]!r}; known: {', '.join(FIGURES)}")
+    searched = an.attrs.get("store_kind") == "search"
     done: dict[str, list[Path] | str] = {}
     for name in names:
+        if searched and name not in SEARCH_FIGURES:
+            done[name] = "needs a dense lam grid; a search store has lam_min per cell only"
+            continue
         try:
             done[name] = FIGURES[name](ds, an, out_dir)
         except ValueError as exc:

@@ -231,11 +231,13 @@ def _analyze(args: argparse.Namespace) -> int:
     from sweepengine.analysis.classify import ClassifierThresholds
 
     kw = {k: getattr(args, k) for k in ("late_fraction", "flock_polarization") if getattr(args, k) is not None}
-    from sweepengine import search, store
+    from sweepengine import store
 
-    if store.is_search_store(args.store):  # lam_min per cell of a search (sweepengine.search)
+    if store.is_search_store(args.store):  # lam_min per cell of a search, theory, collapse
+        from sweepengine.analysis import search_pipeline
+
         try:
-            print(search.analyze_store(args.store, group=args.group))
+            print(search_pipeline.run(args.store, group=args.group))
         except (StoreError, ValueError) as exc:
             return _error(str(exc))
         return 0
@@ -258,17 +260,30 @@ def _plot_arguments(p: argparse.ArgumentParser) -> None:
 def _plot(args: argparse.Namespace) -> int:
     from sweepengine.analysis import pipeline
     from sweepengine.analysis.plots import FIGURES, make_figures
-    from sweepengine.store import open_analysis, open_campaign
+    from sweepengine.store import is_search_store, open_analysis, open_campaign
 
     unknown = [n for n in args.figure or () if n not in FIGURES]
     if unknown:
         return _error(f"--figure {unknown[0]!r}: unknown figure (known: {', '.join(FIGURES)})")
     try:
-        ds = open_campaign(args.store)
-        try:
-            an = open_analysis(args.store, group=args.group)
-        except StoreError:
-            an = pipeline.analyze(ds)
+        if is_search_store(args.store):  # lam_min per cell: the figures of a dense grid are skipped
+            import xarray as xr
+
+            from sweepengine.analysis import search_pipeline
+
+            ds = xr.Dataset()
+            try:
+                an = open_analysis(args.store, group=args.group)
+            except StoreError:
+                an = None
+            if an is None or an.attrs.get("store_kind") != search_pipeline.STORE_KIND:  # none, or an older one
+                an = search_pipeline.analyze(args.store)
+        else:
+            ds = open_campaign(args.store)
+            try:
+                an = open_analysis(args.store, group=args.group)
+            except StoreError:
+                an = pipeline.analyze(ds)
         done = make_figures(ds, an, Path(args.out), list(args.figure or FIGURES))
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
@@ -335,7 +350,12 @@ VERBS: list[Verb] = [
         _analyze_arguments,
         _analyze,
     ),
-    Verb("plot", "draw the paper's figures (PNG and PDF) from a campaign store", _plot_arguments, _plot),
+    Verb(
+        "plot",
+        "draw the paper's figures (PNG and PDF) from a campaign store (a search store: lam_min_curve, collapse)",
+        _plot_arguments,
+        _plot,
+    ),
     Verb(
         "replay",
         "a recorded experiment through the same features and classifier, compared with a grid",

@@ -29,9 +29,11 @@ grid campaign's ``cell_seeds`` of the cell at its lam index 0.
 
 Layering: this is core (no analysis import). The outcome comes from a ``classify(series, times)``
 callable (the CLI passes ``sweepengine.analysis.classify.classify``). Every collision is stored
-(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, series) and the state
-of every cell is recomputed from the stored rounds, so a killed search resumes at its last whole
-round. The result, lam_min with the final bracket as its interval, is ``search_result``.
+(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, flock_radius,
+series) and the state of every cell is recomputed from the stored rounds, so a killed search
+resumes at its last whole round. The result, lam_min with the final bracket as its interval, is
+``search_result`` (``stored_result`` of a store, with each cell's flock radii ``cell_radii``);
+the analysis layer (``sweepengine.analysis.search_pipeline``) adds the theory and the collapse.
 """
 
 from __future__ import annotations
@@ -311,6 +313,7 @@ def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, class
         "outcome": (("run",), outcome),
         "diverged": (("run",), result.diverged),
         "exit_time": (("run",), result.exit_time.astype(np.float32)),
+        "flock_radius": (("run", "swarm"), result.flock_radius.astype(np.float32)),  # the theory's R
         "series": (("run", "time", "feature"), result.features.astype(np.float32)),
         "time": (("time",), result.times),
     }
@@ -509,33 +512,35 @@ def format_report(spec: SearchSpec, report: SearchReport) -> str:
     return "\n".join(lines)
 
 
-def analyze_store(path: str | Path, group: str = "analysis") -> str:
-    """``sweepengine analyze`` of a search store: lam_min per cell to ``group``, and the summary."""
-    import xarray as xr
+def cell_radii(spec: SearchSpec, rounds: list) -> np.ndarray:
+    """Mean equivalent disk radius [cells..., 2] (swarms A, B; l_a) of each cell's relaxed flocks,
+    over its replicas, from the rounds' ``flock_radius`` (NaN where no round recorded it).
 
-    from sweepengine.store import read_attrs, read_search_rounds, write_analysis
+    Replica r of a cell has the same flocks at every lam (common random numbers), so each
+    (cell, replica) counts once, at its first stored collision."""
+    sums = np.zeros((spec.n_cells, 2))
+    counts = np.zeros(spec.n_cells)
+    seen: set[tuple[int, int]] = set()
+    for ds in rounds:
+        if "flock_radius" not in ds or "replica" not in ds:
+            continue  # a round stored before flock radii were recorded
+        radius = np.asarray(ds["flock_radius"].values, dtype=np.float64)
+        for c, r, rad in zip(ds["cell"].values, ds["replica"].values, radius, strict=True):
+            if (int(c), int(r)) in seen or not np.all(np.isfinite(rad)):
+                continue
+            seen.add((int(c), int(r)))
+            sums[int(c)] += rad
+            counts[int(c)] += 1
+    with np.errstate(invalid="ignore"):
+        mean = sums / counts[:, None]
+    return mean.reshape(spec.cell_shape + (2,))
 
+
+def stored_result(path: str | Path) -> tuple[SearchSpec, SearchReport, np.ndarray]:
+    """The search store at ``path``: its campaign, ``search_result`` of its stored rounds, and
+    ``cell_radii`` [cells..., 2] (StoreError if it is not a search store)."""
+    from sweepengine.store import read_attrs, read_search_rounds
+
+    rounds = read_search_rounds(path, STATE_VARIABLES + ("replica", "flock_radius"))
     spec = parse_search(read_attrs(path)["campaign"], source=f"{path} (stored campaign)")
-    report = search_result(spec, read_search_rounds(path, STATE_VARIABLES))
-    dims = spec.cell_axes
-    coords = {a: np.asarray(spec.base.axes[a]) for a in dims}
-    ds = xr.Dataset(
-        {
-            "lam_min": (dims, report.lam_min),
-            "lam_min_lo": (dims, report.lam_lo),
-            "lam_min_hi": (dims, report.lam_hi),
-            "lam_min_ci_lo": (dims, report.ci_lo),
-            "lam_min_ci_hi": (dims, report.ci_hi),
-            "status": (dims, report.status.astype("U16")),
-            "collisions": (dims, report.collisions_per_cell),
-        },
-        coords=coords,
-        attrs={
-            "rounds": report.rounds,
-            "rel_tol": spec.rel_tol,
-            "replicas": spec.replicas,
-            "ci_level": report.ci_level,
-        },
-    )
-    write_analysis(path, ds, group=group)
-    return format_report(spec, report)
+    return spec, search_result(spec, rounds), cell_radii(spec, rounds)

@@ -422,7 +422,7 @@ class CampaignWriter:
 #
 # ``OUT.zarr`` is a Zarr group whose attrs hold the search campaign (``kind = "search"``,
 # ``campaign``, ``campaign_hash``, the cell grid, provenance); each finished round r is the group
-# ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``), built beside its
+# ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``, ``swarm``), built beside its
 # place and renamed into it, so a SIGKILL leaves whole rounds only (stray ``.NNNN.creating``
 # folders are removed by ``read_search_rounds``). Analysis goes to ``write_analysis`` as usual.
 
@@ -467,7 +467,8 @@ def write_search_round(
 
 def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None = None) -> list[xr.Dataset]:
     """Every finished round of the search store at ``path``, in order, loaded into memory
-    (only ``variables`` when given, e.g. the bracket state's ``cell, lam, outcome``)."""
+    (only those of ``variables`` it has when given, e.g. the bracket state's ``cell, lam, outcome``;
+    rounds of older stores lack ``flock_radius``)."""
     if not is_search_store(path):
         raise StoreError(f"{path}: not a sweepengine search store")
     rounds = Path(path) / "rounds"
@@ -479,5 +480,5 @@ def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None 
             raise StoreError(f"{path}: round {k} is missing (found {d.name})")
         with _quiet():
             ds = xr.open_zarr(d, consolidated=False)
-            out.append((ds if variables is None else ds[list(variables)]).load())
+            out.append((ds if variables is None else ds[[v for v in variables if v in ds]]).load())
     return out
