@@ -5,9 +5,14 @@
 #
 #     bash bench/gpu_check.sh tests early_exit          # issue 13: CUDA tests, Fig.-4 off/on + search
 #     bash bench/gpu_check.sh tests paper               # issue 12: the figure campaigns (bench/gpu_paper.sh)
+#     bash bench/gpu_check.sh tests newton              # issue 13: pair_loop "newton" vs "all", same run
 #
 # Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log, and per stage
-# its JSON or log. Stages: tests, early_exit, paper, delay. TESTS="..." overrides the test files.
+# its JSON or log. Stages: tests, early_exit, paper, delay, newton. TESTS="..." overrides the test
+# files. newton: the benchmark's four fused builds (accurate / fast math, pair_loop all / newton)
+# interleaved per configuration, at 20, 200, 40 and 400 agents per system (--agents counts per
+# swarm: 10 100 20 200), S = 16384, 65536, no tuning sweep; keep "newton" only if faster at both
+# 20 and 200 agents per system (the issue's sizes; 40 and 400 are the paper's N = 20, 200 per swarm).
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/gpu_env.sh"
@@ -20,7 +25,7 @@ for stage in "$@"; do
   stamp "$stage"
   case $stage in
     tests)
-      files=${TESTS:-$(ls tests/test_engine.py tests/test_early_exit.py tests/test_cross_device.py tests/test_delay*.py tests/test_relax*.py 2>/dev/null)}
+      files=${TESTS:-$(ls tests/test_engine.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_cross_device.py tests/test_delay*.py tests/test_relax*.py 2>/dev/null)}
       timeout "${TESTS_S:-300}" python3 -P -m pytest -q -rs -p no:cacheprovider $files > "$OUT/cuda-tests.log" 2>&1
       echo "tests rc=$?"; tail -6 "$OUT/cuda-tests.log" ;;
     early_exit)
@@ -30,7 +35,12 @@ for stage in "$@"; do
       OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;
     delay)
       timeout "${DELAY_S:-200}" python3 -P bench/delay_bench.py --device cuda:0 --agents 20 200 --tau 0.5 2.0 --out "$OUT/delay-gpu.json" 2>&1 | tail -20 ;;
-    *) echo "unknown stage $stage (tests, early_exit, paper, delay)"; exit 2 ;;
+    newton)
+      timeout "${NEWTON_S:-150}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 20 200 \
+        --systems 16384 65536 --seconds 0.3 --no-tune --no-plot --budget 120 \
+        --impls warp_fused warp_fused_newton warp_fused_fastmath warp_fused_fastmath_newton \
+        --out "$OUT/bench-gpu-newton.json" 2>&1 | grep -v "^Module" | tail -50 ;;
+    *) echo "unknown stage $stage (tests, early_exit, paper, delay, newton)"; exit 2 ;;
   esac
 done
 stamp done

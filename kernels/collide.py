@@ -12,7 +12,9 @@
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
 # finite flag) is reduced from the gathered state at every save point. Two builds of the same
-# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2).
+# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2);
+# either with pair_loop "newton": each unordered pair evaluated once per stage (Newton's third law,
+# the reaction scattered to the partner through a per-system scratch array, one more barrier).
 #
 # Reference publications
 #   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
@@ -31,6 +33,10 @@ import numpy as np
 import warp as wp
 
 from sweepengine.kernels.exit import SETTLE_TOLERANCE, agent_spread, rigid_translation, swarms_decided
+from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
+from sweepengine.specs import PAIR_LOOPS  # "all": every ordered pair i != j; "newton": each pair once
+
+__all__ = ["MAX_BLOCK", "PAIR_LOOPS", "cuda_launch_shape", "integrate", "integrate_kernel", "launch_shape"]
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -113,8 +119,16 @@ def morse_force_fast(d: wp.vec2, C_over_l: float, neg_log2e: float, neg_log2e_ov
     return d * ((exp2_approx(r * neg_log2e) - C_over_l * exp2_approx(r * neg_log2e_over_l)) * rinv)
 
 
-def _make_integrate(fast: bool):
-    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math)."""
+@wp.func_native("WP_TILE_SYNC();")
+def block_barrier():
+    """Barrier of the thread block (``__syncthreads`` on CUDA, a fiber switch of the CPU block):
+    every lane of the block must reach it. Global writes before it are visible to the block after."""
+    ...
+
+
+def _make_integrate(fast: bool, newton: bool = False):
+    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
+    ``newton`` the once-per-pair loop (pair_loop "newton")."""
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -150,6 +164,7 @@ def _make_integrate(fast: bool):
         exit_index: wp.array(dtype=int),
         x_exit_out: wp.array2d(dtype=wp.vec2),
         v_swarm_out: wp.array2d(dtype=wp.vec2),
+        react: wp.array2d(dtype=wp.vec2),
     ):
         """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
@@ -164,6 +179,12 @@ def _make_integrate(fast: bool):
         with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in (the
         previous launch's x_exit_out / v_swarm_out), so that resumed launches give the single
         launch's records bit for bit; exit_index is then the run's save point too.
+
+        newton: lane i of a system of n agents evaluates the pairs (i, i + k mod n), k = 1 .. n/2
+        (the n/2-apart pair, n even, only from i < n/2): every unordered pair once, n(n-1)/2, the
+        same count per lane to within one. It adds f_ij to its own force and -f_ij to react[s, j]
+        (zero between stages); after a barrier each lane adds and clears its own entry. Only the
+        order of the sums differs from the default loop (float32 round-off).
         """
         b, lane = wp.tid()
         g = lane / slot_size
@@ -196,6 +217,9 @@ def _make_integrate(fast: bool):
         slot = int(-1)
         if valid:
             slot = snapshot_slot[sr]
+        n_pairs = wp.where(i < n, (n - 1) / 2, 0)  # newton: this lane's pairs per stage
+        if n % 2 == 0 and i < n / 2:
+            n_pairs = n / 2
         alive = int(1)
         has_exited = int(0)  # early exit: this system stopped integrating
         exited = int(0)  # this launch's save point of the exit (< 0: in an earlier launch)
@@ -227,13 +251,30 @@ def _make_integrate(fast: bool):
                     for stage in range(4):
                         xt = wp.tile(xk, preserve_type=True)
                         f = wp.vec2(0.0, 0.0)
-                        for j in range(n):
-                            # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
-                            d = wp.tile_extract(xt, base + j) - xk
-                            if wp.static(fast):
-                                f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                            else:
-                                f += morse_force(d, Cl, inv_l)
+                        if wp.static(newton):
+                            for off in range(1, n_pairs + 1):
+                                p = i + off  # the partner, i + off mod n
+                                if p >= n:
+                                    p -= n
+                                d = wp.tile_extract(xt, base + p) - xk
+                                if wp.static(fast):
+                                    fij = morse_force_fast(d, Cl, nlog2e, nlog2e_l)
+                                else:
+                                    fij = morse_force(d, Cl, inv_l)
+                                f += fij
+                                wp.atomic_add(react, sr, p, -fij)  # a plain add on CPU (fibers don't interleave)
+                            block_barrier()
+                            if i < n:
+                                f += react[sr, i]
+                                react[sr, i] = wp.vec2(0.0, 0.0)
+                        else:
+                            for j in range(n):
+                                # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
+                                d = wp.tile_extract(xt, base + j) - xk
+                                if wp.static(fast):
+                                    f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
+                                else:
+                                    f += morse_force(d, Cl, inv_l)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight = 1.0
@@ -367,7 +408,6 @@ def _make_integrate(fast: bool):
 # {launch-bounds 512, 64, 72} at every size in the H100 occupancy sweep of 2026-12-14 (accurate
 # +25-30 %, fast math +5 %). The cap also keeps MAX_BLOCK-thread blocks launchable (72 x 512 <
 # 64K registers per SM); Warp takes it instead of launch_bounds (not both). Ignored on CPU.
-MAX_BLOCK = 512
 CUDA_MAX_REGISTERS = {False: 72, True: 64}
 SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
 integrate_collisions = wp.kernel(
@@ -382,74 +422,41 @@ integrate_collisions_fast = wp.kernel(
     module="unique",
     module_options={"fast_math": True},
 )
-_VARIANTS: dict[tuple[bool, int | None], wp.Kernel] = {
-    (False, None): integrate_collisions,
-    (True, None): integrate_collisions_fast,
+_VARIANTS: dict[tuple[bool, int | None, bool], wp.Kernel] = {
+    (False, None, False): integrate_collisions,
+    (True, None, False): integrate_collisions_fast,
 }
 
 
-def integrate_kernel(fast_math: bool = False, max_registers: int | None = None) -> wp.Kernel:
+def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, pair_loop: str = "all") -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
-    (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob)."""
-    key = (bool(fast_math), max_registers)
+    (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
+    pair loop ``pair_loop`` (``PAIR_LOOPS``; the "newton" builds are compiled on first use)."""
+    if pair_loop not in PAIR_LOOPS:
+        raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+    fast, newton = bool(fast_math), pair_loop == "newton"
+    key = (fast, max_registers, newton)
     if key not in _VARIANTS:
+        cap = CUDA_MAX_REGISTERS[fast] if max_registers is None else int(max_registers)
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(bool(fast_math)),
-            name=f"integrate_collisions_f{int(bool(fast_math))}_r{int(max_registers)}",
+            _make_integrate(fast, newton),
+            name=f"integrate_collisions_f{int(fast)}_r{cap}" + ("_newton" if newton else ""),
             enable_backward=False,
-            cuda_max_registers=int(max_registers),
+            cuda_max_registers=cap,
             module="unique",
-            module_options={"fast_math": bool(fast_math)},
+            module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
 
 
-def launch_shape(
-    M: int, device: str, systems_per_block: int | None = None, block_dim: int | None = None
-) -> tuple[int, int]:
-    """(systems per block, threads per block) for systems of M padded agents.
-
-    CPU: one system per block of M fibers (more systems per block buys nothing on one core).
-    CUDA: the block holding the most whole systems per thread, i.e. the fewest idle lanes
-    (systems_per_block * M / block_dim largest), among warp multiples up to 256 (512 when a
-    system needs more), ties going to the smaller block; e.g. M = 20 -> 8 systems in 160 threads,
-    M = 40 -> 4 in 160, M = 200 -> 1 in 224, M = 400 -> 1 in 416. Either value can be forced.
-    """
-    if M > MAX_BLOCK:
-        raise ValueError(f"M={M} agents per system exceeds the kernel's block limit {MAX_BLOCK}")
-    cuda = wp.get_device(device).is_cuda
-    if systems_per_block is None and block_dim is None:
-        return cuda_launch_shape(M) if cuda else (1, max(2, M))
-    if systems_per_block is None:
-        systems_per_block = block_dim // M
-    if block_dim is None:
-        block_dim = systems_per_block * M
-        if cuda:
-            block_dim = -(-block_dim // 32) * 32
-        block_dim = max(2, block_dim)
-    if systems_per_block < 1 or systems_per_block * M > block_dim or block_dim > MAX_BLOCK:
-        raise ValueError(
-            f"systems_per_block={systems_per_block} x M={M} does not fit block_dim={block_dim} (max {MAX_BLOCK})"
-        )
-    return int(systems_per_block), int(block_dim)
-
-
-def cuda_launch_shape(M: int) -> tuple[int, int]:
-    """Default CUDA (systems per block, block_dim) for M agents per system (see launch_shape)."""
-    limit = 256 if M <= 256 else MAX_BLOCK
-    best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
-    B = -best[1]
-    return B // M, B
-
-
-def bytes_per_system(M: int, n_saves: int) -> int:
+def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
     """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
 
     x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; nine per-system scalars
     (with exit_distance, exit_index); features [S, n_saves, N_FEATURES] float32. Nothing scales
-    with M^2 (pairs live in registers).
+    with M^2 (pairs live in registers). pair_loop "newton" adds the reaction scratch [S, M] vec2.
     """
-    return 4 * (M * (4 * 2 + 2) + 9 + n_saves * N_FEATURES)
+    return 4 * (M * (4 * 2 + 2 + 2 * (pair_loop == "newton")) + 9 + n_saves * N_FEATURES)
 
 
 def integrate(
@@ -479,6 +486,7 @@ def integrate(
     settle_tol: float = SETTLE_TOLERANCE,
     resume: dict[str, np.ndarray] | None = None,
     k_start: int = 0,
+    pair_loop: str = "all",
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -495,13 +503,14 @@ def integrate(
     system to the end. ``exit_index`` [S] is each system's exit save point (-1: never).
     ``resume`` (a previous launch's outputs, x0/v0 its ``x``/``v``) and ``k_start`` (the run's
     save point of this launch's first record) continue a longer run in several launches, bit for
-    bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that.
+    bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that. ``pair_loop``
+    "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring).
     """
     S, M = x0.shape[:2]
     n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
     n_snap_t = (n_saves - 1) // snapshot_stride + 1
     spb, B = launch_shape(M, device, systems_per_block, block_dim)
-    kernel = integrate_kernel(fast_math, max_registers)
+    kernel = integrate_kernel(fast_math, max_registers, pair_loop)
     with wp.ScopedDevice(device):
         f32 = np.float32
         arr2 = lambda a: wp.array(np.ascontiguousarray(a, dtype=f32), dtype=wp.vec2)  # noqa: E731
@@ -514,6 +523,7 @@ def integrate(
         exit_index = wp.full(S, -1, dtype=int)
         x_exit_out = wp.zeros((S, M), dtype=wp.vec2)
         v_swarm_out = wp.zeros((S, M), dtype=wp.vec2)
+        react = wp.zeros((S, M) if pair_loop == "newton" else (1, 1), dtype=wp.vec2)  # zero between stages
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
         zeros = np.zeros((S, M, 2), f32)
         x_exit_in = zeros if resume is None else resume["x_exit"]
@@ -549,7 +559,7 @@ def integrate(
                 float(settle_tol),
                 int(spb),  # last: benchmarks read it back as inputs[-1]
             ],
-            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index, x_exit_out, v_swarm_out],
+            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index, x_exit_out, v_swarm_out, react],
             block_dim=B,
             device=device,
         )

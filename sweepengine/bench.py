@@ -4,13 +4,17 @@
                                 [--systems 1024 4096 16384 65536] [--quick] [--out bench/results/NAME.json]
 
 Measures, on one device, directed pair interactions per second (one per ordered pair i != j of a
-system per force evaluation, four evaluations per RK4 step; nothing uses Newton's third law) and
-system-steps per second, for the fused kernel (``sweepengine.kernels.collide``: one launch for the whole run,
-several systems per block) and the baselines of ``sweepengine.kernels.baselines`` (batched NumPy over the
-(S, M, M) pair tensor, a naive thread-per-agent Warp kernel with one launch per RK4 stage, and
-batched PyTorch eager / ``torch.compile`` where torch imports). ``--agents`` counts agents per
-swarm; every system holds two full swarms, M = 2 N agents. The equations are those of
-docs/physics.md §1 (Hindes et al., Phys. Rev. E 103, 062602, 2021).
+system per force evaluation, four evaluations per RK4 step) and system-steps per second, for the
+fused kernel (``sweepengine.kernels.collide``: one launch for the whole run, several systems per
+block; ``warp_fused_newton`` / ``warp_fused_fastmath_newton``: its pair_loop "newton" builds, which
+evaluate each unordered pair once and apply it to both agents: their pairs/s count the M(M-1)
+directed pairs as done, half of them not computed, ``pairs_computed_per_s`` the computed ones; every
+other implementation computes every pair it counts) and the baselines of
+``sweepengine.kernels.baselines`` (batched NumPy over the (S, M, M) pair tensor, a naive
+thread-per-agent Warp kernel with one launch per RK4 stage, and batched PyTorch eager /
+``torch.compile`` where torch imports). ``--agents`` counts agents per swarm; every system holds
+two full swarms, M = 2 N agents. The equations are those of docs/physics.md §1 (Hindes et al.,
+Phys. Rev. E 103, 062602, 2021).
 
 Time per configuration is adaptive: one calibration step, then as many steps as fill
 ``--seconds``. The JSON records device, versions, git sha (``runner.code_version``) and the source digest of
@@ -78,7 +82,17 @@ def initial_state(N: int, S: int, seed: int = 0) -> dict[str, np.ndarray]:
 class FusedWarp:
     """The production kernel (sweepengine.kernels.collide.integrate_collisions) on resident device arrays."""
 
-    def __init__(self, state, *, device, fast_math=False, systems_per_block=None, block_dim=None, max_registers=None):
+    def __init__(
+        self,
+        state,
+        *,
+        device,
+        fast_math=False,
+        systems_per_block=None,
+        block_dim=None,
+        max_registers=None,
+        pair_loop="all",
+    ):
         import warp as wp
 
         import sweepengine.kernels.collide as kc
@@ -107,12 +121,14 @@ class FusedWarp:
             block_dim=block_dim,
             arrays=True,
             max_registers=max_registers,
+            pair_loop=pair_loop,
         )
         self.out, self.launch = out, out["launch"]
         self.systems_per_block = int(self.launch["inputs"][-1])
         self.block_dim = int(self.launch["block_dim"])
-        self.name = "warp_fused_fastmath" if fast_math else "warp_fused"
-        self.max_registers = max_registers
+        build = "warp_fused_fastmath" if fast_math else "warp_fused"
+        self.name = build + ("_newton" if pair_loop == "newton" else "")
+        self.max_registers, self.pair_loop = max_registers, pair_loop
 
     def step(self, n_steps: int = 1) -> None:
         self.launch["inputs"][self.kc.SAVE_EVERY_ARG] = int(n_steps)
@@ -125,15 +141,24 @@ class FusedWarp:
         return bool(np.all(self.out["features"].numpy()[:, -1, -1] == 1.0))
 
 
+#: the fused kernel's builds by implementation name ("_newton": pair_loop "newton", each pair
+#: evaluated once per stage; its pairs/s still count all M(M-1) directed pairs, half of them not
+#: computed but applied as the reaction)
+FUSED = {
+    "warp_fused": {},
+    "warp_fused_fastmath": {"fast_math": True},
+    "warp_fused_newton": {"pair_loop": "newton"},
+    "warp_fused_fastmath_newton": {"fast_math": True, "pair_loop": "newton"},
+}
+
+
 def make_runner(impl: str, state, device: str, **kw):
     """A runner with step(n), synchronize() for one implementation name."""
     from sweepengine.kernels import baselines
 
     args = [state[k] for k in ("x0", "v0", "alpha", "lam", "n_a", "n_b", "beta", "C", "l")]
-    if impl == "warp_fused":
-        return FusedWarp(state, device=device, **kw)
-    if impl == "warp_fused_fastmath":
-        return FusedWarp(state, device=device, fast_math=True, **kw)
+    if impl in FUSED:
+        return FusedWarp(state, device=device, **FUSED[impl], **kw)
     if impl == "warp_naive":
         return baselines.NaiveWarpRK4(*args, dt=DT, device=device)
     if impl == "numpy":
@@ -192,7 +217,9 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
             block_dim=runner.block_dim,
             lane_use=runner.systems_per_block * M / runner.block_dim,
             max_registers=runner.max_registers,
-            bytes_per_system=runner.kc.bytes_per_system(M, 2),
+            bytes_per_system=runner.kc.bytes_per_system(M, 2, runner.pair_loop),
+            pair_loop=runner.pair_loop,
+            pairs_computed_per_s=rec["pairs_per_s"] / (2 if runner.pair_loop == "newton" else 1),
             all_finite=runner.all_finite(),
         )
     del runner
@@ -205,7 +232,8 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
 
 
 def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)) -> list[dict]:
-    """Max |x - x_ref| (float64 NumPy reference) after 1 and 100 RK4 steps, accurate vs fast math."""
+    """Max |x - x_ref| (float64 NumPy reference) after 1 and 100 RK4 steps: accurate, fast math and
+    the accurate build with pair_loop "newton"."""
     import sweepengine.kernels.collide as kc
     from sweepengine.kernels.reference import integrate_reference
 
@@ -218,13 +246,13 @@ def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)
                 dt=DT, n_steps=n_steps,
             )  # fmt: skip
             row = {"agents_per_swarm": N, "steps": n_steps, "systems": S}
-            for fm in (False, True):
+            for key, fm, pl in (("accurate", False, "all"), ("fast_math", True, "all"), ("newton", False, "newton")):
                 out = kc.integrate(
                     st["x0"], st["v0"], st["alpha"], st["lam"], st["n_a"], st["n_b"], st["beta"], st["C"], st["l"],
                     np.full(S, np.inf, np.float32), dt=DT, n_saves=2, save_every=n_steps,
                     snapshot_slot=np.full(S, -1, np.int32), snapshot_stride=1, device=device, fast_math=fm,
+                    pair_loop=pl,
                 )  # fmt: skip
-                key = "fast_math" if fm else "accurate"
                 row[f"{key}_max_abs_dx"] = float(np.abs(out["x"] - xr).max())
                 row[f"{key}_max_abs_dv"] = float(np.abs(out["v"] - vr).max())
             rows.append(row)
@@ -327,9 +355,9 @@ def plan(a: argparse.Namespace, cuda: bool, have_torch: bool) -> dict:
     cfg.setdefault("budget", None)
     if a.budget is not None:
         cfg["budget"] = a.budget
-    impls = ["warp_fused", "warp_naive", "numpy"]
+    impls = ["warp_fused", "warp_fused_newton", "warp_naive", "numpy"]
     if cuda:
-        impls.insert(1, "warp_fused_fastmath")
+        impls.insert(2, "warp_fused_fastmath")
     if have_torch:
         impls += ["torch_eager", "torch_compile"]
     cfg["impls"] = impls

@@ -7,7 +7,8 @@ count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` 
 ``[fixed]`` holds what all cells share (friction beta, initial distance D, duration T, step dt,
 save_interval of the decimated series, optional snapshot_interval); ``[run]`` holds how to run it
 (device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
-decided collisions stop integrating, kernels/exit.py).
+decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, or "newton":
+each pair evaluated once per stage, the same collisions to float32 round-off).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
 e.g. ``campaign.toml: [grid].lam: empty axis``. ``CampaignSpec.canonical`` is the campaign's
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sweepengine.specs import DELAY_SCOPES, check_device, steps_of
+from sweepengine.specs import DELAY_SCOPES, PAIR_LOOPS, check_device, steps_of
 
 #: float grid axes with their lower bound (inclusive?) and the problem's wording
 FLOAT_AXES: dict[str, tuple[float | None, bool]] = {
@@ -59,7 +60,7 @@ FIXED_KEYS = {
     "speed_limit_factor": "optional",
     "delay_scope": "optional",
 }
-RUN_KEYS = ("device", "systems_per_batch", "cells_per_unit", "fast_math", "early_exit")
+RUN_KEYS = ("device", "systems_per_batch", "cells_per_unit", "fast_math", "early_exit", "pair_loop")
 TOP_KEYS = ("name", "description", "grid", "fixed", "run")
 
 
@@ -75,7 +76,8 @@ class CampaignSpec:
     agents; tau delay, noise D_xi, default [0.0]: docs/delay-noise.md); seeds: replicas per cell;
     beta, D, T, dt, save_interval, snapshot_interval, relax_iterations, speed_limit_factor,
     delay_scope ("all" | "inter"): the [fixed] table in model units; device,
-    systems_per_batch, cells_per_unit, fast_math, early_exit: the [run] table.
+    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "newton"): the
+    [run] table.
     """
 
     axes: dict[str, tuple]
@@ -94,6 +96,7 @@ class CampaignSpec:
     cells_per_unit: int = 16
     fast_math: bool | None = None
     early_exit: bool = True
+    pair_loop: str = "all"
     name: str = ""
     description: str = ""
     source: str = field(default="", repr=False, compare=False)
@@ -150,17 +153,21 @@ class CampaignSpec:
         run = [] if self.fast_math is None else [f"fast_math = {'true' if self.fast_math else 'false'}"]
         if not self.early_exit:  # on (the default) adds nothing: stores made with it keep their hash
             run.append("early_exit = false")
+        if self.pair_loop != "all":  # like fast_math: round-off differs, so the store does too
+            run.append(f'pair_loop = "{self.pair_loop}"')
         if run:
             lines += ["", "[run]", *run]
         return "\n".join(lines) + "\n"
 
     @property
     def seed_text(self) -> str:
-        """The canonical text that seeds the cells (``grid.cell_seeds``): early_exit left out, so
-        that a campaign with and without it runs the same collisions (its stores still differ)."""
-        if self.early_exit:
+        """The canonical text that seeds the cells (``grid.cell_seeds``): early_exit and pair_loop
+        left out, so that a campaign with and without them runs the same collisions (its stores
+        still differ)."""
+        if self.early_exit and self.pair_loop == "all":
             return self.canonical
-        return CampaignSpec(**{f: getattr(self, f) for f in self.__dataclass_fields__} | {"early_exit": True}).canonical
+        defaults = {"early_exit": True, "pair_loop": "all"}
+        return CampaignSpec(**{f: getattr(self, f) for f in self.__dataclass_fields__} | defaults).canonical
 
     @property
     def campaign_hash(self) -> str:
@@ -312,6 +319,11 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
             if not isinstance(run[key], bool):
                 raise fail(f"[run].{key}", f"must be true or false, got {_type(run[key])}")
             r[key] = run[key]
+    if "pair_loop" in run:
+        if run["pair_loop"] not in PAIR_LOOPS:
+            shown = repr(run["pair_loop"]) if isinstance(run["pair_loop"], str) else _type(run["pair_loop"])
+            raise fail("[run].pair_loop", f"{shown} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+        r["pair_loop"] = run["pair_loop"]
     return CampaignSpec(
         axes=axes,
         seeds=seeds,

@@ -28,7 +28,14 @@ import numpy as np
 from sweepengine.features import FEATURE_NAMES, INDEX, flock_radius
 from sweepengine.geometry import place_swarms
 from sweepengine.seeds import noise_seeds, swarm_seeds
-from sweepengine.specs import CollisionBatch, check_delay, check_device, history_bytes_per_system, steps_of
+from sweepengine.specs import (
+    PAIR_LOOPS,
+    CollisionBatch,
+    check_delay,
+    check_device,
+    history_bytes_per_system,
+    steps_of,
+)
 
 #: fraction of the device's free memory a batch's delay history may take before it is split
 HISTORY_MEMORY_FRACTION = 0.5
@@ -211,6 +218,7 @@ def simulate(
         device=batch.device,
         fast_math=batch.fast_math,
         early_exit=batch.early_exit,
+        pair_loop=batch.pair_loop,
         tau=batch.tau,
         noise=batch.noise,
         delay_scope=batch.delay_scope,
@@ -281,6 +289,7 @@ def integrate(
     device: str = "cpu",
     fast_math: bool = False,
     early_exit: bool = True,
+    pair_loop: str = "all",
     tau: np.ndarray | float = 0.0,
     noise: np.ndarray | float = 0.0,
     delay_scope: str = "all",
@@ -295,8 +304,9 @@ def integrate(
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
-    with a delay or noise always run to the end. tau (delay, 0 or >= dt), noise (D_xi >= 0) [S] and
-    delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
+    with a delay or noise always run to the end. pair_loop: "all" or "newton" (each pair evaluated
+    once per stage, specs.PAIR_LOOPS; systems with a delay or noise always use "all"). tau (delay,
+    0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
     ``integrate_collisions`` (bit-identical to a batch without delay), the others in
     ``kernels/delay.py``, split into launches whose history fits ``history_budget`` bytes (default:
     half the device's free memory); ValueError naming the bytes if one system's history alone does
@@ -342,6 +352,8 @@ def integrate(
     if not (np.all(np.isfinite(tau)) and np.all(tau >= 0) and np.all(np.isfinite(noise)) and np.all(noise >= 0)):
         raise ValueError("tau and noise must be finite and >= 0")
     check_delay(tau, float(dt), delay_scope)
+    if pair_loop not in PAIR_LOOPS:
+        raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
     noise_seed = noise_seeds(np.arange(S)) if noise_seed is None else np.broadcast_to(noise_seed, (S,))
     args = (
         x0,
@@ -358,7 +370,9 @@ def integrate(
     device = resolve_device(device)
     timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
     plain = (tau == 0) & (noise == 0)
-    launch = dict(snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, **timing)
+    launch = dict(
+        snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
+    )
     if plain.all() and on_segment is not None and n_saves > 1:
         out = _segmented(args, launch, on_segment, segment_seconds)
     elif plain.all():

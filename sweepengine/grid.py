@@ -134,6 +134,7 @@ def batch_kwargs(spec: CampaignSpec, flat: np.ndarray, seeds: np.ndarray) -> dic
         relax_iterations=spec.relax_iterations,
         speed_limit_factor=spec.speed_limit_factor,
         early_exit=spec.early_exit,
+        pair_loop=spec.pair_loop,
         tau=p["tau"],
         noise=p["noise"],
         delay_scope=spec.delay_scope,

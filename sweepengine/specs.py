@@ -34,6 +34,9 @@ PER_SYSTEM_FIELDS: dict[str, tuple[type, float | None, bool]] = {
 }
 #: how far the communication delay reaches (docs/delay-noise.md §1): every pair, or across swarms only
 DELAY_SCOPES: tuple[str, ...] = ("all", "inter")
+#: the kernel's pair loop (kernels/collide.py PAIR_LOOPS): every ordered pair, or each pair once
+#: with Newton's third law (results equal to float32 round-off)
+PAIR_LOOPS: tuple[str, ...] = ("all", "newton")
 
 
 def steps_of(duration: float, dt: float, name: str) -> int:
@@ -104,7 +107,10 @@ class CollisionBatch:
     noise: acceleration-noise intensity D_xi >= 0, per system; delay_scope "all" (every pair
     delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md. relax_iterations
     caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
-    engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400).
+    engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
+    ordered pair summed by its receiving agent) or "newton" (each pair evaluated once and applied
+    to both agents; same results to float32 round-off, bench/README.md for the speed; systems
+    with a delay or noise always use "all").
     """
 
     n_a: np.ndarray
@@ -132,6 +138,7 @@ class CollisionBatch:
     tau: np.ndarray = 0.0
     noise: np.ndarray = 0.0
     delay_scope: str = "all"
+    pair_loop: str = "all"
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -170,6 +177,8 @@ class CollisionBatch:
         check_delay(self.tau, self.dt, self.delay_scope)
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
+        if self.pair_loop not in PAIR_LOOPS:
+            raise ValueError(f"pair_loop={self.pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
         if not isinstance(self.early_exit, bool):
             raise ValueError(f"early_exit must be True or False, got {self.early_exit!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:
