@@ -14,8 +14,9 @@ from test_engine import C_PAPER, L_PAPER, collision_batch, lattice_state, random
 import sweepengine.kernels.collide as kc
 from sweepengine.campaign import CampaignError, parse_campaign
 from sweepengine.engine import integrate
-from sweepengine.grid import cell_seeds
+from sweepengine.grid import batch_kwargs, cell_seeds
 from sweepengine.kernels.reference import agent_mask, integrate_reference, morse_derivative
+from sweepengine.specs import CollisionBatch
 
 DEVICES = device_params()
 TINY = Path(__file__).parent / "data" / "campaigns" / "tiny.toml"
@@ -171,6 +172,8 @@ def test_campaign_pair_loop_key():
     assert newton.campaign_hash != base.campaign_hash
     assert parse_campaign(newton.canonical).pair_loop == "newton"
     np.testing.assert_array_equal(cell_seeds(newton), cell_seeds(base))  # the same collisions
+    flat = np.arange(2)
+    assert CollisionBatch(**batch_kwargs(newton, flat, cell_seeds(newton).reshape(-1)[flat])).pair_loop == "newton"
     for bad in ('"Newton"', "1", "true"):
         with pytest.raises(CampaignError, match=r"\[run\]\.pair_loop: .* is not one of 'all', 'newton'") as e:
             parse_campaign(text.replace("[run]", f"[run]\npair_loop = {bad}"))
