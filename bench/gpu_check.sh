@@ -29,7 +29,9 @@ for stage in "$@"; do
     paper)
       OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;
     delay)
-      timeout "${DELAY_S:-200}" python3 -P bench/delay_bench.py --device cuda:0 --agents 20 200 --tau 0.5 2.0 --out "$OUT/delay-gpu.json" 2>&1 | tail -20 ;;
+      # issue 15 item 5: --agents per swarm, i.e. 20 and 200 agents per system
+      timeout "${DELAY_S:-200}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --delay 0.5 2.0 \
+        --out "$OUT/delay-gpu.json" 2>&1 | grep -v "^Module" | tail -20 ;;
     *) echo "unknown stage $stage (tests, early_exit, paper, delay)"; exit 2 ;;
   esac
 done

@@ -316,11 +316,14 @@ def integrate_delayed(
     snapshot_stride: int,
     device: str = "cpu",
     fast_math: bool = False,
+    arrays: bool = False,
 ) -> dict[str, np.ndarray]:
     """Launch the delayed/noisy integrator once for the whole batch (shapes as ``collide.integrate``).
 
     tau, noise (D) [S] >= 0 with tau = 0 or tau >= dt; noise_seed [S] int32; delay_scope "all" or
-    "inter". Returns the same dictionary as ``collide.integrate``.
+    "inter". Returns the same dictionary as ``collide.integrate``; ``arrays=True``, as there, the
+    Warp device arrays unsynchronised and under ``"launch"`` the ``wp.launch_tiled`` keywords, to
+    launch again on the resident inputs (benchmarks: each launch rebuilds the pre-history from x0).
     """
     if delay_scope not in DELAY_SCOPES:
         raise ValueError(f"delay_scope={delay_scope!r} is not one of {DELAY_SCOPES}")
@@ -348,8 +351,8 @@ def integrate_delayed(
         v_out = wp.zeros((S, M), dtype=wp.vec2)
         hist_x = wp.empty(max(total, 1), dtype=wp.vec2)
         hist_v = wp.empty(max(total, 1), dtype=wp.vec2)
-        wp.launch_tiled(
-            kernel,
+        launch = dict(
+            kernel=kernel,
             dim=[-(-S // spb)],
             inputs=[
                 arr2(x0),
@@ -381,6 +384,10 @@ def integrate_delayed(
             block_dim=B,
             device=device,
         )
+        wp.launch_tiled(**launch)
+        if arrays:
+            out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
+            return {**out, "launch": launch}
         return {
             "features": features.numpy(),
             "snap_x": snap_x.numpy(),

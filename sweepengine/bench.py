@@ -2,6 +2,7 @@
 
     python -m sweepengine.bench [--device cpu|cuda:0] [--agents 10 20 50 100 200]
                                 [--systems 1024 4096 16384 65536] [--quick] [--out bench/results/NAME.json]
+    python -m sweepengine.bench --delay 0.5 2.0 [--agents 10 100] ...   # delay kernel vs tau = 0 (bench_delay.py)
 
 Measures, on one device, directed pair interactions per second (one per ordered pair i != j of a
 system per force evaluation, four evaluations per RK4 step; nothing uses Newton's third law) and
@@ -297,7 +298,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--budget", type=float, help="stop starting new configurations after this many seconds")
     p.add_argument("--no-plot", action="store_true", help="do not draw the PNG")
     p.add_argument("--out", type=Path, help="JSON path (default bench/results/bench-<device>.json)")
+    g = p.add_argument_group("delay mode (sweepengine.bench_delay: tau = 0 kernel vs kernels/delay.py)")
+    g.add_argument("--delay", type=float, nargs="+", metavar="TAU", help="time the delay kernel at these tau")
+    g.add_argument("--noise", type=float, default=0.01, help="D of the noise configurations (default 0.01)")
+    g.add_argument("--repeat", type=int, help="timed rounds per configuration, median (default 3)")
     a = p.parse_args(argv)
+    if a.delay is not None and (any(not t >= DT for t in a.delay) or not a.noise > 0):
+        p.error(f"--delay: every tau must be >= dt = {DT} and --noise > 0, got {a.delay}, {a.noise}")
+    if a.repeat is not None and a.repeat < 1:
+        p.error(f"--repeat must be positive, got {a.repeat}")
     for name in ("agents", "systems"):
         vals = getattr(a, name)
         if vals is not None and any(v < 1 for v in vals):
@@ -354,6 +363,10 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"error: --device: {exc}", file=sys.stderr)
         return 2
+    if a.delay is not None:
+        from sweepengine.bench_delay import run
+
+        return run(a, device)
     from sweepengine.kernels.baselines import torch_available
 
     cuda = device.startswith("cuda")

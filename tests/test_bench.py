@@ -180,7 +180,39 @@ def test_bench_quick_end_to_end(tmp_path):
     assert out.with_suffix(".png").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("bad", [["--agents", "0"], ["--seconds", "-1"], ["--device", "tpu"]])
+def test_bench_delay_mode_quick(tmp_path):
+    """``--delay``: the tau = 0 fused kernel and the delay kernel (each tau, both scopes, noise,
+    tau + noise) timed in one run; pairs/s consistent with the pair count, ratios to tau = 0,
+    history bytes per system (kernels/delay.py's ring buffer)."""
+    from sweepengine.specs import history_bytes_per_system
+
+    out = tmp_path / "d.json"
+    cmd = [sys.executable, "-m", "sweepengine.bench", "--delay", "0.5", "1.0", "--quick", "--agents", "3"]
+    cmd += ["--systems", "2", "--seconds", "0.02", "--repeat", "2", "--device", warp_devices()[0], "--out", str(out)]
+    r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    report = json.loads(out.read_text())
+    assert report["environment"]["git_sha"] and report["plan"]["tau"] == [0.5, 1.0]
+    rows = report["results"]
+    got = [(row["kernel"], row["tau"], row["noise"], row["delay_scope"]) for row in rows]
+    assert got == [("plain", 0.0, 0.0, "all"), ("delay", 0.5, 0.0, "all"), ("delay", 0.5, 0.0, "inter"),
+                   ("delay", 1.0, 0.0, "all"), ("delay", 1.0, 0.0, "inter"), ("delay", 0.0, 0.01, "all"),
+                   ("delay", 0.5, 0.01, "all")]  # fmt: skip
+    for row in rows:
+        assert row["agents_per_system"] == 6 and row["systems"] == 2 and len(row["times"]) == 2
+        assert row["pairs_per_s"] == pytest.approx(4 * 2 * 6 * 5 * row["steps"] / row["seconds"])
+        assert 0 <= row["launch_s"] < row["seconds"] and row["pairs_per_s_steps"] >= row["pairs_per_s"]
+        assert row["ratio_to_tau0"] == pytest.approx(row["pairs_per_s"] / rows[0]["pairs_per_s"])
+        assert row["ratio_to_tau0_steps"] == pytest.approx(row["pairs_per_s_steps"] / rows[0]["pairs_per_s_steps"])
+        assert row["all_finite"]
+        assert row["history_bytes_per_system"] == (history_bytes_per_system(row["tau"], 0.02, 6) if row["tau"] else 0)
+    assert rows[3]["history_bytes_per_system"] > rows[1]["history_bytes_per_system"] > 0
+    assert set(report["summary"]) == {"6:2"}
+
+
+@pytest.mark.parametrize(
+    "bad", [["--agents", "0"], ["--seconds", "-1"], ["--device", "tpu"], ["--delay", "0.01"], ["--repeat", "0"]]
+)
 def test_bench_bad_options_fail_cleanly(tmp_path, bad):
     r = subprocess.run(
         [sys.executable, "-m", "sweepengine.bench", "--quick", *bad, "--out", str(tmp_path / "x.json")],
