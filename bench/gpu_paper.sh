@@ -13,7 +13,8 @@
 # about 3-4 min in all. A step that would start after BUDGET seconds is skipped and says so.
 #
 # Writes (at most 8 files come back from the lead's device tool):
-#   $OUT/summaries.txt  device, the FIRE residuals at N = 100/200/400 on this device, per-step timings,
+#   $OUT/summaries.txt  device, the FIRE residuals at N = 100/200/400 on this device (accurate and
+#                       fast math), per-step timings,
 #                       every `analyze` summary, the reproduction numbers
 #   $OUT/figures.tgz    figures/<campaign>/*.png|pdf
 #   $OUT/analysis.tgz   each store's analysis group and attributes (small; for re-plotting)
@@ -32,10 +33,11 @@ say() { echo "== $* (t = $(since) s)" >> "$S"; }
   nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader 2>&1; } > "$S"
 # the one sweepengine namespace from this checkout, without pip (bench/gpu_env.sh); hence python3 -P
 source "$(dirname "$0")/gpu_env.sh"
-# the FIRE relaxation on this device (residuals re-checked in float64, cost vs a collision; ~20 s)
+# the FIRE relaxation on this device, accurate and fast-math builds (one row each per N; residuals
+# re-checked in float64, cost vs a collision; ~40 s, inside the same 90 s cap and BUDGET)
 # and the committed CPU trajectory against this device (tests/test_cross_device.py)
 say "FIRE relaxation check"
-timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 2>&1 | grep -v "^Module" >> "$S"
+timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 --fast-math 2>&1 | grep -v "^Module" >> "$S"
 timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 STORES=()

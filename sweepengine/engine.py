@@ -132,9 +132,11 @@ def relax_flocks(
     iterations: int,
     device: str,
     tolerance: float = RELAX_TOLERANCE,
+    fast_math: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Relaxed centred flock shapes [K, max n, 2] of K swarms, their residual max|F| [K] and the FIRE
-    iterations each used [K] (``iterations`` is the cap; iterations + 1 means not converged)."""
+    iterations each used [K] (``iterations`` is the cap; iterations + 1 means not converged).
+    ``fast_math``: the relaxation's fast-math build (``kernels/relax.py``), as the batch's integrator."""
     _kernels()
     from sweepengine.kernels.relax import relax
 
@@ -146,6 +148,7 @@ def relax_flocks(
         tolerance=float(tolerance),
         max_iter=int(iterations),
         device=resolve_device(device),
+        fast_math=bool(fast_math),
     )
 
 
@@ -162,6 +165,7 @@ def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray
         np.concatenate([seed_a, seed_b]),
         iterations=batch.relax_iterations,
         device=batch.device,
+        fast_math=batch.fast_math,
     )
     radius = flock_radius(shapes, n)
     M = int((batch.n_a + batch.n_b).max())

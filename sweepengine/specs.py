@@ -95,9 +95,10 @@ class CollisionBatch:
     repulsion strength and length (attraction length 1); theta collision angle (rad, 0 head-on);
     D initial distance of the centres of mass; seed (flock shapes). Time: T total, dt step,
     save_interval between feature records (all in model time units; T and save_interval whole
-    multiples of dt, T a whole multiple of save_interval). fast_math: integrate with the
-    kernel's CUDA --use_fast_math build (approximate exp/sqrt/division; no effect on CPU; its
-    accuracy against the NumPy reference is in bench/README.md). early_exit: a system whose swarms
+    multiples of dt, T a whole multiple of save_interval). fast_math: relax the flocks and
+    integrate with the kernels' CUDA --use_fast_math builds (approximate exp/sqrt/division; on CPU
+    only a rearranged arithmetic; accuracy against the NumPy reference and the relaxation's float64
+    residuals in bench/README.md). early_exit: a system whose swarms
     can no longer interact stops integrating and its remaining records follow the rigid-translation
     continuation (kernels/exit.py, docs/physics.md §3); False integrates every system to T (systems
     with a delay or noise always integrate to T). tau: communication delay (0, or at least dt) and

@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import device_params
 
 from sweepengine.engine import RELAX_TOLERANCE, relax_flocks, simulate
 from sweepengine.features import flock_radius
@@ -67,3 +68,52 @@ def test_engine_records_the_radius_of_the_flocks_it_used(C):
     np.testing.assert_allclose(r.flock_radius[:, 0], flock_radius(x0[:, :12]), rtol=1e-5)
     np.testing.assert_allclose(r.flock_radius[:, 1], flock_radius(x0[:, 12:32]), rtol=1e-5)
     assert np.all(r.relax_residual < RELAX_TOLERANCE)
+
+
+@pytest.mark.parametrize("device", device_params())
+def test_fast_math_relaxation_converges_to_the_accurate_flock(device):
+    """The fast-math build (``collide.morse_force_fast``) meets the same tolerance, confirmed in
+    float64 (its own residual comes from its approximate forces). On CPU, where it only rearranges
+    the arithmetic, it relaxes to the accurate build's flock, round-off apart; on CUDA (approximate
+    exp2/rsqrt) the float64 residual must stay under the classifier's 1e-3 and the radius agree."""
+    n = np.array([37, 100])
+    C = np.array([10 / 9, 1.3])
+    l = np.array([0.75, 0.75])
+    seed = np.array([3, 4])
+    acc = relax_flocks(n, C, l, seed, iterations=3000, device=device)
+    fast = relax_flocks(n, C, l, seed, iterations=3000, device=device, fast_math=True)
+    x, residual, used = fast
+    assert np.all(residual < RELAX_TOLERANCE) and np.all(used < 3000)
+    ref = _float64_residual(x, n, C, l)
+    assert not np.array_equal(x, acc[0])  # the fast build did run
+    if device != "cpu":
+        assert np.all(ref < 1e-3), ref
+        np.testing.assert_allclose(flock_radius(x, n), flock_radius(acc[0], n), rtol=1e-2)
+        return
+    np.testing.assert_allclose(ref, residual, rtol=0.05)
+    assert np.all(ref < 1.1 * RELAX_TOLERANCE)
+    assert np.abs(x - acc[0]).max() < 1e-3  # forces of 1e-4 move agents by ~1e-4 (stiffness ~1)
+    assert np.all(np.abs(used - acc[2]) <= 0.05 * acc[2] + 5)
+    np.testing.assert_allclose(flock_radius(x, n), flock_radius(acc[0], n), rtol=1e-4)
+
+
+@pytest.mark.parametrize("device", [p for p in device_params() if p.id == "cpu"])
+def test_engine_relaxes_with_the_batchs_fast_math_build(device):
+    """simulate(fast_math=True) prepares its flocks with the fast relaxation, the default with the
+    accurate one (engine.prepare_initial_state passes the flag)."""
+    from sweepengine.engine import prepare_initial_state
+    from sweepengine.seeds import swarm_seeds
+
+    kw = dict(n_a=12, n_b=20, alpha_a=1.0, alpha_b=1.0, lam_a=0.5, lam_b=0.5, beta=5.0, C=10 / 9, l=0.75)
+    kw |= dict(theta=0.1, D=25.0, seed=[1, 2], T=1.0, dt=0.05, save_interval=1.0, device=device)
+    seed_a, seed_b = swarm_seeds(np.array([1, 2]))
+    n = np.array([12, 12, 20, 20])
+    CC, ll = np.full(4, 10 / 9), np.full(4, 0.75)
+    got = {}
+    for fast_math in (False, True):
+        _, _, residual, _ = got[fast_math] = prepare_initial_state(CollisionBatch(**kw, fast_math=fast_math))
+        expect = relax_flocks(n, CC, ll, np.concatenate([seed_a, seed_b]), iterations=3000, device=device,
+                              fast_math=fast_math)[1]  # fmt: skip
+        np.testing.assert_array_equal(residual, np.stack([expect[:2], expect[2:]], axis=1))
+        assert np.all(residual < RELAX_TOLERANCE)
+    assert not np.array_equal(got[True][0], got[False][0])  # different builds, different round-off
