@@ -7,8 +7,6 @@ recorded flock radius against its NumPy definition on the t = 0 snapshot.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from conftest import device_params
@@ -25,16 +23,15 @@ def _float64_residual(x: np.ndarray, n: np.ndarray, C: np.ndarray, l: np.ndarray
     return np.sqrt(np.sum(f * f, -1)).max(-1)
 
 
-def test_fire_converges_at_N_200_to_the_stated_tolerance():
+@pytest.mark.parametrize("device", device_params())
+def test_fire_converges_at_N_200_to_the_stated_tolerance(device):
     """Two N = 200 swarms (C = 10/9 and 1.3): max|F| < RELAX_TOLERANCE, confirmed in float64, in
-    well under the iteration cap, and within a time budget for a 2-core CPU box."""
+    well under the iteration cap (its cost is measured in bench/relax_cost.py, not here)."""
     n = np.array([200, 200])
     C = np.array([10 / 9, 1.3])
     l = np.array([0.75, 0.75])
-    relax_flocks(n[:1] // 20, C[:1], l[:1], np.array([0]), iterations=10, device="cpu")  # compile outside the clock
-    t0 = time.perf_counter()
-    x, residual, used = relax_flocks(n, C, l, np.array([5, 6]), iterations=3000, device="cpu")
-    seconds = time.perf_counter() - t0
+    relax_flocks(n[:1] // 20, C[:1], l[:1], np.array([0]), iterations=10, device=device)  # compile first
+    x, residual, used = relax_flocks(n, C, l, np.array([5, 6]), iterations=3000, device=device)
     assert np.all(residual < RELAX_TOLERANCE) and np.all(used < 3000)
     ref = _float64_residual(x, n, C, l)
     np.testing.assert_allclose(ref, residual, rtol=0.05)  # the kernel's own residual is the true one
@@ -45,12 +42,12 @@ def test_fire_converges_at_N_200_to_the_stated_tolerance():
     assert d.min() > 0.02
     R = flock_radius(x, n)
     assert np.all((R > 0.5) & (R < 4.0)) and R[1] > R[0]  # stronger repulsion, larger flock
-    assert seconds < 60, f"relaxing two N = 200 flocks took {seconds:.1f} s"
 
 
-def test_unconverged_relaxation_says_so():
+@pytest.mark.parametrize("device", device_params())
+def test_unconverged_relaxation_says_so(device):
     x, residual, used = relax_flocks(np.array([60]), np.array([10 / 9]), np.array([0.75]), np.array([1]),
-                                     iterations=5, device="cpu")  # fmt: skip
+                                     iterations=5, device=device)  # fmt: skip
     assert used[0] == 6 and residual[0] > RELAX_TOLERANCE
     np.testing.assert_allclose(residual, _float64_residual(x, np.array([60]), np.array([10 / 9]), np.array([0.75])),
                                rtol=0.02)  # fmt: skip
