@@ -34,7 +34,7 @@ import warp as wp
 
 from sweepengine.kernels.exit import SETTLE_TOLERANCE, agent_spread, rigid_translation, swarms_decided
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
-from sweepengine.specs import PAIR_LOOPS  # "all": every ordered pair i != j; "newton": each pair once
+from sweepengine.kernels.options import PAIR_LOOPS
 
 __all__ = ["MAX_BLOCK", "PAIR_LOOPS", "cuda_launch_shape", "integrate", "integrate_kernel", "launch_shape"]
 

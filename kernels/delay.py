@@ -55,8 +55,8 @@ from sweepengine.kernels.collide import (
     morse_force_fast,
     self_propulsion,
 )
+from sweepengine.kernels.options import history_bytes_per_system, history_length, lag_steps
 from sweepengine.kernels.record import record_features
-from sweepengine.specs import history_bytes_per_system, history_length, lag_steps
 
 __all__ = ["delay_kernel", "history_bytes_per_system", "integrate_delayed"]
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sweepengine.kernels.options import PAIR_LOOPS, history_bytes_per_system, history_length, lag_steps  # noqa: F401 (re-exported)
+
 _DEVICE = re.compile(r"^(cpu|cuda|cuda:\d+)$")
 
 #: per-system array fields of a CollisionBatch, with their dtype and lower bound (inclusive flag)
@@ -34,9 +36,6 @@ PER_SYSTEM_FIELDS: dict[str, tuple[type, float | None, bool]] = {
 }
 #: how far the communication delay reaches (docs/delay-noise.md §1): every pair, or across swarms only
 DELAY_SCOPES: tuple[str, ...] = ("all", "inter")
-#: the kernel's pair loop (kernels/collide.py PAIR_LOOPS): every ordered pair, or each pair once
-#: with Newton's third law (results equal to float32 round-off)
-PAIR_LOOPS: tuple[str, ...] = ("all", "newton")
 
 
 def steps_of(duration: float, dt: float, name: str) -> int:
@@ -66,27 +65,6 @@ def check_delay(tau, dt: float, delay_scope: str) -> None:
         raise ValueError(f"tau={float(tau[bad].min())!r} is below dt={dt!r} (tau must be 0 or >= dt)")
     if delay_scope not in DELAY_SCOPES:
         raise ValueError(f"delay_scope={delay_scope!r} is not one of {', '.join(DELAY_SCOPES)}")
-
-
-def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """tau = (lag + frac) dt per system [S]: integer lag and frac in [0, 1) (within 1e-9 of a step: 0)."""
-    r = np.asarray(tau, dtype=np.float64) / dt
-    near = np.round(r)
-    lag = np.where(np.abs(r - near) <= 1e-9 * np.maximum(1.0, r), near, np.floor(r))
-    return lag.astype(np.int64), np.maximum(r - lag, 0.0)
-
-
-def history_length(tau, dt: float) -> np.ndarray:
-    """Delay ring-buffer entries per system [S]: ceil(tau/dt) + 1, 0 without delay (kernels/delay.py)."""
-    lag, frac = lag_steps(tau, dt)
-    return np.where(np.asarray(tau) > 0, lag + np.where(frac > 0, 2, 1), 0).astype(np.int64)
-
-
-def history_bytes_per_system(tau, dt: float, M: int) -> np.ndarray | int:
-    """Device memory of the delay history [S] (or one int for a scalar tau):
-    (ceil(tau/dt) + 1) entries x M agents x (x, v) float32 vec2 = 16 bytes per agent and entry."""
-    out = history_length(tau, dt) * int(M) * 16
-    return int(out) if np.ndim(out) == 0 else out
 
 
 @dataclass(frozen=True)

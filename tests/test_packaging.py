@@ -321,3 +321,34 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
     tops = {n.split("/")[0] for n in names}
     assert tops == {"sweepengine", f"sweepengine-{importlib.metadata.version('sweepengine')}.dist-info"}, tops
     assert not [n for n in names if n.startswith(("kernels/", "analysis/"))]
+
+
+# ----------------------------------------------------------------------------------------------
+# layers import downward only: kernels -> core -> analysis -> CLI (every import, lazy ones too)
+
+
+def _imported_modules(path: Path) -> set[str]:
+    import ast
+
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+    return {n for n in names if n == "sweepengine" or n.startswith("sweepengine.")}
+
+
+def test_layers_import_downward_only() -> None:
+    root = Path(__file__).resolve().parent.parent
+    upward = []
+    for path in sorted((root / "kernels").glob("*.py")):
+        upward += [(path.name, m) for m in _imported_modules(path) if not m.startswith("sweepengine.kernels")]
+    for path in sorted((root / "sweepengine").glob("*.py")):
+        if path.name in ("cli.py", "__main__.py"):
+            continue
+        bad = ("sweepengine.analysis", "sweepengine.cli", "sweepengine.__main__")
+        upward += [(path.name, m) for m in _imported_modules(path) if m.startswith(bad)]
+    for path in sorted((root / "analysis").rglob("*.py")):
+        upward += [(path.name, m) for m in _imported_modules(path) if m.startswith(("sweepengine.cli",))]
+    assert not upward, f"upward imports: {upward}"
