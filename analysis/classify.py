@@ -35,52 +35,12 @@ collision at all (FLAG_NO_COLLISION) and unconverged flocks (FLAG_UNRELAXED).
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from sweepengine.features import INDEX, N_FEATURES
-
-
-class Outcome(enum.IntEnum):
-    """Per-cell outcome code (stored as int8)."""
-
-    SCATTER = 0
-    MILL = 1
-    FLOCK = 2
-    DIVERGED = 3
-    BOUND = 4
-    UNRELAXED = 5
-
-    @property
-    def description(self) -> str:
-        return _DESCRIPTIONS[self]
-
-    @property
-    def colour(self) -> str:
-        """The paper's colour convention (scatter blue, mill red, flock green); ours for the rest."""
-        return _COLOURS[self]
-
-
-_DESCRIPTIONS = {
-    Outcome.SCATTER: "scatter: the two swarms fly apart after the collision (separation grows)",
-    Outcome.MILL: "mill: the swarms are merged, settled and rotate about their common centre of mass (low P)",
-    Outcome.FLOCK: "flock: the swarms merge into one translating flock (polarization near 1)",
-    Outcome.DIVERGED: "diverged: NaN/Inf or a speed above the limit at some save point; never classified",
-    Outcome.BOUND: "bound, unsettled: still orbiting at large separation, drifting or approaching; not a mill",
-    Outcome.UNRELAXED: "unrelaxed: a relaxed flock kept a residual force above tolerance; left out",
-}
-_COLOURS = {
-    Outcome.SCATTER: "tab:blue",
-    Outcome.MILL: "tab:red",
-    Outcome.FLOCK: "tab:green",
-    Outcome.DIVERGED: "0.5",
-    Outcome.BOUND: "tab:purple",
-    Outcome.UNRELAXED: "0.8",
-}
-#: outcomes that count as classified replicas (fractions and lam_min are over these and DIVERGED)
-COUNTED = (Outcome.SCATTER, Outcome.MILL, Outcome.FLOCK, Outcome.BOUND, Outcome.DIVERGED)
+from sweepengine.outcomes import COUNTED, Outcome  # noqa: F401 (re-exported: the classifier's codes)
 
 #: bits of ``flags``
 FLAG_EARLY_BREAKUP = 1  # an isolated flock lost its polarization before the collision

@@ -33,6 +33,7 @@ from sweepengine.analysis.classify import (
 )
 from sweepengine.analysis.mixing import slope_over_time
 from sweepengine.features import INDEX, flock_radius
+from sweepengine.outcomes import lam_min_counts
 
 OUTCOME_NAMES = [o.name.lower() for o in Outcome]
 #: outcome code of a cell whose work unit has not been computed (``analyze(..., partial)``): kept
@@ -292,8 +293,7 @@ def lam_min_dataset(cells: xr.Dataset, ds: xr.Dataset, max_theta: float = SMALL_
     order = [d for d in outcome.dims if d not in ("lam", "seed")] + ["lam", "seed"]
     oc = np.asarray(outcome.transpose(*order).values)
     lam = np.asarray(ds["lam"].values, dtype=np.float64)
-    mill = oc == int(Outcome.MILL)
-    counted = oc != int(Outcome.UNRELAXED)
+    mill, counted = lam_min_counts(oc)
     value, lo, hi = fits.lam_min_bootstrap(lam, mill, counted)
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = mill.sum(-1) / counted.sum(-1)

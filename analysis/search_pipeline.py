@@ -13,7 +13,7 @@ refreshes the consolidated metadata: plain ``xr.open_zarr(store, group="analysis
 Variables (cell dims ``theta, params...``; param dims without theta):
 
 - ``lam_min, lam_min_lo, lam_min_hi`` [cells...]: the final bracket's geometric midpoint and ends
-  (where the capture fraction over replicas crosses 1/2); ``lam_min_err`` its half-width;
+  (where the mill fraction over replicas crosses 1/2, the grid analysis' rule); ``lam_min_err`` its half-width;
   ``lam_min_ci_lo, lam_min_ci_hi`` the replica confidence interval (level: attribute ``ci_level``);
   ``lam_min_found`` [cells...] bool; ``status`` [cells...] int8 (CF flag_values / flag_meanings:
   ``sweepengine.search.STATUS``); ``collisions`` [cells...]; ``flock_radius`` [cells..., swarm].
@@ -69,7 +69,7 @@ def analysis_dataset(
     level = f"{100 * report.ci_level:.1f} %"
     codes = {name: k for k, name in enumerate(search.STATUS)}
     status = np.vectorize(codes.__getitem__, otypes=[np.int8])(report.status)
-    what = "capture fraction (mill or flock) 1/2"
+    what = "mill fraction 1/2"
     lm = xr.Dataset(
         {
             "lam_min": _var(report.lam_min, dims, "1", f"lam_min ({what}; search bracket midpoint)"),
@@ -117,7 +117,7 @@ def analysis_dataset(
         "ci_level": report.ci_level,
         "small_theta_max": max_theta,
         "theory_radius": how,
-        "lam_min_label": "capture fraction 1/2",
+        "lam_min_label": "mill fraction 1/2",
         "lam_min_bars": f"bars: search bracket, band: {level} replica CI",
         "collapse_spread": out.attrs.get("collapse_spread", float("nan")),
         "collapse_fit": out.attrs.get("collapse_fit", json.dumps(None)),

@@ -32,6 +32,7 @@ import numpy as np
 
 from sweepengine.bench import environment
 from sweepengine.campaign import parse_campaign
+from sweepengine.outcomes import lam_min_counts
 
 REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself comes installed)
 
@@ -134,10 +135,10 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())
-            # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first capture >= 1/2
+            # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first mill fraction >= 1/2
             o = outcomes[ee].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
-            valid = o != 3
-            f = ((o != 0) & valid).sum(-1) / np.maximum(valid.sum(-1), 1)
+            mills, counted = lam_min_counts(o)  # the analysis' and the search's rule
+            f = (mills & counted).sum(-1) / np.maximum(counted.sum(-1), 1)
             lam = ds.lam.values
             out["dense_lam_min_interval"] = [
                 [float(lam[j - 1]), float(lam[j])] if j > 0 else None

@@ -10,8 +10,9 @@ A search campaign is a grid campaign whose ``lam`` axis is replaced by
     theory_seed = true    # optional: seed round 0's brackets from the constant-density theory
 
 Every other axis, ``[fixed]`` and ``[run]`` are as in a grid campaign (sweepengine.campaign).
-A cell is one point of the other axes; its capture fraction f(lam) is the fraction of its
-non-diverged replicas whose outcome is not SCATTER (mill or flock, docs/physics.md §3), and
+A cell is one point of the other axes; its mill fraction f(lam) is the fraction of its counted
+replicas that mill (``outcomes.lam_min_counts``, the rule of the grid analysis: unrelaxed
+replicas left out; scatter, flock, bound-but-unsettled and diverged count as not milling), and
 lam_min is where f first reaches 1/2 from below. Each round runs, for every open cell, k lam
 values x R replicas in one engine batch: k interior points log-spaced in the cell's bracket (and
 in round 0 the bracket ends themselves); the new bracket is the pair of neighbouring evaluated
@@ -49,12 +50,12 @@ import numpy as np
 
 from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc, load_toml
 from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.outcomes import lam_min_counts
 from sweepengine.specs import CollisionBatch
 
 SEARCH_KEYS = ("lam", "replicas", "max_rounds", "points_per_round", "theory_seed")
 LAM_KEYS = ("low", "high", "rel_tol")
 MAX_ROUNDS = 12
-SCATTER, DIVERGED = 0, 3  # sweepengine.analysis.classify.Outcome codes (the stored int8 values)
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
@@ -201,14 +202,14 @@ def choose_points(spec: SearchSpec, device: str, systems_per_point: int, widest:
 
 @dataclass
 class CellState:
-    """Evaluated lam of one cell: lam -> (captured, valid) replica counts."""
+    """Evaluated lam of one cell: lam -> (milled, counted) replica counts."""
 
     points: dict[float, list[int]] = field(default_factory=dict)
 
-    def add(self, lam: float, captured: bool, valid: bool) -> None:
+    def add(self, lam: float, milled: bool, counted: bool) -> None:
         c = self.points.setdefault(float(lam), [0, 0])
-        c[0] += int(captured)
-        c[1] += int(valid)
+        c[0] += int(milled)
+        c[1] += int(counted)
 
     def fractions(self) -> tuple[np.ndarray, np.ndarray]:
         lam = np.array(sorted(self.points))
@@ -225,7 +226,7 @@ def bracket(state: CellState, spec: SearchSpec) -> tuple[str, float, float, list
         if (hi - lo) / math.sqrt(lo * hi) <= spec.rel_tol:
             return "converged", lo, hi, []
         return "open", lo, hi, []
-    if up.size:  # the lowest evaluated lam already captures
+    if up.size:  # the lowest evaluated lam already mills
         if lam[0] <= spec.low:
             return "captures_at_low", spec.low, float(lam[0]), []
         return "open", spec.low, float(lam[0]), [spec.low]
@@ -247,8 +248,8 @@ class SearchReport:
     lam_min: np.ndarray  # geometric midpoint of the final bracket (NaN where no crossing)
     lam_lo: np.ndarray
     lam_hi: np.ndarray
-    ci_lo: np.ndarray  # largest evaluated lam where no replica captured (NaN: none)
-    ci_hi: np.ndarray  # smallest evaluated lam where every replica captured (NaN: none)
+    ci_lo: np.ndarray  # largest evaluated lam where no replica milled (NaN: none)
+    ci_hi: np.ndarray  # smallest evaluated lam where every replica milled (NaN: none)
     ci_level: float  # coverage of [ci_lo, ci_hi] for the median threshold: 1 - 2^(1 - R)
     collisions_per_cell: np.ndarray
     collisions: int
@@ -262,7 +263,8 @@ def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
     for ds in rounds:
         outcome = ds["outcome"].values
         for c, lam, o in zip(ds["cell"].values, ds["lam"].values, outcome, strict=True):
-            states[int(c)].add(lam, o != SCATTER and o != DIVERGED, o != DIVERGED)
+            mills, counted = lam_min_counts(o)  # the grid analysis' rule (sweepengine.outcomes)
+            states[int(c)].add(lam, bool(mills), bool(counted))
     return states
 
 
@@ -393,10 +395,10 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
     """lam_min per cell with its interval [lam_lo, lam_hi] (the final bracket) from stored rounds,
     and a confidence interval [ci_lo, ci_hi] over the replicas' flock shapes.
 
-    [lam_lo, lam_hi] is where the R-replica capture fraction crosses 1/2 (the search's resolution).
-    The replicas are draws of flock shapes, each with its own threshold lam_r (it captures above
+    [lam_lo, lam_hi] is where the R-replica mill fraction crosses 1/2 (the search's resolution).
+    The replicas are draws of flock shapes, each with its own threshold lam_r (it mills above
     it, with common random numbers); lam_min estimates their median. [ci_lo, ci_hi] contains
-    [min lam_r, max lam_r] where each replica captures monotonically in lam, so it covers the
+    [min lam_r, max lam_r] where each replica mills monotonically in lam, so it covers the
     population median with probability >= 1 - 2^(1 - R) (distribution-free order statistics:
     87.5 % for R = 4).
     """

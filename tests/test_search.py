@@ -13,6 +13,7 @@ from sweepengine.analysis.classify import Outcome, classify
 from sweepengine.cli import main
 from sweepengine.engine import simulate
 from sweepengine.grid import batch_kwargs, cell_seeds
+from sweepengine.outcomes import lam_min_counts
 from sweepengine.search import CellState, bracket, parse_search, plan_round, run_search
 from sweepengine.specs import CollisionBatch
 from sweepengine.store import read_search_rounds
@@ -48,9 +49,9 @@ def quiet(_: str) -> None:
     pass
 
 
-def dense_capture(spec) -> np.ndarray:
+def dense_mills(spec) -> np.ndarray:
     """The same cell on a dense lam grid, replica r with the search's seed for r at every lam:
-    captured [lam, replica] bool (no run of this cell diverges)."""
+    mills [lam, replica] bool by the analysis' rule (outcomes.lam_min_counts; every run counted)."""
     base = spec.base
     R = spec.replicas
     flat = np.tile(np.arange(R), len(DENSE_LAM))  # grid index: theta, lam, C, l, alpha, N all 0; seed r
@@ -59,7 +60,9 @@ def dense_capture(spec) -> np.ndarray:
     r = simulate(CollisionBatch(**kwargs | {"lam_a": lam, "lam_b": lam}))
     outcome = classify(r.features, r.times).reshape(len(DENSE_LAM), R)
     assert not (outcome == Outcome.DIVERGED).any()
-    return outcome != Outcome.SCATTER
+    mills, counted = lam_min_counts(outcome)
+    assert counted.all()
+    return mills
 
 
 def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
@@ -68,7 +71,7 @@ def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
     assert report.status.ravel()[0] == "converged"
     lo, hi = float(report.lam_lo.ravel()[0]), float(report.lam_hi.ravel()[0])
     assert (hi - lo) / np.sqrt(lo * hi) <= spec.rel_tol
-    captured = dense_capture(spec)
+    captured = dense_mills(spec)  # replicas that mill, per lam
     f = captured.mean(1)
     j = int(np.flatnonzero(f >= 0.5)[0])
     assert j > 0, "the dense grid must scatter at its low end"
@@ -111,7 +114,7 @@ def test_cells_without_a_crossing_are_reported_not_clipped(tmp_path, outcome, st
 
 
 def test_search_resumes_after_a_kill_at_round_granularity(tmp_path):
-    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0"))
+    spec = parse_search(SEARCH)
     whole = run_search(spec, tmp_path / "whole.zarr", classify, log=quiet)
     part = tmp_path / "part.zarr"
     run_search(spec, part, classify, max_new_rounds=2, log=quiet)
@@ -232,7 +235,7 @@ def test_search_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path
     import sys
     import time
 
-    text = SEARCH.replace("T = 100.0", "T = 60.0")
+    text = SEARCH
     campaign = tmp_path / "search.toml"
     campaign.write_text(text)
     whole = run_search(parse_search(text, source=str(campaign)), tmp_path / "whole.zarr", classify, log=quiet)
