@@ -38,14 +38,19 @@ def random_systems(rng, pairs, M):
     return x0, v0, alpha, lam, n_a, n_b, beta, C, l
 
 
+@pytest.mark.parametrize("pair_loop", ["all", "newton"])
 @pytest.mark.parametrize("device", DEVICES)
-def test_kernel_matches_numpy_reference_500_steps(device):
-    """2 x 20 agents, N_A != N_B, alpha_A != alpha_B: positions agree to float32 tolerance."""
+def test_kernel_matches_numpy_reference_500_steps(device, pair_loop):
+    """2 x 20 agents, N_A != N_B, alpha_A != alpha_B: positions agree to float32 tolerance, with
+    every ordered pair summed and with each pair once (Newton's third law, tests/test_pair_loop.py)."""
     rng = np.random.default_rng(7)
     pairs = [(20, 20), (20, 13), (9, 20)]
     x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, pairs, M=40)
     dt, n_steps = 0.01, 500
-    result = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps, save_every=100, device=device)
+    result = integrate(
+        x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps, save_every=100, device=device,
+        pair_loop=pair_loop,
+    )  # fmt: skip
     x_ref, v_ref = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps)
     mask = agent_mask(n_a, n_b, 40)
     assert alpha[1, 0] != alpha[1, 20] and n_a[1] != n_b[1]

@@ -31,25 +31,6 @@ def _kernel_args(p):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_newton_matches_numpy_reference_500_steps(device):
-    """The default build's reference test (tests/test_engine.py), same tolerance, pair_loop newton."""
-    rng = np.random.default_rng(7)
-    pairs = [(20, 20), (20, 13), (9, 20)]
-    x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, pairs, M=40)
-    dt, n_steps = 0.01, 500
-    r = integrate(
-        x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps, save_every=100, device=device,
-        pair_loop="newton",
-    )  # fmt: skip
-    x_ref, v_ref = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=dt, n_steps=n_steps)
-    mask = agent_mask(n_a, n_b, 40)
-    assert np.abs(x_ref - x0)[mask].max() > 1.0
-    np.testing.assert_allclose(r.x[mask], x_ref[mask], atol=2e-4, rtol=0)
-    np.testing.assert_allclose(r.v[mask], v_ref[mask], atol=2e-4, rtol=0)
-    assert not r.diverged.any()
-
-
-@pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("systems_per_block", [None, 3], ids=["default", "packed3"])
 @pytest.mark.parametrize("fast_math", [False, True], ids=["accurate", "fastmath"])
 def test_newton_equals_default_build_to_round_off_in_a_mixed_batch(device, systems_per_block, fast_math):
