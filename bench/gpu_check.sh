@@ -25,7 +25,8 @@ for stage in "$@"; do
   stamp "$stage"
   case $stage in
     tests)
-      files=${TESTS:-$(ls tests/test_engine.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_cross_device.py tests/test_delay*.py tests/test_relax*.py 2>/dev/null)}
+      # in this order (the integrator against its reference first; ls would sort them)
+      files=${TESTS:-$(for f in tests/test_engine.py tests/test_cross_device.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_relax.py tests/test_delay*.py; do [ -e "$f" ] && echo "$f"; done)}
       timeout "${TESTS_S:-300}" python3 -P -m pytest -q -rs -p no:cacheprovider $files > "$OUT/cuda-tests.log" 2>&1
       echo "tests rc=$?"; tail -6 "$OUT/cuda-tests.log" ;;
     early_exit)
