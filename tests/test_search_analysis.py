@@ -14,36 +14,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from test_search import SEARCH as BASE_SEARCH
 
 from sweepengine.analysis.theory import symmetric_threshold
 from sweepengine.cli import main
 from sweepengine.search import STATUS, parse_search
 from sweepengine.store import read_attrs, read_search_rounds
 
-SEARCH = """\
-name = "search-analysis-test"
-[grid]
-theta = [0.05, 0.1, 0.3]
-C = [1.1111111111111112]
-l = [0.75]
-alpha = [1.0]
-N = [10]
-
-[search]
-lam = {low = 0.1, high = 3.0, rel_tol = 0.1}
-replicas = 4
-theory_seed = false
-
-[fixed]
-beta = 5.0
-D = 25.0
-T = 60.0
-dt = 0.02
-save_interval = 1.0
-
-[run]
-device = "cpu"
-"""
+# the search tests' campaign (tests/test_search.py) over three angles, to T = 60
+SEARCH = (
+    BASE_SEARCH.replace('name = "search-test"', 'name = "search-analysis-test"')
+    .replace("theta = [0.1]", "theta = [0.05, 0.1, 0.3]")
+    .replace("T = 100.0", "T = 60.0")
+)
 BETA, ALPHA, N, C, L = 5.0, 1.0, 10, 1.1111111111111112, 0.75
 
 
