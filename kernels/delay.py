@@ -259,9 +259,7 @@ def _make_integrate(fast: bool, inter: bool):
                         hist_x[e] = x
                         hist_v[e] = v
 
-            xt_s = wp.tile(x, preserve_type=True)
-            vt_s = wp.tile(v, preserve_type=True)
-            finite = record_features(xt_s, vt_s, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
+            finite = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
             if finite == 0.0:
                 alive = 0
             if slot >= 0 and i < n:

@@ -1,25 +1,32 @@
 """The per-system feature record as a Warp function, for kernels other than ``integrate_collisions``.
 
-``record_features`` reduces one system's gathered state (block-wide tiles of positions and
-velocities) to the feature record of ``sweepengine.features.feature_record`` and writes it. It is
+``record_features`` gathers one system's state (every lane's position and velocity, into block-wide
+tiles), reduces it to the feature record of ``sweepengine.features.feature_record`` and writes it. It is
 the same reduction, line for line, as the one inlined in ``kernels/collide.py``'s
 ``integrate_collisions`` (which keeps its own inline copy until that kernel's early-exit rework has
 landed; switching it to this function is then a pure deletion there). ``tests/test_delay.py``
 holds the delay kernel's records equal to the NumPy ``feature_record`` of its snapshots.
-Passing tiles to a ``@wp.func`` copies them; at save points only, that cost is negligible.
+
+It takes each lane's (x, v), not tiles, and builds the tiles itself. With tile arguments (``Any``,
+as it once had) the storage of the caller's tiles depended on build order, on Warp 1.19:
+``tile_extract`` moves its tile to shared memory by marking the tile's type while the function is
+built, and a generic ``@wp.func`` is built once per argument signature (storage not part of it), so
+only the first kernel to call it in a process got shared tiles. Every later one (the second delay
+variant built, e.g. "inter" after "all") kept the register tiles of ``wp.tile``, and on Warp's CPU
+backend extracting from a register tile costs three block barriers (a switch through all M lane
+fibers each), 4 n extracts per record: ~0.55 s per launch at M = 200, S = 16 (bench/README.md,
+delay section). Tiles built here are this function's own, always shared (one barrier to gather).
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import warp as wp
 
 
 @wp.func
 def record_features(
-    xt: Any,
-    vt: Any,
+    x: wp.vec2,
+    v: wp.vec2,
     base: int,
     n: int,
     na: int,
@@ -30,11 +37,14 @@ def record_features(
     speed_limit: float,
     features: wp.array3d(dtype=float),
 ):
-    """Reduce agents base..base+n-1 of the tiles; write row ``features[s, k]`` when ``write``.
+    """Gather every lane's (x, v); reduce agents base..base+n-1; write row ``features[s, k]`` when ``write``.
 
-    Every lane of the system calls it (so every lane learns ``finite`` without another barrier);
-    returns 1.0 when the state is finite and within ``speed_limit`` (checked when ``valid``), else 0.0.
+    Every lane of the block calls it (the gather is block-wide; every lane learns ``finite`` without
+    another barrier); returns 1.0 when the state is finite and within ``speed_limit`` (checked when
+    ``valid``), else 0.0.
     """
+    xt = wp.tile(x, preserve_type=True)
+    vt = wp.tile(v, preserve_type=True)
     sxa = wp.vec2(0.0, 0.0)
     sxb = wp.vec2(0.0, 0.0)
     sva = wp.vec2(0.0, 0.0)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import device_params
+from conftest import device_params, warp_devices
 from test_engine import C_PAPER, L_PAPER, random_systems
 
 from sweepengine.engine import integrate, simulate
@@ -96,6 +96,28 @@ def test_delay_kernel_features_equal_numpy_definitions_on_its_snapshots(device):
     scale = np.maximum(np.abs(expected), 1.0)
     np.testing.assert_array_less(np.abs(r.features.astype(np.float64) - expected) / scale, 2e-5)
     assert r.feature("separation").min() < 3.0
+
+
+@pytest.mark.parametrize("order", ["all first", "inter first"])
+def test_every_delay_variant_reads_its_feature_tiles_from_shared_memory(order):
+    """Whichever variant is built first, no variant's source declares a register tile.
+
+    Warp 1.19 builds a generic @wp.func once per signature (tile storage not part of it), and only
+    that first build moved the caller's tiles to shared memory: the delay variant built second kept
+    register tiles for the feature record, whose extraction costs three block barriers each (on CPU
+    ~0.55 s per launch at M = 200, S = 16). ``record_features`` now builds its own tiles.
+    """
+    import warp as wp
+
+    from sweepengine.kernels.delay import delay_kernel
+
+    warp_devices()
+    keys = [(f, i) for i in (False, True) for f in (False, True)]
+    for fast, inter in keys if order == "all first" else keys[::-1]:
+        module = delay_kernel(fast, inter).module
+        source = module._run_codegen(module.resolve_options(wp.config, block_dim=40), True)[0]
+        assert "tile_shared_t" in source
+        assert "tile_register_t" not in source, f"fast_math={fast} inter={inter}: a register tile ({order})"
 
 
 def lone_agents(S: int, alpha: float, beta: float):
