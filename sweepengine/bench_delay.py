@@ -13,8 +13,8 @@ calibrated (``calibrate``: steps filling ``--seconds``), then timed ``--repeat``
 interleaved rounds (all configurations once per round, so drift of a shared machine hits them
 alike), each round also timing an empty launch (0 steps: the launch's fixed cost); medians count.
 Reports directed pair interactions per second (4 M (M - 1) per system-step) of the whole launch
-(``pairs_per_s``) and of its steps alone (``pairs_per_s_steps``: less the fixed cost, which on
-Warp's CPU backend can reach ~0.5 s per launch and varies between kernels and runs; tiny on CUDA),
+(``pairs_per_s``) and of its steps alone (``pairs_per_s_steps``: less the fixed cost: on
+Warp's CPU backend ~0.015 s per launch at M = 200, 16 systems; tiny on CUDA),
 the ratios of both to the tau = 0 kernel at the same (N, S) (the issue asks >= 0.5 on the GPU at
 20 and 200 agents) and the history bytes per system. The JSON (default bench/results/delay-<device>.json) holds the
 environment (``bench.environment``), the plan, one row per configuration and, per "M:S", the
