@@ -10,6 +10,9 @@ from __future__ import annotations
 import warp as wp
 
 MAX_BLOCK = 512
+#: per-SM limits of sm_80 / sm_90 (the CUDA occupancy calculator's): resident threads, 32-bit
+#: registers (allocated per warp in units of 256) and resident blocks
+SM_THREADS, SM_REGISTERS, SM_BLOCKS, REGISTER_UNIT = 2048, 65536, 32, 256
 
 
 def launch_shape(
@@ -48,3 +51,19 @@ def cuda_launch_shape(M: int) -> tuple[int, int]:
     best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
     B = -best[1]
     return B // M, B
+
+
+def resident_systems(M: int, sm_count: int, registers: int) -> int:
+    """Systems of M agents that run at once on a CUDA device of ``sm_count`` SMs.
+
+    Default launch shape (``cuda_launch_shape``) and ``registers`` per thread (the build's cap,
+    ``collide.CUDA_MAX_REGISTERS``). Blocks per SM are limited by threads, registers and the block
+    count; shared memory (a few kB of tiles per block) is not the limit at these sizes. E.g.
+    M = 200 at 64 registers: blocks of 224 threads, 4 per SM, 528 systems on 132 SMs (not the
+    2048 x 132 / 200 = 1351 that counting threads alone gives).
+    """
+    spb, B = cuda_launch_shape(M)
+    threads = -(-B // 32) * 32
+    per_warp = -(-32 * registers // REGISTER_UNIT) * REGISTER_UNIT
+    blocks = min(SM_THREADS // threads, SM_REGISTERS // (per_warp * threads // 32), SM_BLOCKS)
+    return int(sm_count) * int(blocks) * int(spb)

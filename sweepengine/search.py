@@ -180,22 +180,32 @@ def parse_search(text: str, source: str = "campaign.toml") -> SearchSpec:
     return SearchSpec(base=base, low=low, high=high, rel_tol=rel_tol, theory_seed=theory_seed, source=text, **ints)
 
 
+def sm_count(device: str) -> int:
+    """Streaming multiprocessors of a CUDA device (Warp)."""
+    import warp as wp
+
+    return int(wp.get_device(device).sm_count)
+
+
 def choose_points(spec: SearchSpec, device: str, systems_per_point: int, widest: float) -> int:
     """k, lam values per open cell and round: as many as run at once on the device.
 
     On a CPU (one system at a time per core) nothing is free: k = 1, bisection, the fewest
-    collisions. On CUDA a round costs about the same until the device's resident threads are
-    full: k = resident systems / (R x open cells), at least 1 and at most 15, and no more than
-    the widest open bracket (hi/lo = ``widest``) needs to reach rel_tol in this round.
+    collisions. On CUDA a round costs about one collision's latency until the device's resident
+    systems are used up (``kernels.launch.resident_systems``: threads, registers and blocks per
+    SM), and a second wave doubles it: k = resident systems / (R x open cells), at least 1 and at
+    most 15, and no more than the widest open bracket (hi/lo = ``widest``) needs to reach rel_tol
+    in this round.
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
     if not device.startswith("cuda"):
         return 1
-    import warp as wp
+    from sweepengine.kernels.collide import CUDA_MAX_REGISTERS
+    from sweepengine.kernels.launch import resident_systems
 
     M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
-    resident = wp.get_device(device).sm_count * 2048 // max(M, 1)  # 2048 threads per SM (sm_80/90)
+    resident = resident_systems(M, sm_count(device), CUDA_MAX_REGISTERS[bool(spec.base.fast_math)])
     needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(spec.rel_tol)) - 1
     return int(min(15, needed, max(1, resident // max(systems_per_point, 1))) if needed > 1 else 1)
 

@@ -256,3 +256,31 @@ def test_search_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path
     for x, y in zip(rounds, reference, strict=True):
         for name in ("cell", "lam", "replica", "seed", "outcome", "series"):
             np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
+
+
+def test_resident_systems_follow_threads_registers_and_blocks_per_sm():
+    """The occupancy arithmetic by hand (sm_90: 2048 threads, 65536 registers, 32 blocks per SM)."""
+    from sweepengine.kernels.launch import cuda_launch_shape, resident_systems
+
+    assert cuda_launch_shape(200) == (1, 224) and cuda_launch_shape(40) == (4, 160)
+    # M = 200: 224 threads x 64 registers = 14336 per block -> 4 blocks (registers), not 9 (threads)
+    assert resident_systems(200, 132, 64) == 132 * 4
+    # 72 registers: 32 x 72 = 2304 per warp (a multiple of 256), 7 warps = 16128 -> still 4 blocks
+    assert resident_systems(200, 132, 72) == 132 * 4
+    # M = 40: 4 systems in 160 threads; 160 x 64 = 10240 registers -> 6 blocks of 4 systems
+    assert resident_systems(40, 132, 64) == 132 * 6 * 4
+    # M = 4: 8 systems per 32-thread block; the 32-block limit binds (2048 / 32 = 64 by threads)
+    assert cuda_launch_shape(4) == (8, 32) and resident_systems(4, 1, 32) == 32 * 8
+
+
+def test_a_cuda_round_fills_the_resident_systems_once(monkeypatch):
+    """k per round: as many lam per cell as fit the device's resident systems in one wave."""
+    import sweepengine.search as search
+
+    spec = parse_search(SEARCH.replace("N = [10]", "N = [100]").replace("rel_tol = 0.1", "rel_tol = 0.01"))
+    monkeypatch.setattr(search, "sm_count", lambda device: 132)
+    cells = 64 * spec.replicas  # 64 open cells of 4 replicas: 256 systems per lam value
+    assert search.choose_points(spec, "cuda:0", cells, widest=2.0) == 528 // 256
+    assert search.choose_points(spec, "cuda:0", 4 * spec.replicas, widest=2.0) == 15  # few cells: capped
+    assert search.choose_points(spec, "cuda:0", 4 * spec.replicas, widest=1.03) == 2  # what 1 % still needs
+    assert search.choose_points(spec, "cpu", cells, widest=2.0) == 1
