@@ -17,6 +17,9 @@ and noise level. This module adds
   95 % interval) and the mean time to escape, estimated for a constant escape rate (exponential
   waiting times, right-censored at the end of the run): mean = total time at risk / escapes, with
   the exact chi-square 95 % interval (time-censored Poisson process).
+
+The figures (``tau_map``, ``noise_map``, ``escape`` of ``sweepengine plot``) are drawn by
+``plots_delay``; this module imports no matplotlib.
 """
 
 from __future__ import annotations
@@ -166,59 +169,3 @@ def wilson(k: np.ndarray, n: np.ndarray, z: float = 1.959964) -> tuple[np.ndarra
         centre = (p + z * z / (2 * n)) / (1 + z * z / n)
         half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
     return p, centre - half, centre + half
-
-
-def plot_parameter_map(maps: xr.Dataset, path, axis_label: str = r"$\tau$") -> None:
-    """Mill fraction and mean late polarization on the (axis, lam) plane of ``parameter_maps``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    axis = maps["polarization"].dims[0]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
-    lam = maps["lam"].values
-    for ax, data, title in (
-        (axes[0], maps["outcome_fraction"].sel(kind="mill"), "mill fraction"),
-        (axes[1], maps["polarization"], "late polarization"),
-    ):
-        im = ax.pcolormesh(lam, np.arange(maps.sizes[axis]), data.values, vmin=0, vmax=1, shading="nearest")
-        ax.set_xscale("log")
-        ax.set_yticks(np.arange(maps.sizes[axis]), [f"{v:g}" for v in maps[axis].values])
-        ax.set_xlabel(r"$\lambda$")
-        ax.set_ylabel(axis_label)
-        ax.set_title(title)
-        fig.colorbar(im, ax=ax)
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-
-
-def plot_escape(stats: xr.Dataset, path) -> None:
-    """Escape fraction within the run and mean escape time (95 % intervals) against D_xi, per lam."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.6), constrained_layout=True)
-    D = stats["noise"].values
-    for lam in stats["lam"].values:
-        s = stats.sel(lam=lam)
-        f = s["escape_fraction"].values
-        a.errorbar(D, f, yerr=[f - s["escape_fraction_lo"].values, s["escape_fraction_hi"].values - f], marker="o",
-                   capsize=3, label=rf"$\lambda$ = {lam:g}")  # fmt: skip
-        m = s["mean_escape_time"].values
-        ok = np.isfinite(m) & (D > 0)  # log axis: D_xi = 0 (deterministic escapes) is in the left panel
-        lo, hi = s["mean_escape_time_lo"].values[ok], s["mean_escape_time_hi"].values[ok]
-        hi = np.where(np.isfinite(hi), hi, np.nan)
-        b.errorbar(D[ok], m[ok], yerr=[m[ok] - lo, hi - m[ok]], marker="o", capsize=3, label=rf"$\lambda$ = {lam:g}")
-    a.set_xscale("symlog", linthresh=max(D[D > 0].min() if (D > 0).any() else 1e-4, 1e-12))
-    b.set_xscale("log")
-    b.set_yscale("log")
-    a.set_xlabel(r"$D_\xi$")
-    b.set_xlabel(r"$D_\xi$")
-    a.set_ylabel(f"fraction leaving the mill, t = {stats.attrs['start']:g} to {stats.attrs['run_time']:g}")
-    b.set_ylabel("mean escape time")
-    a.legend()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)

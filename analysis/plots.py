@@ -1,4 +1,5 @@
-"""The paper's diagrams from a campaign store and its analysis group (the ONLY matplotlib importer).
+"""The paper's diagrams from a campaign store and its analysis group (with plots_delay: the plotting modules,
+the only matplotlib importers).
 
 docs/physics.md §3-§5 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Schwartz, Edwards, Hindes,
 "Interacting Swarm Sensing and Stabilization"): polarization over (theta, lam); the outcome map at
@@ -27,6 +28,7 @@ import xarray as xr  # noqa: E402
 from matplotlib.patches import Circle, Patch  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
+from sweepengine.analysis import plots_delay  # noqa: E402
 from sweepengine.analysis.classify import Outcome  # noqa: E402
 from sweepengine.analysis.mixing import fit_slope, gamma  # noqa: E402
 from sweepengine.features import INDEX  # noqa: E402
@@ -45,9 +47,10 @@ LENGTH = "(units of $l_a$)"
 
 def default_selection(an: xr.Dataset) -> dict:
     """One value of each parameter axis for the single-cell figures: the paper's C = 10/9 and
-    l = 0.75 where present (else the first), the first alpha (and alpha_B, N_B), the largest N."""
+    l = 0.75 where present (else the first), the first alpha (and alpha_B, N_B, tau, noise: the
+    first is the undelayed, noiseless value where the campaign has it), the largest N."""
     sel = {}
-    for d in ("C", "l", "alpha", "N_B", "alpha_B"):
+    for d in ("C", "l", "alpha", "N_B", "alpha_B", "tau", "noise"):
         if d in an.dims:
             vals = an[d].values
             target = {"C": 10 / 9, "l": 0.75}.get(d)
@@ -376,12 +379,10 @@ def lam_min_curve(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
                label="small angles (theory applies)")  # fmt: skip
     ax.set_yscale("log")
     ax.set_xlabel(r"collision angle $\theta$ (rad)")
-    searched = an.attrs.get("store_kind") == "search"
     label = an.attrs.get("lam_min_label", "mill fraction 1/2; 68 % bootstrap interval")
     ax.set_ylabel(rf"$\lambda_{{min}}$ ({label})")
     bars = f" ({an.attrs['lam_min_bars']})" if "lam_min_bars" in an.attrs else ""
-    what = "Capture" if searched else "Mill"
-    ax.set_title(f"{what} threshold against collision angle{bars}\n{_title(sel)}", fontsize=9)
+    ax.set_title(f"Mill threshold against collision angle{bars}\n{_title(sel)}", fontsize=9)
     ax.legend(fontsize=6, ncol=2)
     return _save(fig, out_dir, "lam_min_curve")
 
@@ -395,8 +396,15 @@ FIGURES: dict[str, Callable[[xr.Dataset, xr.Dataset, Path], list[Path]]] = {
     "collapse": collapse,
     "gamma": gamma_figure,
     "lam_min_curve": lam_min_curve,
+    # delay and noise (docs/delay-noise.md §6): skipped unless the store has a tau / noise axis
+    "tau_map": plots_delay.tau_map,
+    "noise_map": plots_delay.noise_map,
+    "escape": plots_delay.escape,
 }
 
+
+#: the figures of a store with a tau or noise axis (plots_delay); skipped for the others
+DELAY_FIGURES = ("tau_map", "noise_map", "escape")
 
 #: the figures drawn from a search store's analysis (``search_pipeline``: lam_min per cell, no lam grid)
 SEARCH_FIGURES = ("lam_min_curve", "collapse")

@@ -18,7 +18,7 @@ from analysis_fixtures import make_store
 
 from sweepengine.analysis import pipeline
 from sweepengine.analysis.classify import Outcome, classify
-from sweepengine.analysis.plots import FIGURES
+from sweepengine.analysis.plots import DELAY_FIGURES, FIGURES
 from sweepengine.store import open_analysis, open_campaign
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def test_cli_plot_writes_every_figure(analysed, tmp_path):
     assert res.returncode == 0, res.stderr
     import matplotlib.image as mpimg
 
-    for name in FIGURES:
+    for name in (n for n in FIGURES if n not in DELAY_FIGURES):  # no tau / noise axis: those are skipped
         png, pdf = tmp_path / "figs" / f"{name}.png", tmp_path / "figs" / f"{name}.pdf"
         assert pdf.read_bytes()[:4] == b"%PDF"
         img = mpimg.imread(png)

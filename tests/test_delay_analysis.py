@@ -70,3 +70,17 @@ def test_wilson_interval_covers_and_parameter_maps_select_a_plane():
     maps = parameter_maps(cells, "tau", at={"N": 20})
     assert maps["outcome_fraction"].dims == ("tau", "lam", "kind") and maps.attrs["fixed"] == {"N": 20.0}
     np.testing.assert_allclose(maps["polarization"].values, frac.isel(kind=0).sel(N=20).mean("seed").values)
+
+
+def test_escape_figure_draws_the_statistics_of_a_noise_axis(tmp_path):
+    import matplotlib.image as mpimg
+
+    from sweepengine.analysis.plots_delay import escape
+
+    times = np.arange(0, 200.0, 1.0)
+    rng = np.random.default_rng(1)
+    starts = np.full((2, 1, 64), 10.0)
+    ends = starts + np.stack([np.full(64, 1e9), rng.exponential(80.0, 64)])[:, None, :]
+    png, pdf = escape(synthetic_store(starts, ends, times), xr.Dataset(), tmp_path)
+    assert png.name == "escape.png" and pdf.read_bytes()[:4] == b"%PDF"
+    assert mpimg.imread(png)[..., :3].std() > 0.05  # not blank
