@@ -44,6 +44,16 @@ def test_every_paper_campaign_has_a_cpu_variant_on_the_same_axes():
         assert small.n_cells <= 300 and small.T <= big.T
 
 
+def test_delay_noise_demo_campaigns_are_cpu_variants_on_the_same_axes():
+    """campaigns/cpu/delay_lam_min.toml and noise_escape.toml make the committed demo figures
+    (docs/figures/cpu-delay-noise/, ~1-1.5 min each on one core): not run here, only checked."""
+    for name in ("delay_lam_min", "noise_escape"):
+        big, small = load_campaign(CPU.parent / f"{name}.toml"), load_campaign(CPU / f"{name}.toml")
+        assert set(big.axes) == set(small.axes) and small.device == "cpu"
+        assert small.n_cells <= 400 and small.T <= big.T
+        assert small.delay_scope == big.delay_scope
+
+
 def _run(name: str, tmp_path: Path):
     store = tmp_path / f"{name}.zarr"
     report = run_campaign(load_campaign(CPU / f"{name}.toml"), store, progress=False, log=lambda _: None)
