@@ -161,6 +161,8 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     outcome = xr.where(done, outcome, np.int8(NOT_RUN)).astype(np.int8)
     flag = xr.where(done, flag, np.uint8(0)).astype(np.uint8)
     stats = stats.where(done)
+    if outcome.chunks is not None:  # a unit may hold part of a cell's replicas (cells_per_unit < seeds)
+        outcome = outcome.chunk({"seed": -1})
     fractions = xr.apply_ufunc(
         outcome_fractions, outcome, input_core_dims=[["seed"]], output_core_dims=[["kind"]], dask="parallelized",
         output_dtypes=[np.float64], dask_gufunc_kwargs={"output_sizes": {"kind": len(Outcome)}},

@@ -18,6 +18,7 @@ import pytest
 from sweepengine.analysis import pipeline
 from sweepengine.campaign import load_campaign
 from sweepengine.runner import run_campaign
+from sweepengine.store import open_campaign
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = Path(__file__).parent / "data" / "campaigns" / "tiny.toml"  # no snapshots
@@ -62,14 +63,18 @@ def test_a_figure_asked_for_by_name_that_cannot_be_drawn_fails(store, tmp_path):
 
 @pytest.fixture(scope="module")
 def delay_store(tmp_path_factory) -> Path:
-    """tiny.toml with a delayed link between the swarms: tau = 0 and 1, no noise axis."""
+    """tiny.toml with a delayed link between the swarms: tau = 0 and 1, no noise axis; one cell per
+    unit, so the store's chunks split a cell's replicas (the analysis must rechunk them)."""
     folder = tmp_path_factory.mktemp("plot_delay")
-    text = TINY.read_text().replace("N = 5", "N = 5\ntau = [0.0, 1.0]")
+    text = (
+        TINY.read_text().replace("N = 5", "N = 5\ntau = [0.0, 1.0]").replace("cells_per_unit = 2", "cells_per_unit = 1")
+    )
     (folder / "delay.toml").write_text(
         text.replace("relax_iterations = 500", 'relax_iterations = 500\ndelay_scope = "inter"')
     )
     path = folder / "delay.zarr"
     run_campaign(load_campaign(folder / "delay.toml"), path, progress=False, log=lambda s: None)
+    assert len(open_campaign(path)["series"].chunks[-3]) > 1  # the seed dim is split across chunks
     pipeline.run(path)
     return path
 
