@@ -104,14 +104,22 @@ def _draw_escape(fig, a, b, stats: xr.Dataset) -> None:
         a.errorbar(D, f, yerr=[f - s["escape_fraction_lo"].values, s["escape_fraction_hi"].values - f], marker="o",
                    capsize=3, label=rf"$\lambda$ = {lam:g} (milling: {', '.join(str(int(k)) for k in n)})")  # fmt: skip
         m = s["mean_escape_time"].values
-        ok = np.isfinite(m) & (D > 0)  # log axis: D_xi = 0 (deterministic escapes) is in the left panel
+        ok = np.isfinite(m) & (D > 0)  # log axis: D_xi = 0 (deterministic escapes) is a dotted line
+        colour = a.get_lines()[-1].get_color() if a.get_lines() else None
         if ok.any():
             lo, hi = s["mean_escape_time_lo"].values[ok], s["mean_escape_time_hi"].values[ok]
             hi = np.where(np.isfinite(hi), hi, np.nan)
-            b.errorbar(
-                D[ok], m[ok], yerr=[m[ok] - lo, hi - m[ok]], marker="o", capsize=3, label=rf"$\lambda$ = {lam:g}"
-            )
-    a.set_xscale("symlog", linthresh=max(D[D > 0].min() if (D > 0).any() else 1e-4, 1e-12))
+            b.errorbar(D[ok], m[ok], yerr=[m[ok] - lo, hi - m[ok]], marker="o", capsize=3, color=colour,
+                       label=rf"$\lambda$ = {lam:g}")  # fmt: skip
+        zero = (D == 0) & np.isfinite(m)
+        if zero.any():
+            b.axhline(m[zero][0], ls=":", color=colour, label=rf"$\lambda$ = {lam:g}, $D_\xi$ = 0")
+    linthresh = max(D[D > 0].min() if (D > 0).any() else 1e-4, 1e-12)
+    a.set_xscale("symlog", linthresh=linthresh)
+    a.set_xlim(-0.5 * linthresh if D.min() == 0 else None, 1.5 * D.max())
+    a.set_xticks(D, [f"{v:g}" for v in D])
+    if (D > 0).any():
+        b.set_xlim(0.5 * D[D > 0].min(), 1.5 * D.max())
     b.set_xscale("log")
     b.set_yscale("log")
     a.set_xlabel(r"noise $D_\xi$")
