@@ -60,13 +60,7 @@ def default_selection(an: xr.Dataset) -> dict:
     return sel
 
 
-def _save(fig, out_dir: Path, name: str) -> list[Path]:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = [out_dir / f"{name}.png", out_dir / f"{name}.pdf"]
-    fig.savefig(paths[0], dpi=130, bbox_inches="tight")
-    fig.savefig(paths[1], bbox_inches="tight")
-    plt.close(fig)
-    return paths
+_save = plots_delay.save_figure  # one writer of figure files for both plotting modules
 
 
 def _title(sel: dict) -> str:

@@ -25,7 +25,8 @@ from sweepengine.analysis.delay_noise import escape_statistics, parameter_maps  
 AXIS_LABELS = {"tau": r"delay $\tau$", "noise": r"noise $D_\xi$"}
 
 
-def _save(fig, out_dir: Path, name: str) -> list[Path]:
+def save_figure(fig, out_dir: Path, name: str) -> list[Path]:
+    """Write ``fig`` as out_dir/name.png (130 dpi) and .pdf and close it (every figure of both plotting modules)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"{name}.png", out_dir / f"{name}.pdf"]
     fig.savefig(paths[0], dpi=130, bbox_inches="tight")
@@ -82,7 +83,7 @@ def _plane_figure(an: xr.Dataset, axis: str, out_dir: Path) -> list[Path]:
     for row, n in zip(axes, Ns, strict=True):
         maps = parameter_maps(an, axis, at | ({} if n is None else {"N": n}))
         _draw_map_row(fig, row, maps, AXIS_LABELS[axis], _fixed_text(maps.attrs["fixed"]))
-    return _save(fig, out_dir, f"{axis}_map")
+    return save_figure(fig, out_dir, f"{axis}_map")
 
 
 def tau_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
@@ -149,4 +150,4 @@ def escape(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     _draw_escape(fig, a, b, stats)
     fig.suptitle("Escape from the mill: replicas in a mill at the start followed to the end of the run; 95 % intervals",
                  fontsize=9)  # fmt: skip
-    return _save(fig, out_dir, "escape")
+    return save_figure(fig, out_dir, "escape")
