@@ -36,7 +36,8 @@ from sweepengine.kernels.exit import SETTLE_TOLERANCE, agent_spread, rigid_trans
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
 
-__all__ = ["MAX_BLOCK", "PAIR_LOOPS", "cuda_launch_shape", "integrate", "integrate_kernel", "launch_shape"]
+__all__ = ["MAX_BLOCK", "PAIR_LOOPS", "cuda_launch_shape", "device_array", "device_vec2", "integrate",
+           "integrate_kernel", "launch_shape", "leading_inputs", "record_buffers"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -459,6 +460,57 @@ def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
     return 4 * (M * (4 * 2 + 2 + 2 * (pair_loop == "newton")) + 9 + n_saves * N_FEATURES)
 
 
+def device_vec2(a) -> wp.array:
+    """[..., 2] float32 as a vec2 array on the current device."""
+    return wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=wp.vec2)
+
+
+def device_array(a, dtype=np.float32) -> wp.array:
+    """``a`` as a contiguous ``dtype`` array on the current device."""
+    return wp.array(np.ascontiguousarray(a, dtype=dtype))
+
+
+def leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit, dt: float, n_saves: int,
+                   save_every: int, snapshot_slot: np.ndarray, snapshot_stride: int) -> list:  # fmt: skip
+    """The first 17 inputs of every integrator kernel (``integrate_collisions``, kernels/delay.py's),
+    in their order, as arrays on the current device: the state, the per-agent and per-system
+    parameters, the time grid, the snapshot slots, and S, M."""
+    S, M = x0.shape[:2]
+    return [
+        device_vec2(x0),
+        device_vec2(v0),
+        device_array(alpha),
+        device_array(lam),
+        device_array(n_a, np.int32),
+        device_array(n_b, np.int32),
+        device_array(beta),
+        device_array(C),
+        device_array(l),
+        device_array(speed_limit),
+        float(dt),
+        int(n_saves),
+        int(save_every),
+        device_array(snapshot_slot, np.int32),
+        int(snapshot_stride),
+        int(S),
+        int(M),
+    ]
+
+
+def record_buffers(S: int, M: int, n_saves: int, snapshot_slot: np.ndarray, snapshot_stride: int) -> dict:
+    """The zeroed outputs every integrator kernel writes, on the current device: ``features``
+    [S, n_saves, N_FEATURES], ``snap_x``/``snap_v`` [n_slots, n_snap_times, M] vec2, ``x``/``v`` [S, M] vec2."""
+    n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
+    n_snap_t = (n_saves - 1) // snapshot_stride + 1
+    return {
+        "features": wp.zeros((S, n_saves, N_FEATURES), dtype=float),
+        "snap_x": wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2),
+        "snap_v": wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2),
+        "x": wp.zeros((S, M), dtype=wp.vec2),
+        "v": wp.zeros((S, M), dtype=wp.vec2),
+    }
+
+
 def integrate(
     x0: np.ndarray,
     v0: np.ndarray,
@@ -507,74 +559,40 @@ def integrate(
     "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring).
     """
     S, M = x0.shape[:2]
-    n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
-    n_snap_t = (n_saves - 1) // snapshot_stride + 1
     spb, B = launch_shape(M, device, systems_per_block, block_dim)
     kernel = integrate_kernel(fast_math, max_registers, pair_loop)
     with wp.ScopedDevice(device):
-        f32 = np.float32
-        arr2 = lambda a: wp.array(np.ascontiguousarray(a, dtype=f32), dtype=wp.vec2)  # noqa: E731
-        arr = lambda a, t=f32: wp.array(np.ascontiguousarray(a, dtype=t))  # noqa: E731
-        features = wp.zeros((S, n_saves, N_FEATURES), dtype=float)
-        snap_x = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
-        snap_v = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
-        x_out = wp.zeros((S, M), dtype=wp.vec2)
-        v_out = wp.zeros((S, M), dtype=wp.vec2)
-        exit_index = wp.full(S, -1, dtype=int)
-        x_exit_out = wp.zeros((S, M), dtype=wp.vec2)
-        v_swarm_out = wp.zeros((S, M), dtype=wp.vec2)
+        out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
+        out["exit_index"] = wp.full(S, -1, dtype=int)
+        out["x_exit"] = wp.zeros((S, M), dtype=wp.vec2)
+        out["v_swarm"] = wp.zeros((S, M), dtype=wp.vec2)
         react = wp.zeros((S, M) if pair_loop == "newton" else (1, 1), dtype=wp.vec2)  # zero between stages
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
-        zeros = np.zeros((S, M, 2), f32)
+        zeros = np.zeros((S, M, 2), np.float32)
         x_exit_in = zeros if resume is None else resume["x_exit"]
         v_swarm_in = zeros if resume is None else resume["v_swarm"]
-        cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(f32).max)
+        cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(np.float32).max)
+        first = leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit,
+                               dt, n_saves, save_every, snapshot_slot, snapshot_stride)  # fmt: skip
         launch = dict(
             kernel=kernel,
             dim=[-(-S // spb)],
             inputs=[
-                arr2(x0),
-                arr2(v0),
-                arr(alpha),
-                arr(lam),
-                arr(n_a, np.int32),
-                arr(n_b, np.int32),
-                arr(beta),
-                arr(C),
-                arr(l),
-                arr(speed_limit),
-                float(dt),
-                int(n_saves),
-                int(save_every),
-                arr(snapshot_slot, np.int32),
-                int(snapshot_stride),
-                int(S),
-                int(M),
+                *first,
                 int(exit_distance is not None),
-                arr(cutoff),
-                arr(start, np.int32),
+                device_array(cutoff),
+                device_array(start, np.int32),
                 int(k_start),
-                arr2(x_exit_in),
-                arr2(v_swarm_in),
+                device_vec2(x_exit_in),
+                device_vec2(v_swarm_in),
                 float(settle_tol),
                 int(spb),  # last: benchmarks read it back as inputs[-1]
             ],
-            outputs=[features, snap_x, snap_v, x_out, v_out, exit_index, x_exit_out, v_swarm_out, react],
+            outputs=[*out.values(), react],
             block_dim=B,
             device=device,
         )
         wp.launch_tiled(**launch)
         if arrays:
-            out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
-            out |= {"exit_index": exit_index, "x_exit": x_exit_out, "v_swarm": v_swarm_out}
             return {**out, "launch": launch}
-        return {
-            "features": features.numpy(),
-            "snap_x": snap_x.numpy(),
-            "snap_v": snap_v.numpy(),
-            "x": x_out.numpy(),
-            "v": v_out.numpy(),
-            "exit_index": exit_index.numpy(),
-            "x_exit": x_exit_out.numpy(),
-            "v_swarm": v_swarm_out.numpy(),
-        }
+        return {name: a.numpy() for name, a in out.items()}

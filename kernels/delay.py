@@ -49,10 +49,12 @@ import warp as wp
 
 from sweepengine.kernels.collide import (
     CUDA_MAX_REGISTERS,
-    N_FEATURES,
+    device_array,
     launch_shape,
+    leading_inputs,
     morse_force,
     morse_force_fast,
+    record_buffers,
     self_propulsion,
 )
 from sweepengine.kernels.options import history_bytes_per_system, history_length, lag_steps
@@ -334,62 +336,32 @@ def integrate_delayed(
     total = int(hist_len.astype(np.int64).sum() * M)
     if total >= 2**31:
         raise ValueError(f"history of {total} agent states exceeds the kernel's 32-bit indexing; split the batch")
-    n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
-    n_snap_t = (n_saves - 1) // snapshot_stride + 1
     spb, B = launch_shape(M, device)
     kernel = delay_kernel(fast_math, delay_scope == "inter")
     with wp.ScopedDevice(device):
-        f32 = np.float32
-        arr2 = lambda a: wp.array(np.ascontiguousarray(a, dtype=f32), dtype=wp.vec2)  # noqa: E731
-        arr = lambda a, t=f32: wp.array(np.ascontiguousarray(a, dtype=t))  # noqa: E731
-        features = wp.zeros((S, n_saves, N_FEATURES), dtype=float)
-        snap_x = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
-        snap_v = wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2)
-        x_out = wp.zeros((S, M), dtype=wp.vec2)
-        v_out = wp.zeros((S, M), dtype=wp.vec2)
+        out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)
         hist_x = wp.empty(max(total, 1), dtype=wp.vec2)
         hist_v = wp.empty(max(total, 1), dtype=wp.vec2)
+        first = leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit,
+                               dt, n_saves, save_every, snapshot_slot, snapshot_stride)  # fmt: skip
         launch = dict(
             kernel=kernel,
             dim=[-(-S // spb)],
             inputs=[
-                arr2(x0),
-                arr2(v0),
-                arr(alpha),
-                arr(lam),
-                arr(n_a, np.int32),
-                arr(n_b, np.int32),
-                arr(beta),
-                arr(C),
-                arr(l),
-                arr(speed_limit),
-                float(dt),
-                int(n_saves),
-                int(save_every),
-                arr(snapshot_slot, np.int32),
-                int(snapshot_stride),
-                int(S),
-                int(M),
+                *first,
                 int(spb),
-                arr(hist_base, np.int32),
-                arr(hist_len, np.int32),
-                arr(lag, np.int32),
-                arr(frac),
-                arr(np.sqrt(2.0 * noise * dt)),
-                arr(noise_seed, np.int32),
+                device_array(hist_base, np.int32),
+                device_array(hist_len, np.int32),
+                device_array(lag, np.int32),
+                device_array(frac),
+                device_array(np.sqrt(2.0 * noise * dt)),
+                device_array(noise_seed, np.int32),
             ],
-            outputs=[hist_x, hist_v, features, snap_x, snap_v, x_out, v_out],
+            outputs=[hist_x, hist_v, *out.values()],
             block_dim=B,
             device=device,
         )
         wp.launch_tiled(**launch)
         if arrays:
-            out = {"features": features, "snap_x": snap_x, "snap_v": snap_v, "x": x_out, "v": v_out}
             return {**out, "launch": launch}
-        return {
-            "features": features.numpy(),
-            "snap_x": snap_x.numpy(),
-            "snap_v": snap_v.numpy(),
-            "x": x_out.numpy(),
-            "v": v_out.numpy(),
-        }
+        return {name: a.numpy() for name, a in out.items()}
