@@ -271,10 +271,9 @@ def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
     """Every cell's evaluated points, from the stored rounds."""
     states = [CellState() for _ in range(spec.n_cells)]
     for ds in rounds:
-        outcome = ds["outcome"].values
-        for c, lam, o in zip(ds["cell"].values, ds["lam"].values, outcome, strict=True):
-            mills, counted = lam_min_counts(o)  # the grid analysis' rule (sweepengine.outcomes)
-            states[int(c)].add(lam, bool(mills), bool(counted))
+        mills, counted = lam_min_counts(ds["outcome"].values)  # the grid analysis' rule, per run
+        for c, lam, m, k in zip(ds["cell"].values, ds["lam"].values, mills, counted, strict=True):
+            states[int(c)].add(lam, bool(m), bool(k))
     return states
 
 
