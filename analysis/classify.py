@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from sweepengine.features import INDEX, N_FEATURES
-from sweepengine.outcomes import COUNTED, Outcome  # noqa: F401 (re-exported: the classifier's codes)
+from sweepengine.outcomes import COUNTED, Outcome
 
 #: bits of ``flags``
 FLAG_EARLY_BREAKUP = 1  # an isolated flock lost its polarization before the collision

@@ -64,4 +64,4 @@ def lam_min_counts(outcome: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     replicas count and fail, so an orbit that has not settled by T never lowers lam_min.
     """
     oc = np.asarray(outcome)
-    return oc == int(Outcome.MILL), oc != int(Outcome.UNRELAXED)
+    return oc == int(Outcome.MILL), np.isin(oc, [int(o) for o in COUNTED])
