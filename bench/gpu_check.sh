@@ -27,8 +27,18 @@ for stage in "$@"; do
     tests)
       # in this order (the integrator against its reference first; ls would sort them)
       files=${TESTS:-$(for f in tests/test_engine.py tests/test_cross_device.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_relax.py tests/test_delay*.py; do [ -e "$f" ] && echo "$f"; done)}
-      timeout "${TESTS_S:-300}" python3 -P -m pytest -q -rs -p no:cacheprovider $files > "$OUT/cuda-tests.log" 2>&1
-      echo "tests rc=$?"; tail -6 "$OUT/cuda-tests.log" ;;
+      # one pytest per file, verbose with short tracebacks: a cap that ends one file still leaves
+      # every earlier file's names and failures in the log
+      : > "$OUT/cuda-tests.log"; t_end=$(( $(date +%s) + ${TESTS_S:-300} ))
+      for f in $files; do
+        left=$(( t_end - $(date +%s) )); [ "$left" -gt 5 ] || { echo "SKIPPED $f: over TESTS_S" >> "$OUT/cuda-tests.log"; continue; }
+        echo "== $f $(date -u +%T)" >> "$OUT/cuda-tests.log"
+        timeout "$left" python3 -P -m pytest -v --tb=short -rs -p no:cacheprovider "$f" 2>&1 \
+          | grep -v "^Module" >> "$OUT/cuda-tests.log"
+        echo "$f rc=${PIPESTATUS[0]}"
+      done
+      grep -E "PASSED|FAILED|ERROR|SKIPPED" "$OUT/cuda-tests.log" | grep -c PASSED | sed 's/^/passed: /'
+      grep -E "FAILED|ERROR" "$OUT/cuda-tests.log" | head -10 ;;
     early_exit)
       timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math \
         --out "$OUT/early-exit-gpu.json" 2>&1 | grep -v "^Module" | tail -25 ;;
