@@ -32,42 +32,38 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from sweepengine.kernels.exit import SETTLE_TOLERANCE, agent_spread, rigid_translation, swarms_decided
+from sweepengine.kernels.buffers import (
+    FEATURE_NAMES,
+    N_FEATURES,
+    bytes_per_system,
+    device_array,
+    device_vec2,
+    leading_inputs,
+    record_buffers,
+)
+from sweepengine.kernels.exit import (
+    EXIT_APART,
+    EXIT_FLOCK,
+    MERGED_STREAK,
+    SETTLE_TOLERANCE,
+    agent_spread,
+    merged_flock,
+    rigid_translation,
+    swarms_decided,
+)
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
+from sweepengine.kernels.record import record_features
 
-__all__ = ["MAX_BLOCK", "PAIR_LOOPS", "cuda_launch_shape", "device_array", "device_vec2", "integrate",
-           "integrate_kernel", "launch_shape", "leading_inputs", "record_buffers"]  # fmt: skip
+__all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
+           "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
+           "record_buffers"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
 wp.config.enable_cpu_blocks = True
 wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
-
-# Columns of the per-system feature record, in order. This mirrors
-# ``sweepengine.features.FEATURE_NAMES`` (the NumPy definition, the single source of truth);
-# ``tests/test_features.py`` holds the two equal, and the engine refuses to run if they differ.
-FEATURE_NAMES: tuple[str, ...] = (
-    "com_a_x",
-    "com_a_y",
-    "com_b_x",
-    "com_b_y",
-    "vel_a_x",
-    "vel_a_y",
-    "vel_b_x",
-    "vel_b_y",
-    "polarization",
-    "polarization_a",
-    "polarization_b",
-    "angular_momentum",
-    "separation",
-    "com_speed",
-    "mean_speed",
-    "max_speed",
-    "finite",
-)
-N_FEATURES = len(FEATURE_NAMES)
 
 
 @wp.func
@@ -152,6 +148,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         early_exit: int,
         exit_distance: wp.array(dtype=float),
         exit_start: wp.array(dtype=int),
+        exit_kind_in: wp.array(dtype=int),
         k_start: int,
         x_exit_in: wp.array2d(dtype=wp.vec2),
         v_swarm_in: wp.array2d(dtype=wp.vec2),
@@ -163,6 +160,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         x_out: wp.array2d(dtype=wp.vec2),
         v_out: wp.array2d(dtype=wp.vec2),
         exit_index: wp.array(dtype=int),
+        exit_kind_out: wp.array(dtype=int),
         x_exit_out: wp.array2d(dtype=wp.vec2),
         v_swarm_out: wp.array2d(dtype=wp.vec2),
         react: wp.array2d(dtype=wp.vec2),
@@ -174,7 +172,8 @@ def _make_integrate(fast: bool, newton: bool = False):
         of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
         in the block-wide tile gathers but compute and write nothing. With early_exit != 0 a decided
         system (kernels/exit.py) stops integrating, its later records follow the rigid-translation
-        continuation, exit_index[s] is its exit save point (-1: never), and a block stops stepping
+        continuation, exit_index[s] is its exit save point (-1: never), exit_kind_out[s] which
+        continuation (each swarm's translation, or a merged flock's), and a block stops stepping
         once none of its systems integrates; with early_exit = 0 nothing of this runs. A launch
         can resume a longer run: its save point 0 is the run's save point k_start, and a system
         with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in (the
@@ -225,12 +224,15 @@ def _make_integrate(fast: bool, newton: bool = False):
         has_exited = int(0)  # early exit: this system stopped integrating
         exited = int(0)  # this launch's save point of the exit (< 0: in an earlier launch)
         busy = int(1)  # some system of this block still integrates (block-uniform)
+        kind = int(0)  # exit_kind (kernels/exit.py EXIT_KINDS)
+        streak = int(0)  # save points in a row at which the system was a merged flock
         x_exit = wp.vec2(0.0, 0.0)
-        v_swarm = wp.vec2(0.0, 0.0)
+        v_swarm = wp.vec2(0.0, 0.0)  # the continuation's velocity of this agent's swarm
         if valid:
             if exit_start[sr] >= 0:
                 has_exited = 1
                 exited = exit_start[sr] - k_start
+                kind = exit_kind_in[sr]
                 if i < n:
                     x_exit = x_exit_in[sr, i]
                     v_swarm = v_swarm_in[sr, i]
@@ -295,78 +297,21 @@ def _make_integrate(fast: bool, newton: bool = False):
             if has_exited == 1 and i < n:
                 x = rigid_translation(x_exit, v_swarm, float(k - exited) * (float(save_every) * h))
 
-            # ---- feature record at save point k (mirrors sweepengine.features.feature_record) ----
-            # Every lane of a system reduces its system's agents from the gathered tiles (so all of
-            # them learn ``finite`` without another barrier); lane i = 0 writes the record.
-            xt = wp.tile(x, preserve_type=True)
-            vt = wp.tile(v, preserve_type=True)
-            sxa = wp.vec2(0.0, 0.0)
-            sxb = wp.vec2(0.0, 0.0)
-            sva = wp.vec2(0.0, 0.0)
-            svb = wp.vec2(0.0, 0.0)
-            sa = float(0.0)
-            sb = float(0.0)
-            vmax = float(0.0)
-            bad = int(0)
-            for j in range(n):
-                xj = wp.tile_extract(xt, base + j)
-                vj = wp.tile_extract(vt, base + j)
-                sp = wp.length(vj)
-                if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
-                    bad = 1
-                vmax = wp.max(vmax, sp)
-                if j < na:
-                    sxa += xj
-                    sva += vj
-                    sa += sp
-                else:
-                    sxb += xj
-                    svb += vj
-                    sb += sp
-            fa = float(na)
-            fb = float(n - na)
-            fn = float(wp.max(n, 1))
-            com = (sxa + sxb) / fn
-            lz = float(0.0)
-            lr = float(0.0)
-            for j in range(n):
-                rel = wp.tile_extract(xt, base + j) - com
-                vj = wp.tile_extract(vt, base + j)
-                lz += rel[0] * vj[1] - rel[1] * vj[0]
-                lr += wp.length(rel) * wp.length(vj)
-            finite = 1.0
-            if bad == 1 or not wp.isfinite(sa + sb + lz + lr):
-                finite = 0.0
-            if valid:
-                if vmax > speed_limit[sr]:
-                    finite = 0.0
-            if valid and i == 0:
-                ca = sxa / fa
-                cb = sxb / fb
-                vt_ = sva + svb
-                features[s, k, 0] = ca[0]
-                features[s, k, 1] = ca[1]
-                features[s, k, 2] = cb[0]
-                features[s, k, 3] = cb[1]
-                features[s, k, 4] = sva[0] / fa
-                features[s, k, 5] = sva[1] / fa
-                features[s, k, 6] = svb[0] / fb
-                features[s, k, 7] = svb[1] / fb
-                features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
-                features[s, k, 9] = wp.length(sva) / wp.max(sa, 1.0e-30)
-                features[s, k, 10] = wp.length(svb) / wp.max(sb, 1.0e-30)
-                features[s, k, 11] = lz / wp.max(lr, 1.0e-30)
-                features[s, k, 12] = wp.length(ca - cb)
-                features[s, k, 13] = wp.length(vt_) / fn
-                features[s, k, 14] = (sa + sb) / fn
-                features[s, k, 15] = vmax
-                features[s, k, 16] = finite
+            # ---- feature record at save point k (kernels/record.py; lane i = 0 writes it) ----
+            sums = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
+            finite = sums.finite
             if finite == 0.0:
                 alive = 0
             if early_exit != 0:
-                # conditions (a)-(c) of kernels/exit.py from this record's reductions (+1 gather)
-                fa1 = wp.max(fa, 1.0)
-                fb1 = wp.max(fb, 1.0)
+                # the exit conditions of kernels/exit.py from this record's reductions (+1 gather)
+                sxa = sums.sxa
+                sxb = sums.sxb
+                sva = sums.sva
+                svb = sums.svb
+                sa = sums.sa
+                sb = sums.sb
+                fa1 = wp.max(float(na), 1.0)
+                fb1 = wp.max(float(n - na), 1.0)
                 spread_i = wp.vec3(0.0, 0.0, 0.0)
                 if i < n:
                     com_own = wp.where(i < na, sxa / fa1, sxb / fb1)
@@ -377,11 +322,18 @@ def _make_integrate(fast: bool, newton: bool = False):
                     e = wp.tile_extract(st, base + j)
                     spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
                 if valid and k > 0 and has_exited == 0 and alive == 1:
+                    flock = merged_flock(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, settle_tol)
+                    streak = wp.where(flock, streak + 1, 0)
                     if swarms_decided(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, exit_distance[sr], settle_tol):
+                        kind = EXIT_APART
+                        v_swarm = wp.where(i < na, sva / fa1, svb / fb1)
+                    elif streak >= MERGED_STREAK:
+                        kind = EXIT_FLOCK
+                        v_swarm = (sva + svb) / float(wp.max(n, 1))  # the merged flock's common velocity
+                    if kind != 0:
                         has_exited = 1
                         exited = k
                         x_exit = x
-                        v_swarm = wp.where(i < na, sva / fa1, svb / fb1)
                 still = float(0.0)
                 if valid and alive == 1 and has_exited == 0:
                     still = 1.0
@@ -397,6 +349,7 @@ def _make_integrate(fast: bool, newton: bool = False):
             v_swarm_out[s, i] = v_swarm
         if valid and i == 0:
             exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
+            exit_kind_out[s] = kind
 
     return _integrate_collisions
 
@@ -450,67 +403,6 @@ def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, 
     return _VARIANTS[key]
 
 
-def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
-    """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
-
-    x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; nine per-system scalars
-    (with exit_distance, exit_index); features [S, n_saves, N_FEATURES] float32. Nothing scales
-    with M^2 (pairs live in registers). pair_loop "newton" adds the reaction scratch [S, M] vec2.
-    """
-    return 4 * (M * (4 * 2 + 2 + 2 * (pair_loop == "newton")) + 9 + n_saves * N_FEATURES)
-
-
-def device_vec2(a) -> wp.array:
-    """[..., 2] float32 as a vec2 array on the current device."""
-    return wp.array(np.ascontiguousarray(a, dtype=np.float32), dtype=wp.vec2)
-
-
-def device_array(a, dtype=np.float32) -> wp.array:
-    """``a`` as a contiguous ``dtype`` array on the current device."""
-    return wp.array(np.ascontiguousarray(a, dtype=dtype))
-
-
-def leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit, dt: float, n_saves: int,
-                   save_every: int, snapshot_slot: np.ndarray, snapshot_stride: int) -> list:  # fmt: skip
-    """The first 17 inputs of every integrator kernel (``integrate_collisions``, kernels/delay.py's),
-    in their order, as arrays on the current device: the state, the per-agent and per-system
-    parameters, the time grid, the snapshot slots, and S, M."""
-    S, M = x0.shape[:2]
-    return [
-        device_vec2(x0),
-        device_vec2(v0),
-        device_array(alpha),
-        device_array(lam),
-        device_array(n_a, np.int32),
-        device_array(n_b, np.int32),
-        device_array(beta),
-        device_array(C),
-        device_array(l),
-        device_array(speed_limit),
-        float(dt),
-        int(n_saves),
-        int(save_every),
-        device_array(snapshot_slot, np.int32),
-        int(snapshot_stride),
-        int(S),
-        int(M),
-    ]
-
-
-def record_buffers(S: int, M: int, n_saves: int, snapshot_slot: np.ndarray, snapshot_stride: int) -> dict:
-    """The zeroed outputs every integrator kernel writes, on the current device: ``features``
-    [S, n_saves, N_FEATURES], ``snap_x``/``snap_v`` [n_slots, n_snap_times, M] vec2, ``x``/``v`` [S, M] vec2."""
-    n_slots = int(max(snapshot_slot.max(initial=-1) + 1, 1))
-    n_snap_t = (n_saves - 1) // snapshot_stride + 1
-    return {
-        "features": wp.zeros((S, n_saves, N_FEATURES), dtype=float),
-        "snap_x": wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2),
-        "snap_v": wp.zeros((n_slots, n_snap_t, M), dtype=wp.vec2),
-        "x": wp.zeros((S, M), dtype=wp.vec2),
-        "v": wp.zeros((S, M), dtype=wp.vec2),
-    }
-
-
 def integrate(
     x0: np.ndarray,
     v0: np.ndarray,
@@ -552,7 +444,8 @@ def integrate(
     ``launch["inputs"][SAVE_EVERY_ARG]`` is save_every). ``max_registers`` caps registers per
     thread on CUDA (``integrate_kernel``). ``exit_distance`` [S] (kernels/exit.py's
     ``interaction_cutoff``) turns early exit on with tolerance ``settle_tol``; None integrates every
-    system to the end. ``exit_index`` [S] is each system's exit save point (-1: never).
+    system to the end. ``exit_index`` [S] is each system's exit save point (-1: never),
+    ``exit_kind`` [S] its continuation (kernels/exit.py ``EXIT_KINDS``: apart or merged flock).
     ``resume`` (a previous launch's outputs, x0/v0 its ``x``/``v``) and ``k_start`` (the run's
     save point of this launch's first record) continue a longer run in several launches, bit for
     bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that. ``pair_loop``
@@ -564,10 +457,12 @@ def integrate(
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)
+        out["exit_kind"] = wp.zeros(S, dtype=int)
         out["x_exit"] = wp.zeros((S, M), dtype=wp.vec2)
         out["v_swarm"] = wp.zeros((S, M), dtype=wp.vec2)
         react = wp.zeros((S, M) if pair_loop == "newton" else (1, 1), dtype=wp.vec2)  # zero between stages
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
+        kind_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_kind"], np.int32)
         zeros = np.zeros((S, M, 2), np.float32)
         x_exit_in = zeros if resume is None else resume["x_exit"]
         v_swarm_in = zeros if resume is None else resume["v_swarm"]
@@ -582,6 +477,7 @@ def integrate(
                 int(exit_distance is not None),
                 device_array(cutoff),
                 device_array(start, np.int32),
+                device_array(kind_in, np.int32),
                 int(k_start),
                 device_vec2(x_exit_in),
                 device_vec2(v_swarm_in),

@@ -261,7 +261,7 @@ def _make_integrate(fast: bool, inter: bool):
                         hist_x[e] = x
                         hist_v[e] = v
 
-            finite = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
+            finite = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features).finite
             if finite == 0.0:
                 alive = 0
             if slot >= 0 and i < n:

@@ -29,6 +29,22 @@ the feature records of the remaining save points are the same reductions of this
 velocity columns keep their exit values and the centres of mass move at V). It is accurate to
 the tolerance of (c): a settled free flock moves rigidly at V up to O(tol) velocity spread.
 Records after ``exit_time`` are continued; the record at ``exit_time`` itself is integrated.
+
+**Merged flocks** exit too: once the swarms overlap, |c_a - c_b| < min(R_a, R_b) (each centre
+inside the other swarm's extent: merged, not two flocks orbiting each other), condition (c) holds
+for each swarm, and |V_a - V_b| <= tol vbar (vbar: the mean speed of all agents), at
+``MERGED_STREAK`` save points in a row: one settled translating flock. Continuation: every agent
+translates at the common mean velocity V, x_i(t) = x_i(t_e) + V (t - t_e), and keeps its exit
+velocity.
+
+Mills do not exit. A continuation that is accurate to a tolerance would need a settled mill
+(centre at rest, every agent on a circle about it at its free speed). Captured swarms are far
+from that within the paper's T = 400: in the most settled snapshot of each mill at N = 25-100,
+speeds are still 12-66 % off v0 and radial velocities 0.2-0.8 v0, against the 1 % an exit would
+need (bench/mill_settling.py, bench/results/mill-settling-cpu.json), while the classifier
+already calls them mills.
+
+``exit_kind`` says which continuation a system's records follow (``EXIT_KINDS``).
 """
 
 from __future__ import annotations
@@ -38,6 +54,11 @@ import warp as wp
 
 #: relative tolerance of "settled" (condition c): 1 - polarization and |speed - v0| / v0
 SETTLE_TOLERANCE = 1.0e-2
+#: save points in a row at which a merged system must be the same settled kind before it exits
+MERGED_STREAK = 2
+#: exit_kind values: 0 integrated to the end, 1 apart (conditions a-c), 2 merged flock
+EXIT_NONE, EXIT_APART, EXIT_FLOCK = 0, 1, 2
+EXIT_KINDS = {EXIT_NONE: "none", EXIT_APART: "apart", EXIT_FLOCK: "flock"}
 #: float32 resolution (unit roundoff of one ulp at 1) used for the cutoff of condition (a)
 FLOAT32_RESOLUTION = float(np.finfo(np.float32).eps)
 
@@ -91,15 +112,39 @@ def swarms_decided(
     """Conditions (a)-(c) of the module doc from one save point's reductions of a system.
 
     sum_x*, sum_v*: sums of positions and velocities per swarm; speed_*: sums of speeds;
-    spread: (R_a, R_b, largest speed deviation) over the system's agents.
+    spread: (R_a, R_b, largest speed deviation) over the system's agents (``agent_spread``).
     """
     dc = sum_xa / n_a - sum_xb / n_b
     out_of_range = wp.length(dc) - spread[0] - spread[1] > cutoff
     separating = wp.dot(dc, sum_va / n_a - sum_vb / n_b) > 0.0
-    settled = (
+    return out_of_range and separating and swarms_settled(sum_va, sum_vb, speed_a, speed_b, spread, tol)
+
+
+@wp.func
+def swarms_settled(sum_va: wp.vec2, sum_vb: wp.vec2, speed_a: float, speed_b: float, spread: wp.vec3, tol: float):
+    """Condition (c): each swarm's own polarization >= 1 - tol, every speed within tol of v0."""
+    return (
         wp.length(sum_va) >= (1.0 - tol) * speed_a and wp.length(sum_vb) >= (1.0 - tol) * speed_b and spread[2] <= tol
     )
-    return out_of_range and separating and settled
+
+
+@wp.func
+def merged_flock(
+    sum_xa: wp.vec2,
+    sum_xb: wp.vec2,
+    sum_va: wp.vec2,
+    sum_vb: wp.vec2,
+    speed_a: float,
+    speed_b: float,
+    n_a: float,
+    n_b: float,
+    spread: wp.vec3,
+    tol: float,
+):
+    """The merged-flock condition of the module doc at this save point (arguments as ``swarms_decided``'s)."""
+    overlap = wp.length(sum_xa / n_a - sum_xb / n_b) < wp.min(spread[0], spread[1])
+    aligned = wp.length(sum_va / n_a - sum_vb / n_b) <= tol * (speed_a + speed_b) / (n_a + n_b)
+    return overlap and aligned and swarms_settled(sum_va, sum_vb, speed_a, speed_b, spread, tol)
 
 
 @wp.func

@@ -1,11 +1,12 @@
-"""The per-system feature record as a Warp function, for kernels other than ``integrate_collisions``.
+"""The per-system feature record as a Warp function: the one reduction every integrator kernel records with.
 
 ``record_features`` gathers one system's state (every lane's position and velocity, into block-wide
-tiles), reduces it to the feature record of ``sweepengine.features.feature_record`` and writes it. It is
-the same reduction, line for line, as the one inlined in ``kernels/collide.py``'s
-``integrate_collisions`` (which keeps its own inline copy until that kernel's early-exit rework has
-landed; switching it to this function is then a pure deletion there). ``tests/test_delay.py``
-holds the delay kernel's records equal to the NumPy ``feature_record`` of its snapshots.
+tiles), reduces it to the feature record of ``sweepengine.features.feature_record`` and writes it.
+It returns the reduction's sums (``RecordSums``), from which ``kernels/collide.py`` decides early
+exit without reducing again. The CPU tests hold ``integrate_collisions`` bit for bit to its output
+before this function replaced its inline copy (``tests/data/early_exit_off.npz``), and
+``tests/test_delay.py`` holds the delay kernel's records equal to the NumPy ``feature_record`` of
+its snapshots.
 
 It takes each lane's (x, v), not tiles, and builds the tiles itself. With tile arguments (``Any``,
 as it once had) the storage of the caller's tiles depended on build order, on Warp 1.19:
@@ -21,6 +22,20 @@ delay section). Tiles built here are this function's own, always shared (one bar
 from __future__ import annotations
 
 import warp as wp
+
+
+@wp.struct
+class RecordSums:
+    """A system's sums at one save point: positions, velocities and speeds per swarm, and
+    ``finite`` (1.0: finite and within the speed limit, else 0.0)."""
+
+    sxa: wp.vec2
+    sxb: wp.vec2
+    sva: wp.vec2
+    svb: wp.vec2
+    sa: float
+    sb: float
+    finite: float
 
 
 @wp.func
@@ -39,9 +54,9 @@ def record_features(
 ):
     """Gather every lane's (x, v); reduce agents base..base+n-1; write row ``features[s, k]`` when ``write``.
 
-    Every lane of the block calls it (the gather is block-wide; every lane learns ``finite`` without
-    another barrier); returns 1.0 when the state is finite and within ``speed_limit`` (checked when
-    ``valid``), else 0.0.
+    Every lane of the block calls it (the gather is block-wide; every lane learns the sums without
+    another barrier); returns ``RecordSums``, whose ``finite`` is 1.0 when the state is finite and
+    within ``speed_limit`` (checked when ``valid``), else 0.0.
     """
     xt = wp.tile(x, preserve_type=True)
     vt = wp.tile(v, preserve_type=True)
@@ -106,4 +121,12 @@ def record_features(
         features[s, k, 14] = (sa + sb) / fn
         features[s, k, 15] = vmax
         features[s, k, 16] = finite
-    return finite
+    sums = RecordSums()
+    sums.sxa = sxa
+    sums.sxb = sxb
+    sums.sva = sva
+    sums.svb = svb
+    sums.sa = sa
+    sums.sb = sb
+    sums.finite = finite
+    return sums

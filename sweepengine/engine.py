@@ -97,7 +97,8 @@ class BatchResult:
     x, v [S, M, 2] final state; snapshot_x, snapshot_v [len(snapshot_systems), K_snap, M, 2] at
     snapshot_times; relax_residual [S, 2] max |F| left in each swarm's relaxed flock; exit_time [S]
     when an early-exited system stopped integrating (NaN: integrated to the end; records at later
-    times are the rigid-translation continuation, kernels/exit.py); flock_radius [S, 2] each
+    times are a continuation, kernels/exit.py) and exit_kind [S] int8 which one (``EXIT_KINDS``:
+    0 none, 1 apart, 2 merged flock); flock_radius [S, 2] each
     relaxed flock's equivalent disk radius sqrt(2 <|r - com|^2>) (``features.flock_radius``;
     NaN where ``integrate`` was given the initial state).
     """
@@ -114,6 +115,7 @@ class BatchResult:
     relax_residual: np.ndarray
     exit_time: np.ndarray
     flock_radius: np.ndarray
+    exit_kind: np.ndarray
 
     def feature(self, name: str) -> np.ndarray:
         """Time series [S, K] of one feature."""
@@ -270,6 +272,7 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
         "x": x,
         "v": v,
         "exit_index": out["exit_index"],
+        "exit_kind": out["exit_kind"],
     }
 
 
@@ -418,6 +421,7 @@ def integrate(
         relax_residual=np.zeros((S, 2), dtype=np.float32),
         exit_time=np.where(out["exit_index"] >= 0, out["exit_index"] * save_every * dt, np.nan),
         flock_radius=np.full((S, 2), np.nan, dtype=np.float32),
+        exit_kind=out["exit_kind"].astype(np.int8),
     )
 
 
@@ -490,11 +494,13 @@ def _merge(parts: list[tuple[np.ndarray, dict]], S: int, slot: np.ndarray) -> di
     for k in ("snap_x", "snap_v"):
         out[k] = np.zeros((n_slots,) + first[k].shape[1:], first[k].dtype)
     out["exit_index"] = np.full(S, -1, dtype=np.int32)  # the delay kernel has no early exit
+    out["exit_kind"] = np.zeros(S, dtype=np.int32)
     for rows, part in parts:
         for k in ("features", "x", "v"):
             out[k][rows] = part[k]
-        if "exit_index" in part:
-            out["exit_index"][rows] = part["exit_index"]
+        for k in ("exit_index", "exit_kind"):
+            if k in part:
+                out[k][rows] = part[k]
         own = slot[rows][slot[rows] >= 0]
         for k in ("snap_x", "snap_v"):
             out[k][own] = part[k][own]

@@ -103,6 +103,7 @@ def compute_task(
         "diverged": result.diverged,
         "relax_residual": result.relax_residual,
         "exit_time": result.exit_time,
+        "exit_kind": result.exit_kind,
         "flock_radius": result.flock_radius,
         "started": started,
         "finished": time.time(),

@@ -30,7 +30,7 @@ grid campaign's ``cell_seeds`` of the cell at its lam index 0.
 
 Layering: this is core (no analysis import). The outcome comes from a ``classify(series, times)``
 callable (the CLI passes ``sweepengine.analysis.classify.classify``). Every collision is stored
-(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, flock_radius,
+(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, exit_kind, flock_radius,
 series) and the state of every cell is recomputed from the stored rounds, so a killed search
 resumes at its last whole round. The result, lam_min with the final bracket as its interval, is
 ``search_result`` (``stored_result`` of a store, with each cell's flock radii ``cell_radii``);
@@ -324,6 +324,7 @@ def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, class
         "outcome": (("run",), outcome),
         "diverged": (("run",), result.diverged),
         "exit_time": (("run",), result.exit_time.astype(np.float32)),
+        "exit_kind": (("run",), result.exit_kind.astype(np.int8)),
         "flock_radius": (("run", "swarm"), result.flock_radius.astype(np.float32)),  # the theory's R
         "series": (("run", "time", "feature"), result.features.astype(np.float32)),
         "time": (("time",), result.times),

@@ -10,7 +10,8 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   feature] float32``, ``diverged [grid...] bool``, ``relax_residual [grid..., swarm] float32``
   (max |F| left in each relaxed flock, docs/physics.md §2), ``exit_time [grid...] float32`` (when an
   early-exited run stopped integrating, NaN if never; later records are its rigid-translation
-  continuation, docs/physics.md §3), ``flock_radius [grid..., swarm] float32`` (each relaxed
+  continuation, docs/physics.md §3), ``exit_kind [grid...] int8`` (which continuation: 0 none,
+  1 apart, 2 merged flock; ``kernels/exit.py``), ``flock_radius [grid..., swarm] float32`` (each relaxed
   flock's equivalent disk radius, the theory's R, docs/physics.md §4), ``cell_seed [grid...]
   uint64``, optional
   ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
@@ -66,6 +67,7 @@ UNIT_VARIABLES: tuple[str, ...] = (
     "diverged",
     "relax_residual",
     "exit_time",
+    "exit_kind",
     "flock_radius",
     "snapshot_x",
     "snapshot_v",
@@ -103,6 +105,12 @@ VARIABLE_ATTRS: dict[str, dict[str, str]] = {
         "long_name": "model time the run stopped integrating by early exit (NaN: integrated to T)",
         "units": "1",
         "comment": "units of tau; later records are the rigid-translation continuation; " + _MODEL,
+    },
+    "exit_kind": {
+        "long_name": "continuation of the records after exit_time",
+        "units": "1",
+        "comment": "0: integrated to T; 1: apart, each swarm translates at its velocity; 2: merged flock, "
+        "translating at the common velocity (kernels/exit.py EXIT_KINDS)",
     },
     "flock_radius": {
         "long_name": "equivalent disk radius sqrt(2 <r^2>) of each relaxed flock",
@@ -198,6 +206,7 @@ def create_campaign(
         "diverged": (axes, empty((), bool, False)),
         "relax_residual": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
         "exit_time": (axes, empty((), np.float32, np.nan)),
+        "exit_kind": (axes, empty((), np.int8, 0)),
         "flock_radius": (axes + ("swarm",), empty((2,), np.float32, np.nan)),
         "cell_seed": (axes, cell_seed),
         "unit_done": (("unit",), da.zeros(n_units, dtype=bool, chunks=min(n_units, 4096))),
@@ -358,7 +367,7 @@ class CampaignWriter:
         self.attrs = dict(self._group.attrs)
         self.grid_axes: tuple[str, ...] = tuple(self.attrs["grid_axes"])
         self.has_snapshots = "snapshot_x" in self._group.array_keys()
-        self.optional = {"exit_time"} - set(self._group.array_keys())  # absent from older stores
+        self.optional = {"exit_time", "exit_kind"} - set(self._group.array_keys())  # absent from older stores
 
     def array(self, name: str):
         with _quiet():

@@ -12,7 +12,7 @@ from early_exit_case import FIXTURE, integrate_kwargs, scatter_and_mill_kwargs
 from sweepengine.analysis.classify import Outcome, classify, window_statistics
 from sweepengine.engine import exit_cutoffs, integrate, per_agent, prepare_initial_state, simulate
 from sweepengine.features import feature_record, swarm_labels
-from sweepengine.kernels.exit import FLOAT32_RESOLUTION, interaction_cutoff
+from sweepengine.kernels.exit import EXIT_APART, EXIT_FLOCK, EXIT_NONE, FLOAT32_RESOLUTION, interaction_cutoff
 from sweepengine.kernels.reference import morse_derivative
 from sweepengine.specs import CollisionBatch
 
@@ -58,15 +58,21 @@ def test_outcomes_and_late_window_features_agree_with_and_without_early_exit(dev
     off, on = runs[False], runs[True]
     outcome_off, outcome_on = classify(off.features, off.times), classify(on.features, on.times)
     np.testing.assert_array_equal(outcome_on, outcome_off)
-    # the batch spans scatter and capture; the scatters exit well before T, the captures never
-    assert set(outcome_off[:6]) == {Outcome.SCATTER} and Outcome.SCATTER not in set(outcome_off[6:])
+    # the batch spans scatter, mill and a merged flock: the scatters exit apart well before T, the
+    # flock (system 8) exits as a merged flock, the mills never (kernels/exit.py)
+    assert set(outcome_off[:6]) == {Outcome.SCATTER} and outcome_off[8] == Outcome.FLOCK
+    assert set(outcome_off[[6, 7, 9]]) == {Outcome.MILL}
     exited = np.isfinite(on.exit_time)
-    assert exited[:6].all() and not exited[6:].any()
+    np.testing.assert_array_equal(on.exit_kind, [EXIT_APART] * 6 + [EXIT_NONE, EXIT_NONE, EXIT_FLOCK, EXIT_NONE])
+    np.testing.assert_array_equal(exited, on.exit_kind != EXIT_NONE)
+    assert np.all(off.exit_kind == EXIT_NONE)
     assert np.all(on.exit_time[exited] < T_LONG) and np.all(on.exit_time[exited] > 0)
     assert np.all(np.isnan(off.exit_time))
     stats_off, stats_on = window_statistics(off.features, off.times), window_statistics(on.features, on.times)
+    # to the settle tolerance (1e-2) relative, and absolute on the flock's scale (radius ~1.4): a merged
+    # flock's two centres, 0.1 apart, still shift by ~1e-3 inside it after the exit
     for key in ("separation", "separation_min", "separation_trend", "speed"):
-        np.testing.assert_allclose(stats_on[key], stats_off[key], rtol=1e-2, err_msg=key)
+        np.testing.assert_allclose(stats_on[key], stats_off[key], rtol=1e-2, atol=1e-2, err_msg=key)
     for key in ("polarization", "polarization_swarms", "angular_momentum"):
         np.testing.assert_allclose(stats_on[key], stats_off[key], atol=1e-2, err_msg=key)
     # records up to the exit are the integration itself
@@ -77,14 +83,18 @@ def test_outcomes_and_late_window_features_agree_with_and_without_early_exit(dev
 
 @pytest.mark.parametrize("device", DEVICES)
 def test_continued_records_equal_the_rigid_translation_of_the_exit_state(device):
-    """After exit_time: x_i = x_i(t_e) + V_swarm (t - t_e), v_i = v_i(t_e), recorded by features.feature_record."""
+    """After exit_time: x_i = x_i(t_e) + V (t - t_e), v_i = v_i(t_e), recorded by features.feature_record;
+    V is the agent's swarm's mean velocity when apart, the common mean velocity of a merged flock."""
     on = long_runs(device)[True]
     labels = swarm_labels(10, 10)
-    checked = 0
+    checked = {EXIT_APART: 0, EXIT_FLOCK: 0}
     for s in np.flatnonzero(np.isfinite(on.exit_time)):
         k = int(round(on.exit_time[s] / 1.0))
         x_e, v_e = on.snapshot_x[s, k].astype(np.float64), on.snapshot_v[s, k].astype(np.float64)
         velocity = np.where(labels[:, None] == 0, v_e[labels == 0].mean(0), v_e[labels == 1].mean(0))
+        if on.exit_kind[s] == EXIT_FLOCK:
+            velocity = np.broadcast_to(v_e.mean(0), v_e.shape)
+            assert np.linalg.norm(x_e[labels == 0].mean(0) - x_e[labels == 1].mean(0)) < 2.0  # merged
         elapsed = on.times[k:] - on.times[k]
         x_cont = x_e[None] + elapsed[:, None, None] * velocity[None]
         v_cont = np.broadcast_to(v_e, x_cont.shape)
@@ -92,8 +102,8 @@ def test_continued_records_equal_the_rigid_translation_of_the_exit_state(device)
         np.testing.assert_array_equal(on.snapshot_v[s, k:], v_cont)
         expected = feature_record(x_cont, v_cont, labels)
         np.testing.assert_allclose(on.features[s, k:], expected, rtol=1e-4, atol=1e-4)
-        checked += 1
-    assert checked >= 4
+        checked[int(on.exit_kind[s])] += 1
+    assert checked[EXIT_APART] >= 4 and checked[EXIT_FLOCK] == 1
 
 
 def test_a_block_of_several_systems_exits_with_its_last_system():
