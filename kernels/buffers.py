@@ -45,11 +45,13 @@ N_FEATURES = len(FEATURE_NAMES)
 def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
     """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
 
-    x0, v0, x_out, v_out (vec2) and alpha, lam (float) are [S, M]; nine per-system scalars
-    (with exit_distance, exit_index); features [S, n_saves, N_FEATURES] float32. Nothing scales
-    with M^2 (pairs live in registers). pair_loop "newton" adds the reaction scratch [S, M] vec2.
+    Per agent: x0, v0, x_out, v_out and the early-exit state x_exit, v_swarm (in and out), eight
+    vec2, and alpha, lam (float); twelve per-system scalars (n_a, n_b, beta, C, l, speed_limit,
+    snapshot_slot, exit_distance, exit_start, exit_kind in and out, exit_index); features
+    [S, n_saves, N_FEATURES] float32. Nothing scales with M^2 (pairs live in registers).
+    pair_loop "newton" adds the reaction scratch [S, M] vec2.
     """
-    return 4 * (M * (4 * 2 + 2 + 2 * (pair_loop == "newton")) + 9 + n_saves * N_FEATURES)
+    return 4 * (M * (8 * 2 + 2 + 2 * (pair_loop == "newton")) + 12 + n_saves * N_FEATURES)
 
 
 def device_vec2(a) -> wp.array:
