@@ -32,7 +32,7 @@ import numpy as np
 
 from sweepengine.bench import environment
 from sweepengine.campaign import parse_campaign
-from sweepengine.outcomes import lam_min_counts
+from sweepengine.outcomes import Outcome, lam_min_counts
 
 REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself comes installed)
 
@@ -135,6 +135,13 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())
+            from sweepengine.kernels.exit import EXIT_KINDS
+
+            kind = ds.exit_kind.values
+            out["dense_exit_kind_fraction"] = {name: float(np.mean(kind == k)) for k, name in EXIT_KINDS.items()}
+            out["dense_outcome_fraction"] = {
+                o.name: float(np.mean(outcomes[ee] == o.value)) for o in Outcome if np.any(outcomes[ee] == o.value)
+            }
             # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first mill fraction >= 1/2
             o = outcomes[ee].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
             mills, counted = lam_min_counts(o)  # the analysis' and the search's rule
