@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
+from conftest import device_params
 
 import sweepengine.kernels.collide as kc
 
 
+@pytest.mark.parametrize("device", device_params())
 @pytest.mark.parametrize("pair_loop", kc.PAIR_LOOPS)
-def test_bytes_per_system_counts_every_per_system_array_integrate_allocates(pair_loop):
+def test_bytes_per_system_counts_every_per_system_array_integrate_allocates(pair_loop, device):
     S, n, n_saves = 6, 5, 4
     M = 2 * n
     rng = np.random.default_rng(1)
@@ -19,7 +21,7 @@ def test_bytes_per_system_counts_every_per_system_array_integrate_allocates(pair
     out = kc.integrate(
         x0, np.zeros_like(x0), np.ones((S, M)), np.ones((S, M)), np.full(S, n), np.full(S, n), 5 * ones,
         10 / 9 * ones, 0.75 * ones, 1e30 * ones, dt=0.01, n_saves=n_saves, save_every=1,
-        snapshot_slot=np.full(S, -1, np.int32), snapshot_stride=1, device="cpu", arrays=True, pair_loop=pair_loop,
+        snapshot_slot=np.full(S, -1, np.int32), snapshot_stride=1, device=device, arrays=True, pair_loop=pair_loop,
     )  # fmt: skip
     launch = out["launch"]
     arrays = [a for a in launch["inputs"] + launch["outputs"] if isinstance(a, wp.array)]
