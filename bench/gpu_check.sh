@@ -26,7 +26,7 @@ for stage in "$@"; do
   case $stage in
     tests)
       # in this order (the integrator against its reference first; ls would sort them)
-      files=${TESTS:-$(for f in tests/test_engine.py tests/test_cross_device.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_relax.py tests/test_delay*.py; do [ -e "$f" ] && echo "$f"; done)}
+      files=${TESTS:-$(for f in tests/test_engine.py tests/test_buffers.py tests/test_cross_device.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_relax.py tests/test_delay*.py; do [ -e "$f" ] && echo "$f"; done)}
       # one pytest per file, verbose with short tracebacks: a cap that ends one file still leaves
       # every earlier file's names and failures in the log
       : > "$OUT/cuda-tests.log"; t_end=$(( $(date +%s) + ${TESTS_S:-300} ))
