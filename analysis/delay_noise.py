@@ -114,28 +114,43 @@ def escape_statistics(
     """Escape-from-mill statistics of a campaign store's Dataset, per value of ``axis`` (and lam).
 
     Replicas in a mill at ``start`` (default: a quarter of the run, past the collision) are followed
-    to the end of the run. Pools every other parameter dim and the seeds. Returns, over dims
+    to the end of the run. Pools every other parameter dim and the seeds. A store's lazy (dask)
+    series is reduced one chunk of cells at a time, never loaded whole. Returns, over dims
     (axis, lam): milling (replicas in a mill at ``start``), escaped, escape_fraction with
     escape_fraction_lo/hi (Wilson 95 %), and mean_escape_time with mean_escape_time_lo/hi
     (exponential, censored at the end of the run).
     """
     times = np.asarray(ds["time"].values, dtype=np.float64)
     series = ds["series"].transpose(..., "time", "feature")
-    mill = in_mill(series.values, window, mill_angular_momentum, thresholds)
     start = times[0] + 0.25 * (times[-1] - times[0]) if start is None else float(start)
-    entered, escaped, duration = mill_intervals(mill, times, start)
+    mill_intervals(np.zeros((1, times.size), bool), times, start)  # a bad start fails here, before any work
     dims = series.dims[:-2]
     keep = [d for d in (axis, "lam") if d in dims]
     if axis not in keep:
         raise ValueError(f"the campaign has no {axis!r} axis (dims: {', '.join(dims)})")
+    if series.chunks is not None:  # a store's lazy series: one block of cells at a time, whole runs
+        series = series.chunk({"time": -1, "feature": -1})
 
-    def total(a: np.ndarray) -> np.ndarray:
-        da = xr.DataArray(a, dims=dims)
-        return da.sum([d for d in dims if d not in keep]).transpose(*keep).values
+    def intervals(block: np.ndarray) -> np.ndarray:
+        """[..., K, F] records -> [..., 3]: (followed, escaped, time in the mill) per replica."""
+        entered, escaped, duration = mill_intervals(
+            in_mill(block, window, mill_angular_momentum, thresholds), times, start
+        )
+        return np.stack([entered, escaped, duration], axis=-1).astype(np.float64)
 
-    n = total(entered.astype(np.int64))
-    k = total(escaped.astype(np.int64))
-    exposure = total(duration)
+    per_run = xr.apply_ufunc(
+        intervals,
+        series,
+        input_core_dims=[["time", "feature"]],
+        output_core_dims=[["stat"]],
+        dask="parallelized",
+        output_dtypes=[np.float64],
+        dask_gufunc_kwargs={"output_sizes": {"stat": 3}},
+    )
+    totals = per_run.sum([d for d in dims if d not in keep]).transpose(*keep, "stat").values
+    n = totals[..., 0].round().astype(np.int64)
+    k = totals[..., 1].round().astype(np.int64)
+    exposure = totals[..., 2]
     frac, lo, hi = wilson(k, n)
     with np.errstate(divide="ignore", invalid="ignore"):
         mean = np.where(k > 0, exposure / k, np.inf)

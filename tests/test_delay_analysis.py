@@ -58,6 +58,19 @@ def test_escape_statistics_estimate_an_exponential_escape_time():
     assert f_lo < expected < f_hi
 
 
+def test_escape_statistics_of_a_chunked_series_equal_the_loaded_ones():
+    """A store's series is dask-backed: the chunk-wise reduction gives the in-memory numbers."""
+    rng = np.random.default_rng(5)
+    times = np.arange(0, 120.0, 1.0)
+    starts = rng.uniform(5, 30, (2, 1, 37))
+    ends = starts + rng.exponential(60.0, starts.shape)
+    ds = synthetic_store(starts, ends, times)
+    loaded = escape_statistics(ds, window=4, start=30.0)
+    chunked = escape_statistics(ds.chunk({"noise": 1, "seed": 8, "time": 40}), window=4, start=30.0)
+    assert loaded["escaped"].values.sum() > 10
+    xr.testing.assert_allclose(chunked, loaded)
+
+
 def test_wilson_interval_covers_and_parameter_maps_select_a_plane():
     p, lo, hi = wilson(np.array([0, 5, 10]), np.array([10, 10, 10]))
     assert abs(lo[0]) < 1e-12 and abs(hi[2] - 1) < 1e-12 and lo[1] < 0.5 < hi[1]
