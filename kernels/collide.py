@@ -11,7 +11,8 @@
 # At every RK4 stage the block's stage positions are gathered into shared memory (one barrier)
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
-# finite flag) is reduced from the gathered state at every save point. Two builds of the same
+# finite flag) is reduced from the gathered state at every save point (kernels/record.py), where
+# early exit also stops systems that are decided (kernels/exit.py). Two builds of the same
 # source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2);
 # either with pair_loop "newton": each unordered pair evaluated once per stage (Newton's third law,
 # the reaction scattered to the partner through a per-system scratch array, one more barrier).
@@ -176,8 +177,8 @@ def _make_integrate(fast: bool, newton: bool = False):
         continuation (each swarm's translation, or a merged flock's), and a block stops stepping
         once none of its systems integrates; with early_exit = 0 nothing of this runs. A launch
         can resume a longer run: its save point 0 is the run's save point k_start, and a system
-        with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in (the
-        previous launch's x_exit_out / v_swarm_out), so that resumed launches give the single
+        with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in / exit_kind_in
+        (the previous launch's x_exit_out / v_swarm_out / exit_kind_out), so that resumed launches give the single
         launch's records bit for bit; exit_index is then the run's save point too.
 
         newton: lane i of a system of n agents evaluates the pairs (i, i + k mod n), k = 1 .. n/2
