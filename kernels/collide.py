@@ -305,17 +305,11 @@ def _make_integrate(fast: bool, newton: bool = False):
                 alive = 0
             if early_exit != 0:
                 # the exit conditions of kernels/exit.py from this record's reductions (+1 gather)
-                sxa = sums.sxa
-                sxb = sums.sxb
-                sva = sums.sva
-                svb = sums.svb
-                sa = sums.sa
-                sb = sums.sb
                 fa1 = wp.max(float(na), 1.0)
                 fb1 = wp.max(float(n - na), 1.0)
                 spread_i = wp.vec3(0.0, 0.0, 0.0)
                 if i < n:
-                    com_own = wp.where(i < na, sxa / fa1, sxb / fb1)
+                    com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
                     spread_i = agent_spread(x, v, com_own, i < na, a_i, bs)
                 st = wp.tile(spread_i, preserve_type=True)
                 spread = wp.vec3(0.0, 0.0, 0.0)
@@ -323,14 +317,14 @@ def _make_integrate(fast: bool, newton: bool = False):
                     e = wp.tile_extract(st, base + j)
                     spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
                 if valid and k > 0 and has_exited == 0 and alive == 1:
-                    flock = merged_flock(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, settle_tol)
+                    flock = merged_flock(sums, fa1, fb1, spread, settle_tol)
                     streak = wp.where(flock, streak + 1, 0)
-                    if swarms_decided(sxa, sxb, sva, svb, sa, sb, fa1, fb1, spread, exit_distance[sr], settle_tol):
+                    if swarms_decided(sums, fa1, fb1, spread, exit_distance[sr], settle_tol):
                         kind = EXIT_APART
-                        v_swarm = wp.where(i < na, sva / fa1, svb / fb1)
+                        v_swarm = wp.where(i < na, sums.sva / fa1, sums.svb / fb1)
                     elif streak >= MERGED_STREAK:
                         kind = EXIT_FLOCK
-                        v_swarm = (sva + svb) / float(wp.max(n, 1))  # the merged flock's common velocity
+                        v_swarm = (sums.sva + sums.svb) / float(wp.max(n, 1))  # the merged flock's common velocity
                     if kind != 0:
                         has_exited = 1
                         exited = k

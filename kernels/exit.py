@@ -52,6 +52,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from sweepengine.kernels.record import RecordSums
+
 #: relative tolerance of "settled" (condition c): 1 - polarization and |speed - v0| / v0
 SETTLE_TOLERANCE = 1.0e-2
 #: save points in a row at which a merged system must be the same settled kind before it exits
@@ -96,55 +98,35 @@ def speed_deviation(v: wp.vec2, alpha: float, beta: float):
 
 
 @wp.func
-def swarms_decided(
-    sum_xa: wp.vec2,
-    sum_xb: wp.vec2,
-    sum_va: wp.vec2,
-    sum_vb: wp.vec2,
-    speed_a: float,
-    speed_b: float,
-    n_a: float,
-    n_b: float,
-    spread: wp.vec3,
-    cutoff: float,
-    tol: float,
-):
+def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, cutoff: float, tol: float):
     """Conditions (a)-(c) of the module doc from one save point's reductions of a system.
 
-    sum_x*, sum_v*: sums of positions and velocities per swarm; speed_*: sums of speeds;
-    spread: (R_a, R_b, largest speed deviation) over the system's agents (``agent_spread``).
+    sums: the record's per-swarm sums of positions, velocities and speeds (kernels/record.py);
+    n_a, n_b: the swarms' agent counts; spread: (R_a, R_b, largest speed deviation) over the
+    system's agents (``agent_spread``).
     """
-    dc = sum_xa / n_a - sum_xb / n_b
+    dc = sums.sxa / n_a - sums.sxb / n_b
     out_of_range = wp.length(dc) - spread[0] - spread[1] > cutoff
-    separating = wp.dot(dc, sum_va / n_a - sum_vb / n_b) > 0.0
-    return out_of_range and separating and swarms_settled(sum_va, sum_vb, speed_a, speed_b, spread, tol)
+    separating = wp.dot(dc, sums.sva / n_a - sums.svb / n_b) > 0.0
+    return out_of_range and separating and swarms_settled(sums, spread, tol)
 
 
 @wp.func
-def swarms_settled(sum_va: wp.vec2, sum_vb: wp.vec2, speed_a: float, speed_b: float, spread: wp.vec3, tol: float):
+def swarms_settled(sums: RecordSums, spread: wp.vec3, tol: float):
     """Condition (c): each swarm's own polarization >= 1 - tol, every speed within tol of v0."""
     return (
-        wp.length(sum_va) >= (1.0 - tol) * speed_a and wp.length(sum_vb) >= (1.0 - tol) * speed_b and spread[2] <= tol
+        wp.length(sums.sva) >= (1.0 - tol) * sums.sa
+        and wp.length(sums.svb) >= (1.0 - tol) * sums.sb
+        and spread[2] <= tol
     )
 
 
 @wp.func
-def merged_flock(
-    sum_xa: wp.vec2,
-    sum_xb: wp.vec2,
-    sum_va: wp.vec2,
-    sum_vb: wp.vec2,
-    speed_a: float,
-    speed_b: float,
-    n_a: float,
-    n_b: float,
-    spread: wp.vec3,
-    tol: float,
-):
+def merged_flock(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, tol: float):
     """The merged-flock condition of the module doc at this save point (arguments as ``swarms_decided``'s)."""
-    overlap = wp.length(sum_xa / n_a - sum_xb / n_b) < wp.min(spread[0], spread[1])
-    aligned = wp.length(sum_va / n_a - sum_vb / n_b) <= tol * (speed_a + speed_b) / (n_a + n_b)
-    return overlap and aligned and swarms_settled(sum_va, sum_vb, speed_a, speed_b, spread, tol)
+    overlap = wp.length(sums.sxa / n_a - sums.sxb / n_b) < wp.min(spread[0], spread[1])
+    aligned = wp.length(sums.sva / n_a - sums.svb / n_b) <= tol * (sums.sa + sums.sb) / (n_a + n_b)
+    return overlap and aligned and swarms_settled(sums, spread, tol)
 
 
 @wp.func
