@@ -1,4 +1,4 @@
-"""Early exit of decided collisions: when two swarms can no longer interact (docs/physics.md §3).
+"""Early exit of decided collisions: swarms that can no longer interact, or one settled merged flock (docs/search.md).
 
 A system stops integrating at a save point where all three of these hold:
 
