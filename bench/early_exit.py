@@ -1,12 +1,15 @@
 """Time early exit (issue 13): the same collisions with and without it, and a lam_min search.
 
     python bench/early_exit.py cpu --out bench/results/early-exit-cpu.json          # CPU batch
+    python bench/early_exit.py cpu-capture --repeats 1 --out bench/results/early-exit-cpu-capture.json
     python bench/early_exit.py fig4 --device cuda:0 --out bench/results/early-exit-h100.json
 
 ``cpu``: one engine batch (``engine.simulate``, no store) of scatter-heavy collisions sized for a
 CPU (N = 20 per swarm, 8 angles x 4 couplings, T = 400, dt = 0.02), run with early_exit off and
 on after a compile warm-up; records both wall times, the speed-up, outcomes of both runs, how
-many systems exited and when.
+many systems exited, when and how (``exit_kind``). ``cpu-capture``: the same at lam in [0.6, 4]
+(above the N = 20 threshold), where the swarms mill or merge into one flock: only merged flocks
+can exit there.
 
 ``fig4`` (for the GPU): ``campaigns/fig4_timing.toml`` (64 theta x 64 lam x 4 seeds, N = 100,
 T = 400, stored) end to end through ``runner.run_campaign`` into fresh stores, dense with
@@ -51,13 +54,18 @@ def warm_up(device: str, N: int, fast_math: bool = False) -> float:
     return time.time() - t0
 
 
-def cpu_batch(device: str, repeats: int = 2) -> dict:
+#: lam ranges of the CPU batches at N = 20 (lam_min ~ 0.35-0.5): the scatter side, and the capture side
+CPU_LAM = {"cpu": (0.02, 0.4), "cpu-capture": (0.6, 4.0)}
+
+
+def cpu_batch(device: str, repeats: int = 2, lam_range: tuple[float, float] = CPU_LAM["cpu"]) -> dict:
     from sweepengine.analysis.classify import Outcome, classify
     from sweepengine.engine import simulate
+    from sweepengine.kernels.exit import EXIT_KINDS
     from sweepengine.specs import CollisionBatch
 
     N = 20
-    theta, lam = np.meshgrid(np.linspace(0.0, 0.6, 8), np.geomspace(0.02, 0.4, 4), indexing="ij")
+    theta, lam = np.meshgrid(np.linspace(0.0, 0.6, 8), np.geomspace(*lam_range, 4), indexing="ij")
     kw = PAPER | dict(n_a=N, n_b=N, lam_a=lam.ravel(), lam_b=lam.ravel(), theta=theta.ravel())
     kw |= dict(seed=np.arange(theta.size) + 1, T=400.0, dt=0.02, save_interval=1.0, device=device)
     compile_s = warm_up(device, N)
@@ -72,7 +80,7 @@ def cpu_batch(device: str, repeats: int = 2) -> dict:
             walls[ee].append(time.perf_counter() - t0)
             outcomes[ee] = classify(r.features, r.times)
             if ee:
-                exit_time = r.exit_time
+                exit_time, exit_kind = r.exit_time, r.exit_kind
     for ee in (False, True):
         key = "early_exit" if ee else "no_early_exit"
         out[f"{key}_seconds"] = min(walls[ee])
@@ -80,6 +88,7 @@ def cpu_batch(device: str, repeats: int = 2) -> dict:
         out[f"{key}_outcomes"] = {o.name.lower(): int((outcomes[ee] == o).sum()) for o in Outcome}
     t_exit = exit_time[np.isfinite(exit_time)]
     out["exited"] = int(t_exit.size)
+    out["exit_kinds"] = {name: int((exit_kind == k).sum()) for k, name in EXIT_KINDS.items()}
     out["mean_exit_time"] = float(t_exit.mean()) if t_exit.size else None
     out["exit_time"] = [None if not np.isfinite(t) else float(t) for t in exit_time]
     out["theta"], out["lam"] = theta.ravel().tolist(), lam.ravel().tolist()
@@ -182,7 +191,7 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("what", choices=("cpu", "fig4"))
+    p.add_argument("what", choices=("cpu", "cpu-capture", "fig4"))
     p.add_argument("--out", required=True, help="JSON file to write")
     p.add_argument("--device", default="cpu")
     p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
@@ -194,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
-    if args.what == "cpu":
-        result = cpu_batch(args.device, args.repeats)
+    if args.what in CPU_LAM:
+        result = cpu_batch(args.device, args.repeats, CPU_LAM[args.what])
     else:
         result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math)
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
