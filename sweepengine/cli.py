@@ -165,7 +165,7 @@ def _run(args: argparse.Namespace) -> int:
                 spec,
                 args.store,
                 scheduler=scheduler,
-                progress=not args.no_progress,
+                progress=not (args.no_progress or args.quiet),  # -q: only warnings and errors
                 max_units=args.max_units,
                 log=log.info,
             )
@@ -371,7 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     loud = parser.add_mutually_exclusive_group()
     loud.add_argument("-v", "--verbose", action="store_true", help="debug diagnostics")
-    loud.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    loud.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors (no progress bar)")
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB", parser_class=_Parser)
     for verb in VERBS:
         p = sub.add_parser(verb.name, help=verb.help, description=verb.help)

@@ -352,3 +352,13 @@ def test_layers_import_downward_only() -> None:
     for path in sorted((root / "analysis").rglob("*.py")):
         upward += [(path.name, m) for m in _imported_modules(path) if m.startswith(("sweepengine.cli",))]
     assert not upward, f"upward imports: {upward}"
+
+
+def test_quiet_run_draws_no_progress_bar(tmp_path: Path) -> None:
+    """`-q` means only warnings and errors: the progress bar that a plain run draws is gone too."""
+    (tmp_path / "tiny.toml").write_text(TINY_CAMPAIGN)
+    plain = _sweepengine("run", "tiny.toml", "--store", "plain.zarr", cwd=tmp_path)
+    quiet = _sweepengine("-q", "run", "tiny.toml", "--store", "quiet.zarr", cwd=tmp_path)
+    assert plain.returncode == 0 and quiet.returncode == 0, plain.stderr + quiet.stderr
+    assert "pair/s" in plain.stderr  # the bar (tqdm, on stderr)
+    assert quiet.stderr == "" and quiet.stdout == ""
