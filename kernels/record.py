@@ -26,8 +26,9 @@ import warp as wp
 
 @wp.struct
 class RecordSums:
-    """A system's sums at one save point: positions, velocities and speeds per swarm, and
-    ``finite`` (1.0: finite and within the speed limit, else 0.0)."""
+    """A system's sums at one save point: positions, velocities and speeds per swarm, the largest
+    speed, a non-finite flag, the angular momentum about the common centre and its normaliser
+    sum |r - R| |v|, and ``finite`` (1.0: finite and within the speed limit, else 0.0)."""
 
     sxa: wp.vec2
     sxb: wp.vec2
@@ -35,7 +36,96 @@ class RecordSums:
     svb: wp.vec2
     sa: float
     sb: float
+    vmax: float
+    bad: int
+    lz: float
+    lr: float
     finite: float
+
+
+@wp.func
+def add_agent(sums: RecordSums, xj: wp.vec2, vj: wp.vec2, in_a: bool):
+    """``sums`` with agent j's position, velocity and speed added to its swarm's (first pass)."""
+    out = sums
+    sp = wp.length(vj)
+    if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
+        out.bad = 1
+    out.vmax = wp.max(out.vmax, sp)
+    if in_a:
+        out.sxa = out.sxa + xj
+        out.sva = out.sva + vj
+        out.sa = out.sa + sp
+    else:
+        out.sxb = out.sxb + xj
+        out.svb = out.svb + vj
+        out.sb = out.sb + sp
+    return out
+
+
+@wp.func
+def add_rotation(sums: RecordSums, xj: wp.vec2, vj: wp.vec2, com: wp.vec2):
+    """``sums`` with agent j's angular momentum about ``com`` and its normaliser added (second pass)."""
+    out = sums
+    rel = xj - com
+    out.lz = out.lz + (rel[0] * vj[1] - rel[1] * vj[0])
+    out.lr = out.lr + wp.length(rel) * wp.length(vj)
+    return out
+
+
+@wp.func
+def centre(sums: RecordSums, n: int):
+    """The common centre of mass R of the first pass's sums (n agents)."""
+    return (sums.sxa + sums.sxb) / float(wp.max(n, 1))
+
+
+@wp.func
+def finish_record(
+    sums: RecordSums,
+    n: int,
+    na: int,
+    valid: bool,
+    write: bool,
+    s: int,
+    k: int,
+    speed_limit: float,
+    features: wp.array3d(dtype=float),
+):
+    """Set ``finite`` from both passes' sums and, when ``write``, write row ``features[s, k]``."""
+    out = sums
+    sa = sums.sa
+    sb = sums.sb
+    finite = 1.0
+    if sums.bad == 1 or not wp.isfinite(sa + sb + sums.lz + sums.lr):
+        finite = 0.0
+    if valid:
+        if sums.vmax > speed_limit:
+            finite = 0.0
+    out.finite = finite
+    if write:
+        fa = float(na)
+        fb = float(n - na)
+        fn = float(wp.max(n, 1))
+        ca = sums.sxa / fa
+        cb = sums.sxb / fb
+        vt_ = sums.sva + sums.svb
+        features[s, k, 0] = ca[0]
+        features[s, k, 1] = ca[1]
+        features[s, k, 2] = cb[0]
+        features[s, k, 3] = cb[1]
+        features[s, k, 4] = sums.sva[0] / fa
+        features[s, k, 5] = sums.sva[1] / fa
+        features[s, k, 6] = sums.svb[0] / fb
+        features[s, k, 7] = sums.svb[1] / fb
+        features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
+        features[s, k, 9] = wp.length(sums.sva) / wp.max(sa, 1.0e-30)
+        features[s, k, 10] = wp.length(sums.svb) / wp.max(sb, 1.0e-30)
+        features[s, k, 11] = sums.lz / wp.max(sums.lr, 1.0e-30)
+        features[s, k, 12] = wp.length(ca - cb)
+        features[s, k, 13] = wp.length(vt_) / fn
+        features[s, k, 14] = (sa + sb) / fn
+        features[s, k, 15] = sums.vmax
+        features[s, k, 16] = finite
+    return out
 
 
 @wp.func
@@ -60,73 +150,31 @@ def record_features(
     """
     xt = wp.tile(x, preserve_type=True)
     vt = wp.tile(v, preserve_type=True)
-    sxa = wp.vec2(0.0, 0.0)
-    sxb = wp.vec2(0.0, 0.0)
-    sva = wp.vec2(0.0, 0.0)
-    svb = wp.vec2(0.0, 0.0)
-    sa = float(0.0)
-    sb = float(0.0)
-    vmax = float(0.0)
-    bad = int(0)
-    for j in range(n):
-        xj = wp.tile_extract(xt, base + j)
-        vj = wp.tile_extract(vt, base + j)
-        sp = wp.length(vj)
-        if not (wp.isfinite(xj[0]) and wp.isfinite(xj[1]) and wp.isfinite(vj[0]) and wp.isfinite(vj[1])):
-            bad = 1
-        vmax = wp.max(vmax, sp)
-        if j < na:
-            sxa += xj
-            sva += vj
-            sa += sp
-        else:
-            sxb += xj
-            svb += vj
-            sb += sp
-    fa = float(na)
-    fb = float(n - na)
-    fn = float(wp.max(n, 1))
-    com = (sxa + sxb) / fn
-    lz = float(0.0)
-    lr = float(0.0)
-    for j in range(n):
-        rel = wp.tile_extract(xt, base + j) - com
-        vj = wp.tile_extract(vt, base + j)
-        lz += rel[0] * vj[1] - rel[1] * vj[0]
-        lr += wp.length(rel) * wp.length(vj)
-    finite = 1.0
-    if bad == 1 or not wp.isfinite(sa + sb + lz + lr):
-        finite = 0.0
-    if valid:
-        if vmax > speed_limit:
-            finite = 0.0
-    if write:
-        ca = sxa / fa
-        cb = sxb / fb
-        vt_ = sva + svb
-        features[s, k, 0] = ca[0]
-        features[s, k, 1] = ca[1]
-        features[s, k, 2] = cb[0]
-        features[s, k, 3] = cb[1]
-        features[s, k, 4] = sva[0] / fa
-        features[s, k, 5] = sva[1] / fa
-        features[s, k, 6] = svb[0] / fb
-        features[s, k, 7] = svb[1] / fb
-        features[s, k, 8] = wp.length(vt_) / wp.max(sa + sb, 1.0e-30)
-        features[s, k, 9] = wp.length(sva) / wp.max(sa, 1.0e-30)
-        features[s, k, 10] = wp.length(svb) / wp.max(sb, 1.0e-30)
-        features[s, k, 11] = lz / wp.max(lr, 1.0e-30)
-        features[s, k, 12] = wp.length(ca - cb)
-        features[s, k, 13] = wp.length(vt_) / fn
-        features[s, k, 14] = (sa + sb) / fn
-        features[s, k, 15] = vmax
-        features[s, k, 16] = finite
     sums = RecordSums()
-    sums.sxa = sxa
-    sums.sxb = sxb
-    sums.sva = sva
-    sums.svb = svb
-    sums.sa = sa
-    sums.sb = sb
-    sums.finite = finite
-    return sums
+    for j in range(n):
+        sums = add_agent(sums, wp.tile_extract(xt, base + j), wp.tile_extract(vt, base + j), j < na)
+    com = centre(sums, n)
+    for j in range(n):
+        sums = add_rotation(sums, wp.tile_extract(xt, base + j), wp.tile_extract(vt, base + j), com)
+    return finish_record(sums, n, na, valid, write, s, k, speed_limit, features)
+
+
+@wp.func
+def record_system(
+    x: wp.array2d(dtype=wp.vec2),
+    v: wp.array2d(dtype=wp.vec2),
+    s: int,
+    n: int,
+    na: int,
+    k: int,
+    speed_limit: float,
+    features: wp.array3d(dtype=float),
+):
+    """``record_features`` for a thread that holds a whole system: agents x[s, :n], v[s, :n]."""
+    sums = RecordSums()
+    for j in range(n):
+        sums = add_agent(sums, x[s, j], v[s, j], j < na)
+    com = centre(sums, n)
+    for j in range(n):
+        sums = add_rotation(sums, x[s, j], v[s, j], com)
+    return finish_record(sums, n, na, True, True, s, k, speed_limit, features)
