@@ -58,7 +58,7 @@ from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers"]  # fmt: skip
+           "record_buffers", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -383,6 +383,10 @@ def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, 
     pair loop ``pair_loop`` (``PAIR_LOOPS``; the "newton" builds are compiled on first use)."""
     if pair_loop not in PAIR_LOOPS:
         raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+    if pair_loop == "serial":  # one build, CPU only (kernels/serial.py)
+        from sweepengine.kernels.serial import integrate_serial
+
+        return integrate_serial
     fast, newton = bool(fast_math), pair_loop == "newton"
     key = (fast, max_registers, newton)
     if key not in _VARIANTS:
@@ -396,6 +400,13 @@ def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, 
             module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
+
+
+def run_launch(launch: dict) -> None:
+    """Launch ``integrate``'s keyword arguments (``arrays=True``'s ``"launch"``) again: tiled, or a
+    plain launch of one thread per system for pair_loop "serial"."""
+    kw = dict(launch)
+    (wp.launch_tiled if kw.pop("tiled", True) else wp.launch)(**kw)
 
 
 def integrate(
@@ -444,18 +455,28 @@ def integrate(
     ``resume`` (a previous launch's outputs, x0/v0 its ``x``/``v``) and ``k_start`` (the run's
     save point of this launch's first record) continue a longer run in several launches, bit for
     bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that. ``pair_loop``
-    "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring).
+    "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring);
+    "serial" integrates each system in one CPU thread (kernels/serial.py; ``fast_math`` and the
+    launch-shape arguments do not apply to it).
     """
     S, M = x0.shape[:2]
-    spb, B = launch_shape(M, device, systems_per_block, block_dim)
-    kernel = integrate_kernel(fast_math, max_registers, pair_loop)
+    if pair_loop == "serial":  # a thread per system (kernels/serial.py), CPU only
+        if wp.get_device(device).is_cuda:
+            raise ValueError(f"pair_loop='serial' runs on the CPU only, not on {device}")
+        from sweepengine.kernels.serial import SCRATCH_ROWS, integrate_serial
+
+        kernel, spb, B = integrate_serial, 1, 1
+    else:
+        spb, B = launch_shape(M, device, systems_per_block, block_dim)
+        kernel = integrate_kernel(fast_math, max_registers, pair_loop)
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)
         out["exit_kind"] = wp.zeros(S, dtype=int)
         out["x_exit"] = wp.zeros((S, M), dtype=wp.vec2)
         out["v_swarm"] = wp.zeros((S, M), dtype=wp.vec2)
-        react = wp.zeros((S, M) if pair_loop == "newton" else (1, 1), dtype=wp.vec2)  # zero between stages
+        scratch = {"newton": (S, M), "serial": (S, M * SCRATCH_ROWS if pair_loop == "serial" else 0)}
+        react = wp.zeros(scratch.get(pair_loop, (1, 1)), dtype=wp.vec2)  # newton: zero between stages
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
         kind_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_kind"], np.int32)
         zeros = np.zeros((S, M, 2), np.float32)
@@ -482,8 +503,9 @@ def integrate(
             outputs=[*out.values(), react],
             block_dim=B,
             device=device,
+            tiled=pair_loop != "serial",
         )
-        wp.launch_tiled(**launch)
+        run_launch(launch)
         if arrays:
             return {**out, "launch": launch}
         return {name: a.numpy() for name, a in out.items()}

@@ -8,7 +8,8 @@ Measures, on one device, directed pair interactions per second (one per ordered 
 system per force evaluation, four evaluations per RK4 step) and system-steps per second, for the
 fused kernel (``sweepengine.kernels.collide``: one launch for the whole run, several systems per
 block; ``warp_fused_newton`` / ``warp_fused_fastmath_newton``: its pair_loop "newton" builds, which
-evaluate each unordered pair once and apply it to both agents: their pairs/s count the M(M-1)
+evaluate each unordered pair once and apply it to both agents, and ``warp_fused_serial``, the CPU
+path of a thread per system, also once per pair: their pairs/s count the M(M-1)
 directed pairs as done, half of them not computed, ``pairs_computed_per_s`` the computed ones; every
 other implementation computes every pair it counts) and the baselines of
 ``sweepengine.kernels.baselines`` (batched NumPy over the (S, M, M) pair tensor, a naive
@@ -128,12 +129,12 @@ class FusedWarp:
         self.systems_per_block = int(self.launch["inputs"][-1])
         self.block_dim = int(self.launch["block_dim"])
         build = "warp_fused_fastmath" if fast_math else "warp_fused"
-        self.name = build + ("_newton" if pair_loop == "newton" else "")
+        self.name = build + ("" if pair_loop == "all" else "_" + pair_loop)
         self.max_registers, self.pair_loop = max_registers, pair_loop
 
     def step(self, n_steps: int = 1) -> None:
         self.launch["inputs"][self.kc.SAVE_EVERY_ARG] = int(n_steps)
-        self.wp.launch_tiled(**self.launch)
+        self.kc.run_launch(self.launch)
 
     def synchronize(self) -> None:
         self.wp.synchronize_device(self.device)
@@ -150,6 +151,7 @@ FUSED = {
     "warp_fused_fastmath": {"fast_math": True},
     "warp_fused_newton": {"pair_loop": "newton"},
     "warp_fused_fastmath_newton": {"fast_math": True, "pair_loop": "newton"},
+    "warp_fused_serial": {"pair_loop": "serial"},  # CPU only: a thread per system (kernels/serial.py)
 }
 
 
@@ -220,7 +222,7 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
             max_registers=runner.max_registers,
             bytes_per_system=runner.kc.bytes_per_system(M, 2, runner.pair_loop),
             pair_loop=runner.pair_loop,
-            pairs_computed_per_s=rec["pairs_per_s"] / (2 if runner.pair_loop == "newton" else 1),
+            pairs_computed_per_s=rec["pairs_per_s"] / (1 if runner.pair_loop == "all" else 2),
             all_finite=runner.all_finite(),
         )
     del runner

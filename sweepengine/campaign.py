@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sweepengine.specs import DELAY_SCOPES, PAIR_LOOPS, check_device, steps_of
+from sweepengine.specs import DELAY_SCOPES, PAIR_LOOPS, check_device, check_pair_loop, steps_of
 
 #: float grid axes with their lower bound (inclusive?) and the problem's wording
 FLOAT_AXES: dict[str, tuple[float | None, bool]] = {
@@ -76,8 +76,8 @@ class CampaignSpec:
     agents; tau delay, noise D_xi, default [0.0]: docs/delay-noise.md); seeds: replicas per cell;
     beta, D, T, dt, save_interval, snapshot_interval, relax_iterations, speed_limit_factor,
     delay_scope ("all" | "inter"): the [fixed] table in model units; device,
-    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "newton"): the
-    [run] table.
+    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "newton" |
+    "serial", the last CPU only): the [run] table.
     """
 
     axes: dict[str, tuple]
@@ -178,6 +178,7 @@ class CampaignSpec:
         """The same campaign run on another device (not part of its identity)."""
         kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
         kw["device"] = check_device(device)
+        check_pair_loop(self.pair_loop, kw["device"])
         return CampaignSpec(**kw)
 
 
@@ -323,6 +324,10 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
         if run["pair_loop"] not in PAIR_LOOPS:
             shown = repr(run["pair_loop"]) if isinstance(run["pair_loop"], str) else _type(run["pair_loop"])
             raise fail("[run].pair_loop", f"{shown} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+        try:
+            check_pair_loop(run["pair_loop"], r.get("device", "cpu"))
+        except ValueError as exc:
+            raise fail("[run].pair_loop", str(exc)) from None
         r["pair_loop"] = run["pair_loop"]
     return CampaignSpec(
         axes=axes,

@@ -46,6 +46,15 @@ def steps_of(duration: float, dt: float, name: str) -> int:
     return int(round(k))
 
 
+def check_pair_loop(pair_loop: str, device: str) -> str:
+    """One of ``PAIR_LOOPS``, and "serial" (a thread per system) only on the CPU; else ValueError."""
+    if pair_loop not in PAIR_LOOPS:
+        raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+    if pair_loop == "serial" and device != "cpu":
+        raise ValueError(f"pair_loop='serial' runs on the CPU only, not on device {device!r}")
+    return pair_loop
+
+
 def check_device(device: str) -> str:
     """'cpu', 'cuda' or 'cuda:N' (whether it exists is checked where Warp is loaded)."""
     if not isinstance(device, str) or not _DEVICE.match(device):
@@ -156,8 +165,7 @@ class CollisionBatch:
         check_delay(self.tau, self.dt, self.delay_scope)
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
-        if self.pair_loop not in PAIR_LOOPS:
-            raise ValueError(f"pair_loop={self.pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+        check_pair_loop(self.pair_loop, self.device)
         if not isinstance(self.early_exit, bool):
             raise ValueError(f"early_exit must be True or False, got {self.early_exit!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:
