@@ -311,8 +311,9 @@ def integrate(
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
-    with a delay or noise always run to the end. pair_loop: "all" or "newton" (each pair evaluated
-    once per stage, specs.PAIR_LOOPS; systems with a delay or noise always use "all"). tau (delay,
+    with a delay or noise always run to the end. pair_loop: "all", "newton" (each pair evaluated
+    once per stage) or "serial" (CPU only, a thread per system; specs.PAIR_LOOPS); systems with a
+    delay or noise always use "all". tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
     ``integrate_collisions`` (bit-identical to a batch without delay), the others in
     ``kernels/delay.py``, split into launches whose history fits ``history_budget`` bytes (default:

@@ -97,8 +97,9 @@ class CollisionBatch:
     caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
     ordered pair summed by its receiving agent) or "newton" (each pair evaluated once and applied
-    to both agents; same results to float32 round-off, bench/README.md for the speed; systems
-    with a delay or noise always use "all").
+    to both agents; same results to float32 round-off, bench/README.md for the speed), or
+    "serial" (CPU only: a thread per system, each pair once, the default's results bit for bit;
+    kernels/serial.py); systems with a delay or noise always use "all".
     """
 
     n_a: np.ndarray
