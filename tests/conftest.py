@@ -32,3 +32,28 @@ def device_params() -> list:
         pytest.param(d, id=d, marks=() if d in available else pytest.mark.skip(reason=f"Warp sees no {d} device"))
         for d in ("cpu", "cuda:0")
     ]
+
+
+#: a two-cell CPU campaign that runs in seconds (tests of the command line)
+TINY_CAMPAIGN = """\
+name = "packaging"
+[grid]
+theta = [0.1]
+lam = [0.5, 3.0]
+C = 1.1111111111111112
+l = 0.75
+alpha = 1.0
+N = 5
+seeds = 1
+[fixed]
+beta = 5.0
+D = 12.0
+T = 10.0
+dt = 0.05
+save_interval = 1.0
+relax_iterations = 200
+[run]
+device = "cpu"
+systems_per_batch = 2
+cells_per_unit = 2
+"""

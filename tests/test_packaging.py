@@ -18,6 +18,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import TINY_CAMPAIGN
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,29 +33,6 @@ OUTSIDE_PATTERNS: dict[str, re.Pattern[str]] = {
     "absolute home path": re.compile(re.escape(_SLASH) + r"(?:home|Users)" + re.escape(_SLASH) + r"[A-Za-z_]"),
     "root's home": re.compile(re.escape(_SLASH + "root" + _SLASH)),
 }
-
-TINY_CAMPAIGN = """\
-name = "packaging"
-[grid]
-theta = [0.1]
-lam = [0.5, 3.0]
-C = 1.1111111111111112
-l = 0.75
-alpha = 1.0
-N = 5
-seeds = 1
-[fixed]
-beta = 5.0
-D = 12.0
-T = 10.0
-dt = 0.05
-save_interval = 1.0
-relax_iterations = 200
-[run]
-device = "cpu"
-systems_per_batch = 2
-cells_per_unit = 2
-"""
 
 SHADOW = 'raise ImportError("the user\'s own {name}/ folder was imported instead of sweepengine.{name}")\n'
 

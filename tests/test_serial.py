@@ -13,30 +13,14 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY_CAMPAIGN
 from early_exit_case import FIXTURE, integrate_kwargs, scatter_and_mill_kwargs
 
 from sweepengine.campaign import CampaignError, parse_campaign
 from sweepengine.engine import integrate, simulate
 from sweepengine.kernels.exit import EXIT_APART, EXIT_FLOCK
 from sweepengine.specs import CollisionBatch
-
-TINY = """\
-[grid]
-theta = [0.1]
-lam = [1.0]
-C = 1.1111111111111112
-l = 0.75
-alpha = 1.0
-N = 5
-seeds = 1
-[fixed]
-beta = 5.0
-D = 12.0
-T = 10.0
-dt = 0.05
-save_interval = 1.0
-[run]
-"""
+from sweepengine.store import open_campaign
 
 
 @functools.cache
@@ -75,17 +59,17 @@ def test_a_segmented_serial_run_equals_one_launch():
 def test_serial_is_refused_off_the_cpu_in_one_line():
     with pytest.raises(ValueError, match="CPU only"):
         CollisionBatch(**scatter_and_mill_kwargs("cuda:0"), pair_loop="serial")
-    text = TINY.replace("[run]\n", "[run]\ndevice = 'cuda:0'\npair_loop = 'serial'\n")
+    text = TINY_CAMPAIGN.replace('device = "cpu"', "device = 'cuda:0'\npair_loop = 'serial'")
     with pytest.raises(CampaignError, match=r"\[run\]\.pair_loop.*CPU only"):
         parse_campaign(text, source="t.toml")
-    cpu = parse_campaign(text.replace("'cuda:0'", "'cpu'"), source="t.toml")
+    cpu = parse_campaign(TINY_CAMPAIGN.replace('device = "cpu"', "pair_loop = 'serial'"), source="t.toml")
     with pytest.raises(ValueError, match="CPU only"):
         cpu.with_device("cuda:0")
 
 
 def test_cli_refuses_serial_on_a_gpu_before_creating_the_store(tmp_path):
     campaign = tmp_path / "c.toml"
-    campaign.write_text(TINY.replace("[run]\n", "[run]\npair_loop = 'serial'\n"))
+    campaign.write_text(TINY_CAMPAIGN.replace('device = "cpu"', "device = 'cpu'\npair_loop = 'serial'"))
     run = subprocess.run(
         [sys.executable, "-m", "sweepengine", "run", str(campaign), "--store", str(tmp_path / "s.zarr"), "--device",
          "cuda:0"], capture_output=True, text=True, timeout=120,
@@ -94,3 +78,13 @@ def test_cli_refuses_serial_on_a_gpu_before_creating_the_store(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and "CPU only" in lines[0] and lines[0].startswith("sweepengine: error:")
     assert not (tmp_path / "s.zarr").exists()
+    # on its own device the same campaign runs, and gives the default loop's store (same seeds too)
+    for name, text in (("s", campaign.read_text()), ("d", TINY_CAMPAIGN)):
+        (tmp_path / f"{name}.toml").write_text(text)
+        done = subprocess.run(
+            [sys.executable, "-m", "sweepengine", "-q", "run", str(tmp_path / f"{name}.toml"), "--store",
+             str(tmp_path / f"{name}.zarr")], capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+    serial, default = (open_campaign(tmp_path / f"{n}.zarr") for n in ("s", "d"))
+    assert np.array_equal(serial.series.values, default.series.values)
