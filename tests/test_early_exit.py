@@ -177,6 +177,9 @@ def test_a_campaign_with_and_without_early_exit_stores_the_same_outcomes(tmp_pat
     assert exited.any() and np.all(exit_time[exited] < 150.0)
     assert np.all(outcome_on[exited] == Outcome.SCATTER)  # only decided scatters exit
     assert np.all(np.isnan(off.exit_time.values))
+    # the stored continuation kind: apart where the run exited, none elsewhere and without early exit
+    np.testing.assert_array_equal(on.exit_kind.values, np.where(exited, EXIT_APART, EXIT_NONE))
+    assert np.all(off.exit_kind.values == EXIT_NONE) and on.exit_kind.attrs["long_name"]
     series_on, series_off = on.series.values, off.series.values
     for idx in zip(*np.nonzero(exited), strict=True):
         k = int(round(exit_time[idx]))
@@ -200,3 +203,30 @@ def test_a_segmented_run_resumes_early_exit_bit_for_bit():
     np.testing.assert_array_equal(seg.exit_time, one.exit_time)
     for name in ("features", "x", "v"):
         assert np.array_equal(getattr(seg, name), getattr(one, name)), name
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # zarr's own, from editing the store by hand
+def test_a_store_made_before_exit_kind_resumes_without_it(tmp_path):
+    """An older store has no exit_kind array: its remaining units are written without one, nothing
+    stored changes, and it opens as before."""
+    import zarr
+
+    from sweepengine.campaign import parse_campaign
+    from sweepengine.runner import run_campaign
+    from sweepengine.store import open_campaign
+
+    spec = parse_campaign(CAMPAIGN)
+    path = tmp_path / "old.zarr"
+    run_campaign(spec, path, progress=False, log=lambda s: None, max_units=1)
+    group = zarr.open_group(path, mode="r+")
+    del group["exit_kind"]  # as a store made before exit kinds were stored
+    zarr.consolidate_metadata(path)
+    before = open_campaign(path).load()
+    done_before = before.unit_done.values.copy()
+    assert done_before.sum() == 1 and not done_before.all()
+    run_campaign(spec, path, progress=False, log=lambda s: None)
+    after = open_campaign(path).load()
+    assert after.unit_done.values.all() and "exit_kind" not in after
+    first = np.isfinite(before.final.values[..., 0])  # the cells of the unit written first
+    np.testing.assert_array_equal(after.series.values[first], before.series.values[first])
+    assert np.isfinite(after.final.values[..., 0]).all()
