@@ -43,14 +43,12 @@ from sweepengine.kernels.buffers import (
     record_buffers,
 )
 from sweepengine.kernels.exit import (
-    EXIT_APART,
-    EXIT_FLOCK,
-    MERGED_STREAK,
+    EXIT_NONE,
     SETTLE_TOLERANCE,
     agent_spread,
-    merged_flock,
+    continuation_velocity,
+    exit_decision,
     rigid_translation,
-    swarms_decided,
 )
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
@@ -58,7 +56,7 @@ from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers", "run_launch"]  # fmt: skip
+           "record_buffers", "rk4_coefficients", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -115,6 +113,19 @@ def morse_force_fast(d: wp.vec2, C_over_l: float, neg_log2e: float, neg_log2e_ov
     rinv = rsqrt_approx(r2)
     r = r2 * rinv
     return d * ((exp2_approx(r * neg_log2e) - C_over_l * exp2_approx(r * neg_log2e_over_l)) * rinv)
+
+
+@wp.func
+def rk4_coefficients(stage: int):
+    """Classical RK4 at stage 0..3: (weight of k_stage in the step's sum, 1, 2, 2, 1; c of the next
+    stage's state x + c h k_stage, 1/2, 1/2, 1, 1 (the last unused)). The step is x + h/6 * sum."""
+    weight = 1.0
+    c = 0.5
+    if stage == 1 or stage == 2:
+        weight = 2.0
+    if stage >= 2:
+        c = 1.0
+    return weight, c
 
 
 @wp.func_native("WP_TILE_SYNC();")
@@ -281,12 +292,7 @@ def _make_integrate(fast: bool, newton: bool = False):
                                     f += morse_force(d, Cl, inv_l)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
-                        weight = 1.0
-                        c = 0.5
-                        if stage == 1 or stage == 2:
-                            weight = 2.0
-                        if stage >= 2:
-                            c = 1.0
+                        weight, c = rk4_coefficients(stage)
                         sum_kx += weight * kx
                         sum_kv += weight * kv
                         xk = x + (c * h) * kx
@@ -314,21 +320,14 @@ def _make_integrate(fast: bool, newton: bool = False):
                 st = wp.tile(spread_i, preserve_type=True)
                 spread = wp.vec3(0.0, 0.0, 0.0)
                 for j in range(n):
-                    e = wp.tile_extract(st, base + j)
-                    spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
+                    spread = wp.max(spread, wp.tile_extract(st, base + j))
                 if valid and k > 0 and has_exited == 0 and alive == 1:
-                    flock = merged_flock(sums, fa1, fb1, spread, settle_tol)
-                    streak = wp.where(flock, streak + 1, 0)
-                    if swarms_decided(sums, fa1, fb1, spread, exit_distance[sr], settle_tol):
-                        kind = EXIT_APART
-                        v_swarm = wp.where(i < na, sums.sva / fa1, sums.svb / fb1)
-                    elif streak >= MERGED_STREAK:
-                        kind = EXIT_FLOCK
-                        v_swarm = (sums.sva + sums.svb) / float(wp.max(n, 1))  # the merged flock's common velocity
-                    if kind != 0:
+                    kind, streak = exit_decision(sums, fa1, fb1, spread, exit_distance[sr], settle_tol, streak)
+                    if kind != EXIT_NONE:
                         has_exited = 1
                         exited = k
                         x_exit = x
+                        v_swarm = continuation_velocity(kind, sums, i < na, fa1, fb1)
                 still = float(0.0)
                 if valid and alive == 1 and has_exited == 0:
                     still = 1.0

@@ -55,6 +55,7 @@ from sweepengine.kernels.collide import (
     morse_force,
     morse_force_fast,
     record_buffers,
+    rk4_coefficients,
     self_propulsion,
 )
 from sweepengine.kernels.options import history_bytes_per_system, history_length, lag_steps
@@ -207,12 +208,7 @@ def _make_integrate(fast: bool, inter: bool):
                     sum_kx = wp.vec2(0.0, 0.0)
                     sum_kv = wp.vec2(0.0, 0.0)
                     for stage in range(4):
-                        c = 0.5
-                        weight = 1.0
-                        if stage == 1 or stage == 2:
-                            weight = 2.0
-                        if stage >= 2:
-                            c = 1.0
+                        weight, c = rk4_coefficients(stage)
                         # delayed own position at this stage's time (c = 0 carried, c = 1/2 reused)
                         if stage == 1 or stage == 3:
                             if own_x:

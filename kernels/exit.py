@@ -130,6 +130,30 @@ def merged_flock(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, tol:
 
 
 @wp.func
+def exit_decision(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, cutoff: float, tol: float, streak: int):
+    """(kind, streak) at this save point of a system still integrating: kind EXIT_APART if
+    conditions (a)-(c) hold, EXIT_FLOCK if the merged-flock condition has held ``MERGED_STREAK``
+    save points in a row, else EXIT_NONE; streak, the save points in a row it has held (pass the
+    previous one in). Arguments as ``swarms_decided``'s."""
+    run = wp.where(merged_flock(sums, n_a, n_b, spread, tol), streak + 1, 0)
+    kind = int(EXIT_NONE)
+    if swarms_decided(sums, n_a, n_b, spread, cutoff, tol):
+        kind = int(EXIT_APART)
+    elif run >= MERGED_STREAK:
+        kind = int(EXIT_FLOCK)
+    return kind, run
+
+
+@wp.func
+def continuation_velocity(kind: int, sums: RecordSums, in_a: bool, n_a: float, n_b: float):
+    """The velocity V an agent's continuation translates at: its swarm's mean velocity (EXIT_APART),
+    or the merged flock's common mean velocity (EXIT_FLOCK)."""
+    if kind == EXIT_FLOCK:
+        return (sums.sva + sums.svb) / (n_a + n_b)
+    return wp.where(in_a, sums.sva / n_a, sums.svb / n_b)
+
+
+@wp.func
 def agent_spread(x: wp.vec2, v: wp.vec2, com_own: wp.vec2, in_a: bool, alpha: float, beta: float):
     """This agent's share of ``swarms_decided``'s spread: (|x - c| in A or 0, in B or 0, deviation)."""
     rho = wp.length(x - com_own)

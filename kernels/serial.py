@@ -21,15 +21,13 @@ from __future__ import annotations
 
 import warp as wp
 
-from sweepengine.kernels.collide import morse_force, self_propulsion
+from sweepengine.kernels.collide import morse_force, rk4_coefficients, self_propulsion
 from sweepengine.kernels.exit import (
-    EXIT_APART,
-    EXIT_FLOCK,
-    MERGED_STREAK,
+    EXIT_NONE,
     agent_spread,
-    merged_flock,
+    continuation_velocity,
+    exit_decision,
     rigid_translation,
-    swarms_decided,
 )
 from sweepengine.kernels.record import record_system
 
@@ -133,12 +131,7 @@ def integrate_serial(
                             fi += fij
                             work[s, F + j] = work[s, F + j] - fij
                         work[s, F + i] = fi
-                    weight = 1.0
-                    c = 0.5
-                    if stage == 1 or stage == 2:
-                        weight = 2.0
-                    if stage >= 2:
-                        c = 1.0
+                    weight, c = rk4_coefficients(stage)
                     for i in range(n):
                         vk = work[s, VK + i]
                         kv = self_propulsion(vk, alpha[s, i], bs) + lam[s, i] * work[s, F + i]
@@ -156,30 +149,22 @@ def integrate_serial(
         sums = record_system(x_out, v_out, s, n, na, k, speed_limit[s], features)
         if sums.finite == 0.0:
             alive = 0
-        if early_exit != 0:
+        # the exit conditions only while it can still exit (the tiled kernel reduces them at every
+        # save point, since every lane of a block must join its gathers)
+        if early_exit != 0 and k > 0 and has_exited == 0 and alive == 1:
             fa1 = wp.max(float(na), 1.0)
             fb1 = wp.max(float(n - na), 1.0)
             spread = wp.vec3(0.0, 0.0, 0.0)
             for i in range(n):
                 com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
-                e = agent_spread(x_out[s, i], v_out[s, i], com_own, i < na, alpha[s, i], bs)
-                spread = wp.vec3(wp.max(spread[0], e[0]), wp.max(spread[1], e[1]), wp.max(spread[2], e[2]))
-            if k > 0 and has_exited == 0 and alive == 1:
-                flock = merged_flock(sums, fa1, fb1, spread, settle_tol)
-                streak = wp.where(flock, streak + 1, 0)
-                if swarms_decided(sums, fa1, fb1, spread, exit_distance[s], settle_tol):
-                    kind = EXIT_APART
-                    for i in range(n):
-                        v_swarm_out[s, i] = wp.where(i < na, sums.sva / fa1, sums.svb / fb1)
-                elif streak >= MERGED_STREAK:
-                    kind = EXIT_FLOCK
-                    for i in range(n):
-                        v_swarm_out[s, i] = (sums.sva + sums.svb) / float(wp.max(n, 1))
-                if kind != 0:
-                    has_exited = 1
-                    exited = k
-                    for i in range(n):
-                        x_exit_out[s, i] = x_out[s, i]
+                spread = wp.max(spread, agent_spread(x_out[s, i], v_out[s, i], com_own, i < na, alpha[s, i], bs))
+            kind, streak = exit_decision(sums, fa1, fb1, spread, exit_distance[s], settle_tol, streak)
+            if kind != EXIT_NONE:
+                has_exited = 1
+                exited = k
+                for i in range(n):
+                    x_exit_out[s, i] = x_out[s, i]
+                    v_swarm_out[s, i] = continuation_velocity(kind, sums, i < na, fa1, fb1)
         if slot >= 0:
             if k % snapshot_stride == 0:
                 for i in range(n):
