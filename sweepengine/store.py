@@ -73,6 +73,10 @@ UNIT_VARIABLES: tuple[str, ...] = (
     "snapshot_v",
 )
 
+#: unit variables added after stores were first written: an older store lacks them, and its
+#: remaining units are written without them (flock radii, exit times, exit kinds)
+LATER_VARIABLES: tuple[str, ...] = ("flock_radius", "exit_time", "exit_kind")
+
 _MODEL = "dimensionless model units (docs/physics.md §1)"
 #: CF ``long_name`` and ``units`` (and a comment where useful) of every variable and coordinate of
 #: the root group, the one table: ``create_campaign`` writes it, ``open_campaign`` fills it into
@@ -367,7 +371,7 @@ class CampaignWriter:
         self.attrs = dict(self._group.attrs)
         self.grid_axes: tuple[str, ...] = tuple(self.attrs["grid_axes"])
         self.has_snapshots = "snapshot_x" in self._group.array_keys()
-        self.optional = {"exit_time", "exit_kind"} - set(self._group.array_keys())  # absent from older stores
+        self.optional = set(LATER_VARIABLES) - set(self._group.array_keys())  # absent from older stores
 
     def array(self, name: str):
         with _quiet():
@@ -412,8 +416,6 @@ class CampaignWriter:
         for name in UNIT_VARIABLES:
             if (name.startswith("snapshot") and not self.has_snapshots) or name in self.optional:
                 continue
-            if name == "flock_radius" and name not in self._group.array_keys():
-                continue  # a store made before flock radii were recorded
             target = self.array(name)
             value = np.asarray(arrays[name], dtype=target.dtype)
             if name.startswith("snapshot") and value.shape[-2] < target.shape[-2]:

@@ -207,26 +207,28 @@ def test_a_segmented_run_resumes_early_exit_bit_for_bit():
 
 @pytest.mark.filterwarnings("ignore::UserWarning")  # zarr's own, from editing the store by hand
 def test_a_store_made_before_exit_kind_resumes_without_it(tmp_path):
-    """An older store has no exit_kind array: its remaining units are written without one, nothing
-    stored changes, and it opens as before."""
+    """An older store has no exit_kind array (nor, older still, exit_time or flock_radius): its
+    remaining units are written without them, nothing stored changes, and it opens as before."""
     import zarr
 
     from sweepengine.campaign import parse_campaign
     from sweepengine.runner import run_campaign
-    from sweepengine.store import open_campaign
+    from sweepengine.store import LATER_VARIABLES, open_campaign
 
+    assert "exit_kind" in LATER_VARIABLES
     spec = parse_campaign(CAMPAIGN)
     path = tmp_path / "old.zarr"
     run_campaign(spec, path, progress=False, log=lambda s: None, max_units=1)
     group = zarr.open_group(path, mode="r+")
-    del group["exit_kind"]  # as a store made before exit kinds were stored
+    for name in LATER_VARIABLES:  # as a store made before these were stored
+        del group[name]
     zarr.consolidate_metadata(path)
     before = open_campaign(path).load()
     done_before = before.unit_done.values.copy()
     assert done_before.sum() == 1 and not done_before.all()
     run_campaign(spec, path, progress=False, log=lambda s: None)
     after = open_campaign(path).load()
-    assert after.unit_done.values.all() and "exit_kind" not in after
+    assert after.unit_done.values.all() and not set(LATER_VARIABLES) & set(after.data_vars)
     first = np.isfinite(before.final.values[..., 0])  # the cells of the unit written first
     np.testing.assert_array_equal(after.series.values[first], before.series.values[first])
     assert np.isfinite(after.final.values[..., 0]).all()
