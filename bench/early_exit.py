@@ -165,7 +165,8 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
     out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
     if search:
         from sweepengine.analysis.classify import classify as classify_fn
-        from sweepengine.search import load_search, run_search
+        from sweepengine.analysis.theory import symmetric_threshold
+        from sweepengine.search import load_search, run_search, theory_seeds
 
         text = search_text(fig4_text(smoke, device, True, fast_math), rel_tol=0.01, replicas=1 if smoke else 4)
         path = work / "search.toml"
@@ -173,9 +174,16 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         sspec = load_search(path)
         store = work / "search.zarr"
         shutil.rmtree(store, ignore_errors=True)
+        rounds_log: list[list] = []
         t0 = time.perf_counter()
-        report = run_search(sspec, store, classify_fn, log=lambda s: None)
+        # as `sweepengine run` runs it: round 0's brackets seeded from the constant-density theory
+        seed = theory_seeds(sspec, symmetric_threshold)
+        report = run_search(
+            sspec, store, classify_fn, seed_bracket=seed, log=lambda s: rounds_log.append([time.perf_counter() - t0, s])
+        )
         out["search_seconds"] = time.perf_counter() - t0
+        out["search_theory_seed"] = True
+        out["search_round_log"] = rounds_log  # [seconds since the start, the round's line]
         out["search_collisions"] = int(report.collisions)
         out["search_rounds"] = int(report.rounds)
         out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]

@@ -454,16 +454,21 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
     constant-density theory, analysis/theory.py ``symmetric_threshold``), for symmetric cells. R
     is the equivalent disk radius of a flock relaxed for the cell's N, C, l as the engine relaxes
     them (``engine.relax_flocks``, ``features.flock_radius``; docs/physics.md §4)."""
+    import warp as wp
+
     from sweepengine.engine import relax_flocks
     from sweepengine.features import flock_radius
 
     coords = {a: np.asarray(spec.base.axes[a]) for a in spec.cell_axes}
+    # the host's Warp where it has one (a seed needs no GPU), else the campaign's device (a Warp
+    # build without its CPU compiler, as on a bare GPU machine)
+    device = "cpu" if wp.is_cpu_available() else spec.base.device
 
     @functools.cache
     def radius(N: int, C: float, l: float) -> float:  # noqa: E741
         n = np.array([N])
         shapes, _, _ = relax_flocks(
-            n, np.array([C]), np.array([l]), np.array([0]), iterations=spec.base.relax_iterations, device="cpu"
+            n, np.array([C]), np.array([l]), np.array([0]), iterations=spec.base.relax_iterations, device=device
         )
         return float(flock_radius(shapes, n)[0])
 
