@@ -5,6 +5,7 @@
 #
 #   OUT=/path bash bench/gpu_paper.sh          # DEVICE=cuda:0 by default; BUDGET=470 s of wall time
 #   CAMPAIGNS=campaigns/cpu DEVICE=cpu OUT=/tmp/x bash bench/gpu_paper.sh   # the CPU-sized dry run (~2 min)
+#   LIST="delay_lam_min noise_escape" FIRE=0 OUT=/path bash bench/gpu_paper.sh   # issue 15's demos instead
 #
 # Expected on one H100 (fast math, ~8.5e11 directed pair evaluations/s end to end, bench/README.md):
 # collision work 2.5e13 (collapse) + 1.5e13 (limit cycle) + 2.1e12 (outcome) + 6e11 (asymmetric)
@@ -36,9 +37,11 @@ source "$(dirname "$0")/gpu_env.sh"
 # the FIRE relaxation on this device, accurate and fast-math builds (one row each per N; residuals
 # re-checked in float64, cost vs a collision; ~40 s, inside the same 90 s cap and BUDGET)
 # and the committed CPU trajectory against this device (tests/test_cross_device.py)
-say "FIRE relaxation check"
-timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 --fast-math 2>&1 | grep -v "^Module" >> "$S"
-timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
+if [ "${FIRE:-1}" = 1 ]; then
+  say "FIRE relaxation check"
+  timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 --fast-math 2>&1 | grep -v "^Module" >> "$S"
+  timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
+fi
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 STORES=()
 declare -A FIGS=(
@@ -47,8 +50,10 @@ declare -A FIGS=(
   [fig_limitcycle]="excursion trajectories outcome_map lam_min_curve"
   [fig_asymmetric]="outcome_map polarization collapse lam_min_curve"
   [fig_polarization]="polarization outcome_map trajectories lam_min_curve"
+  [delay_lam_min]="tau_map lam_min_curve outcome_map"
+  [noise_escape]="escape noise_map"
 )
-for c in fig_outcome fig_collapse fig_limitcycle fig_asymmetric fig_polarization; do
+for c in ${LIST:-fig_outcome fig_collapse fig_limitcycle fig_asymmetric fig_polarization}; do
   if [ "$(since)" -gt "$BUDGET" ]; then say "$c SKIPPED: over the ${BUDGET} s budget"; continue; fi
   st=$W/$c.zarr
   say "$c run"
@@ -65,7 +70,7 @@ for c in fig_outcome fig_collapse fig_limitcycle fig_asymmetric fig_polarization
     || say "$c plot rc $? (a figure was skipped, see its warning above, or plotting failed)"
 done
 say "reproduction numbers"
-[ ${#STORES[@]} -gt 0 ] && timeout 120 python3 -P bench/paper_numbers.py "${STORES[@]}" >> "$S" 2>&1
+[ ${#STORES[@]} -gt 0 ] && [ "${FIRE:-1}" = 1 ] && timeout 120 python3 -P bench/paper_numbers.py "${STORES[@]}" >> "$S" 2>&1
 tar -czf "$OUT/figures.tgz" -C "$W" figures
 tar -czf "$OUT/analysis.tgz" -C "$W" $(cd "$W" && for s in *.zarr; do echo "$s/analysis $s/zarr.json"; done) 2>> "$S"
 say "done"

@@ -36,6 +36,7 @@ from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.progress import Progress, ProgressCallback, cell_costs, interrupt_guard, unit_costs
 from sweepengine.scheduling import Cancelled, Pipelined
+from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch, history_bytes_per_system
 from sweepengine.store import CampaignWriter, StoreError, StoreExists, create_campaign, is_campaign, read_attrs
 
@@ -130,6 +131,7 @@ def store_attrs(spec: CampaignSpec, device: str, device_name: str) -> dict:
         "campaign_name": spec.name,
         "campaign_source": spec.source,
         "geometry": GEOMETRY_CONVENTION,
+        "engine_seed": ENGINE_SEED_RULE,
         "fixed": spec.fixed,
         "code_version": code_version(),
         "source_digest": source_digest(),
@@ -337,7 +339,7 @@ def run_campaign(
         claims.close()
         log(f"{store}: campaign already complete ({grid.n_cells} cells); nothing to do")
         return RunReport(0, 0, cells_done, grid.n_cells, time.time() - t0, True)
-    seeds = np.asarray(writer.array("cell_seed")[:])
+    seeds = engine_seeds(writer.array("cell_seed")[:], read_attrs(store).get("engine_seed"))
     costs = unit_costs(cell_costs(spec.coords(), grid.axes, round(spec.T / spec.dt)), grid.chunks)
     log(
         f"{store}: {len(pending)} of {grid.n_units} units pending ({grid.n_cells - cells_done} of {grid.n_cells} "

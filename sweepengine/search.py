@@ -51,6 +51,7 @@ import numpy as np
 from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc, load_toml
 from sweepengine.grid import batch_kwargs, cell_seeds
 from sweepengine.outcomes import lam_min_counts
+from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch
 
 SEARCH_KEYS = ("lam", "replicas", "max_rounds", "points_per_round", "theory_seed")
@@ -295,8 +296,16 @@ def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) 
     return plan
 
 
-def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, classify: Classify) -> dict:
-    """Simulate one round's (cell, lam) x replicas in one engine batch; arrays for the store."""
+def run_round(
+    spec: SearchSpec,
+    plan: list[tuple[int, float]],
+    index: int,
+    classify: Classify,
+    seed_rule: str | None = ENGINE_SEED_RULE,
+) -> dict:
+    """Simulate one round's (cell, lam) x replicas in one engine batch; arrays for the store.
+
+    ``seed_rule``: the store's ``engine_seed`` attribute (``seeds.engine_seeds``)."""
     from sweepengine.engine import simulate
 
     base = spec.base
@@ -309,7 +318,7 @@ def run_round(spec: SearchSpec, plan: list[tuple[int, float]], index: int, class
     idx = dict(zip(spec.cell_axes, cell_idx, strict=True)) | {"lam": np.zeros_like(cells), "seed": replica}
     flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
     seeds = cell_seeds(base).reshape(-1)[flat]
-    kwargs = batch_kwargs(base, flat, seeds) | {"lam_a": lam, "lam_b": lam}
+    kwargs = batch_kwargs(base, flat, engine_seeds(seeds, seed_rule)) | {"lam_a": lam, "lam_b": lam}
     if base.fast_math is not None:
         kwargs["fast_math"] = base.fast_math
     started = time.time()
@@ -348,6 +357,7 @@ def store_attrs(spec: SearchSpec, device: str) -> dict:
         "code_version": code_version(),
         "source_digest": source_digest(),
         "feature_names": list(FEATURE_NAMES),
+        "engine_seed": ENGINE_SEED_RULE,
     }
 
 
@@ -379,6 +389,7 @@ def run_search(
             )
     else:
         create_search_store(store, store_attrs(spec, spec.base.device))
+    seed_rule = read_attrs(store).get("engine_seed")
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
     if rounds:
         log(f"{store}: resuming after {len(rounds)} stored round(s)")
@@ -392,7 +403,7 @@ def run_search(
         plan = plan_round(spec, states, k, seed_bracket if not rounds else None)
         if not plan:
             break
-        out = run_round(spec, plan, len(rounds), classify)
+        out = run_round(spec, plan, len(rounds), classify, seed_rule)
         write_search_round(store, len(rounds), out["data"], out["attrs"])
         rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
         new += 1

@@ -19,6 +19,25 @@ def splitmix64(x: np.ndarray) -> np.ndarray:
     return z ^ (z >> np.uint64(31))
 
 
+#: a store's ``engine_seed`` attribute: how its ``cell_seed`` becomes the engine's seed. "exact": the
+#: seed itself, all 64 bits. Stores made before the attribute existed (none) passed every seed through
+#: float64, keeping its 53 leading bits; resuming one keeps that rule, so that all of its cells
+#: come from one rule and the store still equals a single uninterrupted run.
+ENGINE_SEED_RULE = "exact"
+
+
+def engine_seeds(cell_seed: np.ndarray, rule: str | None = ENGINE_SEED_RULE) -> np.ndarray:
+    """The engine seeds [same shape, uint64] of stored cell seeds under a store's ``engine_seed``
+    rule (``ENGINE_SEED_RULE``, or None for a store older than the attribute)."""
+    seeds = np.asarray(cell_seed, dtype=np.uint64)
+    if rule == ENGINE_SEED_RULE:
+        return seeds
+    if rule is None:  # the former CollisionBatch validation: uint64 -> float64 -> uint64
+        with np.errstate(invalid="ignore"):
+            return seeds.astype(np.float64).astype(np.uint64)
+    raise ValueError(f"engine_seed={rule!r} is not a rule this version knows ({ENGINE_SEED_RULE!r} or none)")
+
+
 def swarm_seeds(seed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two int32 seeds (swarm A's flock shape, swarm B's) from each system seed [S]."""
     base = splitmix64(np.asarray(seed, dtype=np.uint64))

@@ -55,6 +55,31 @@ def check_pair_loop(pair_loop: str, device: str) -> str:
     return pair_loop
 
 
+def check_seeds(raw) -> np.ndarray:
+    """Engine seeds as exact uint64 (whole numbers in [0, 2**64), a scalar or 1-D); else ValueError.
+
+    Integers keep all 64 bits (a float64 would round seeds above 2**53, and splitmix64 seeds are
+    spread over the whole range).
+    """
+    try:
+        a = np.asarray(raw)
+        if a.dtype.kind == "f":
+            if not np.all(np.isfinite(a)) or np.any(a != np.round(a)) or np.any((a < 0) | (a >= 2.0**64)):
+                raise ValueError
+            a = a.astype(np.uint64)
+        elif a.dtype.kind == "i":
+            if np.any(a < 0):
+                raise ValueError
+            a = a.astype(np.uint64)
+        elif a.dtype.kind != "u":
+            raise ValueError
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"seed must be whole numbers in [0, 2**64), got {raw!r}") from None
+    if a.ndim > 1:
+        raise ValueError(f"seed must be a scalar or a 1-D array, got shape {a.shape}")
+    return a.astype(np.uint64)
+
+
 def check_device(device: str) -> str:
     """'cpu', 'cuda' or 'cuda:N' (whether it exists is checked where Warp is loaded)."""
     if not isinstance(device, str) or not _DEVICE.match(device):
@@ -133,6 +158,9 @@ class CollisionBatch:
         arrays = {}
         for name, (dtype, low, inclusive) in PER_SYSTEM_FIELDS.items():
             raw = getattr(self, name)
+            if name == "seed":
+                arrays[name] = check_seeds(raw)
+                continue
             try:
                 a = np.asarray(raw, dtype=np.float64)
             except (TypeError, ValueError):

@@ -13,11 +13,12 @@ A campaign store ``OUT.zarr`` holds one labelled grid (README.md, "How it is bui
   continuation, docs/physics.md §3), ``exit_kind [grid...] int8`` (which continuation: 0 none,
   1 apart, 2 merged flock; ``kernels/exit.py``), ``flock_radius [grid..., swarm] float32`` (each relaxed
   flock's equivalent disk radius, the theory's R, docs/physics.md §4), ``cell_seed [grid...]
-  uint64``, optional
+  uint64`` (the engine's seed of the cell, all 64 bits, under the attribute ``engine_seed``:
+  ``seeds.engine_seeds``), optional
   ``snapshot_x, snapshot_v [grid..., snap_time, agent, xy] float32`` (NaN on padding agents), the
   completion record ``unit_done [unit] bool`` and per-unit timing ``unit_cells``, ``unit_started``,
   ``unit_finished`` (Unix seconds).
-- attrs: ``campaign`` (canonical campaign text), ``campaign_hash``, ``geometry``, ``fixed``,
+- attrs: ``campaign`` (canonical campaign text), ``campaign_hash``, ``geometry``, ``engine_seed``, ``fixed``,
   ``code_version`` (git sha), ``source_digest`` (of the code itself), ``warp_version``, ``device``,
   ``device_name``, ``created``, ``feature_names``,
   plus ``grid_axes`` and ``unit_chunks`` (the chunk size of each grid axis).

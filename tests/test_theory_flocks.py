@@ -17,7 +17,6 @@ from sweepengine.analysis.theory import symmetric_threshold
 from sweepengine.engine import relax_flocks
 from sweepengine.features import flock_radius
 from sweepengine.seeds import swarm_seeds
-from sweepengine.specs import CollisionBatch
 from sweepengine.store import open_campaign
 
 CAMPAIGN = """
@@ -43,11 +42,6 @@ cells_per_unit = 4
 """
 
 
-def _batch(seed: np.ndarray) -> dict:
-    return dict(n_a=2, n_b=2, alpha_a=1.0, alpha_b=1.0, lam_a=0.1, lam_b=0.1, beta=5.0, C=1.0, l=0.75, theta=0.0,
-                D=25.0, seed=seed, T=1.0, dt=0.5, save_interval=0.5)  # fmt: skip
-
-
 @pytest.fixture(scope="module")
 def store(tmp_path_factory):
     return make_store(tmp_path_factory.mktemp("theory") / "flocks.zarr", CAMPAIGN)
@@ -62,8 +56,7 @@ def test_theory_takes_the_radius_of_the_simulated_flocks_at_C_1_0_and_1_3(store)
     for C in (1.0, 1.3):
         for N in (12, 30):
             cell = dict(C=C, l=0.75, alpha=1.0, N=N)
-            # the engine seed of each cell, as CollisionBatch validates it (it passes through float64)
-            s = CollisionBatch(**_batch(np.asarray(seeds.sel(cell).values).reshape(-1))).seed
+            s = np.asarray(seeds.sel(cell).values, dtype=np.uint64).reshape(-1)  # the cells' engine seeds
             seed_a, seed_b = swarm_seeds(s)
             n = np.full(2 * len(s), N)
             CC, ll = np.full(len(n), C), np.full(len(n), 0.75)
