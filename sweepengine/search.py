@@ -207,7 +207,13 @@ def choose_points(spec: SearchSpec, device: str, systems_per_point: int, widest:
 
     M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
     resident = resident_systems(M, sm_count(device), CUDA_MAX_REGISTERS[bool(spec.base.fast_math)])
-    needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(spec.rel_tol)) - 1
+    return points_for(resident, systems_per_point, widest, spec.rel_tol)
+
+
+def points_for(resident: int, systems_per_point: int, widest: float, rel_tol: float) -> int:
+    """``choose_points`` for a device of ``resident`` systems at once: resident // systems_per_point,
+    in [1, 15], and no more than the widest bracket (hi/lo) needs to reach rel_tol this round."""
+    needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(rel_tol)) - 1
     return int(min(15, needed, max(1, resident // max(systems_per_point, 1))) if needed > 1 else 1)
 
 

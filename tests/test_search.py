@@ -287,3 +287,35 @@ def test_a_cuda_round_fills_the_resident_systems_once(monkeypatch):
     assert search.choose_points(spec, "cuda:0", 4 * spec.replicas, widest=2.0) == 15  # few cells: capped
     assert search.choose_points(spec, "cuda:0", 4 * spec.replicas, widest=1.03) == 2  # what 1 % still needs
     assert search.choose_points(spec, "cpu", cells, widest=2.0) == 1
+
+
+def test_the_search_plan_brackets_a_sharp_threshold_in_every_cell(tmp_path):
+    """bench/search_plan.py replays the planner against thresholds lam_true per cell (replicas that
+    agree): every cell converges to a bracket lo < lam_true <= hi of width <= rel_tol, and the
+    collisions it counts are the rounds' points x replicas."""
+    import json
+    import subprocess
+    import sys
+
+    rng = np.random.default_rng(1)
+    lam_true = rng.uniform(0.06, 0.5, 64)  # inside the fig4 search's range [0.01, 1], some outside [th, 2 th]
+    step = 1.001
+    dense = {
+        "dense_lam_min_interval": [[x / step, x * step] for x in lam_true],
+        "collisions_dense": 16384,
+        "dense_no_early_exit_seconds": 62.0,
+    }
+    (tmp_path / "dense.json").write_text(json.dumps(dense))
+    repo = Path(__file__).resolve().parent.parent
+    cmd = [sys.executable, "bench/search_plan.py", str(tmp_path / "dense.json"), "--out", str(tmp_path / "p.json")]
+    r = subprocess.run(cmd, cwd=repo, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    out = json.loads((tmp_path / "p.json").read_text())
+    assert out["status"] == {"converged": 64}
+    truth = np.array(out["lam_true"])
+    lo, hi = np.array(out["brackets"]).T
+    assert np.all((lo < truth) & (truth <= hi)) and np.all((hi - lo) / np.sqrt(lo * hi) <= 0.01)
+    rounds = out["rounds"]
+    assert out["collisions"] == sum(x["collisions"] for x in rounds) and all(x["collisions"] % 4 == 0 for x in rounds)
+    assert out["waves"] == sum(-(-x["collisions"] // 528) for x in rounds)
+    assert rounds[0]["k"] == 528 // 256 and out["fixed_k"]["1"]["collisions"] < out["fixed_k"]["8"]["collisions"]
