@@ -17,7 +17,7 @@
 #   $OUT/summaries.txt  device, the FIRE residuals at N = 100/200/400 on this device (accurate and
 #                       fast math), per-step timings,
 #                       every `analyze` summary, the reproduction numbers
-#   $OUT/figures.tgz    figures/<campaign>/*.png|pdf
+#   $OUT/figures.tgz    figures/<campaign>/*.png|pdf (both tarballs rewritten after every campaign)
 #   $OUT/analysis.tgz   each store's analysis group and attributes (small; for re-plotting)
 set -u
 OUT=${OUT:-/tmp/gpu_paper_out}
@@ -43,7 +43,10 @@ if [ "${FIRE:-1}" = 1 ]; then
   timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
 fi
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
-STORES=()
+pack() {
+  tar -czf "$OUT/figures.tgz" -C "$W" figures
+  tar -czf "$OUT/analysis.tgz" -C "$W" $(cd "$W" && for s in *.zarr; do echo "$s/analysis $s/zarr.json"; done) 2>> "$S"
+}
 declare -A FIGS=(
   [fig_outcome]="outcome_map polarization snapshots trajectories gamma lam_min_curve"
   [fig_collapse]="collapse outcome_map polarization excursion lam_min_curve"
@@ -63,14 +66,14 @@ for c in ${LIST:-fig_outcome fig_collapse fig_limitcycle fig_asymmetric fig_pola
   python3 -P -m sweepengine status "$st" >> "$S" 2>&1
   say "$c analyze"
   timeout 150 python3 -P -m sweepengine analyze "$st" >> "$S" 2>&1 || { say "$c analyze FAILED (rc $?)"; continue; }
-  STORES+=("$st")
   say "$c plot"
   figs=(); for f in ${FIGS[$c]}; do figs+=(--figure "$f"); done
   timeout 120 python3 -P -m sweepengine plot "$st" --out "$W/figures/$c" "${figs[@]}" >> "$S" 2>&1 \
     || say "$c plot rc $? (a figure was skipped, see its warning above, or plotting failed)"
+  if [ "${FIRE:-1}" = 1 ]; then  # this store's reproduction numbers (each claim uses one campaign)
+    say "$c reproduction numbers"
+    timeout 60 python3 -P bench/paper_numbers.py "$st" >> "$S" 2>&1
+  fi
+  pack  # after every campaign: a call capped later still brings back what is done
 done
-say "reproduction numbers"
-[ ${#STORES[@]} -gt 0 ] && [ "${FIRE:-1}" = 1 ] && timeout 120 python3 -P bench/paper_numbers.py "${STORES[@]}" >> "$S" 2>&1
-tar -czf "$OUT/figures.tgz" -C "$W" figures
-tar -czf "$OUT/analysis.tgz" -C "$W" $(cd "$W" && for s in *.zarr; do echo "$s/analysis $s/zarr.json"; done) 2>> "$S"
 say "done"
