@@ -19,8 +19,8 @@ two full swarms, M = 2 N agents. The equations are those of docs/physics.md §1 
 Phys. Rev. E 103, 062602, 2021).
 
 Time per configuration is adaptive: one calibration step, then as many steps as fill
-``--seconds``. The JSON records device, versions, git sha (``runner.code_version``) and the source digest of
-``kernels/`` and ``sweepengine/`` (``runner.source_digest``, as stores record them),
+``--seconds``. The JSON records device, versions, git sha (``provenance.code_version``) and the source digest of
+``kernels/`` and ``sweepengine/`` (``provenance.source_digest``, as stores record them),
 per-configuration results, the kernel's launch shape, bytes per system, an occupancy sweep
 (block sizes) and the fast-math accuracy against the float64 NumPy reference. A PNG of
 throughput vs agents per system is drawn by ``bench/plot_results.py`` (matplotlib lives there).
@@ -307,7 +307,7 @@ def environment(device: str) -> dict:
         env["torch"] = torch.__version__
     except ImportError:
         env["torch"] = None
-    from sweepengine.runner import code_version, source_digest  # what a store records, too
+    from sweepengine.provenance import code_version, source_digest  # what a store records, too
 
     env["git_sha"] = code_version()
     env["source_sha256"] = source_digest()

@@ -18,9 +18,6 @@ from __future__ import annotations
 import contextlib
 import datetime
 import functools
-import hashlib
-import importlib.metadata
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -35,6 +32,7 @@ from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.progress import Progress, ProgressCallback, cell_costs, interrupt_guard, unit_costs
+from sweepengine.provenance import code_version, package_version, source_digest
 from sweepengine.scheduling import Cancelled, Pipelined
 from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch, history_bytes_per_system
@@ -135,54 +133,13 @@ def store_attrs(spec: CampaignSpec, device: str, device_name: str) -> dict:
         "fixed": spec.fixed,
         "code_version": code_version(),
         "source_digest": source_digest(),
-        "sweepengine_version": _version("sweepengine"),
-        "warp_version": _version("warp-lang"),
+        "sweepengine_version": package_version("sweepengine"),
+        "warp_version": package_version("warp-lang"),
         "device": device,
         "device_name": device_name,
         "created": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "feature_names": list(FEATURE_NAMES),
     }
-
-
-def code_version() -> str:
-    """git sha of the checkout holding this package ('+dirty' with local changes), or 'unknown'."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        sha = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return sha + ("+dirty" if dirty else "")
-
-
-SOURCE_PACKAGES = ("kernels", "sweepengine")  # the code that produces a store's numbers
-
-
-def source_digest(root: Path | None = None) -> str:
-    """sha256 (16 hex digits) of the simulation code: every ``*.py`` under ``SOURCE_PACKAGES``.
-
-    Identifies the code where git cannot (an exported tree, a copy whose ``.git`` is stale).
-    """
-    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
-    digest = hashlib.sha256()
-    for package in SOURCE_PACKAGES:
-        for f in sorted((root / package).rglob("*.py")):
-            digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-def _version(dist: str) -> str:
-    try:
-        return importlib.metadata.version(dist)
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _device_kind(device: str) -> str:

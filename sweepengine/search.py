@@ -349,7 +349,7 @@ def run_round(
 
 def store_attrs(spec: SearchSpec, device: str) -> dict:
     from sweepengine.features import FEATURE_NAMES
-    from sweepengine.runner import code_version, source_digest
+    from sweepengine.provenance import code_version, source_digest
 
     return {
         "campaign": spec.canonical,

@@ -60,7 +60,7 @@ def test_layout_in_plain_xarray(tiny):
     assert a["geometry"] == GEOMETRY_CONVENTION and a["fixed"]["beta"] == 5.0 and a["fixed"]["D"] == 12.0
     assert a["device"] == "cpu" and a["device_name"] and a["warp_version"].startswith("1.")
     assert a["code_version"] and a["created"] and a["feature_names"] == list(FEATURE_NAMES)
-    from sweepengine.runner import source_digest
+    from sweepengine.provenance import source_digest
 
     assert a["source_digest"] == source_digest() and len(a["source_digest"]) == 16
     # the final record is the series' last save point
@@ -145,7 +145,7 @@ def test_source_digest_follows_the_code_not_git(tmp_path):
     files outside the simulation packages do not count."""
     import shutil
 
-    from sweepengine.runner import SOURCE_PACKAGES, source_digest
+    from sweepengine.provenance import SOURCE_PACKAGES, source_digest
 
     repo = Path(__file__).resolve().parent.parent
     a, b = tmp_path / "a", tmp_path / "b"
