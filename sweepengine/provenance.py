@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.metadata
+import importlib.util
 import subprocess
 from pathlib import Path
 
@@ -30,19 +31,38 @@ def code_version() -> str:
     return sha + ("+dirty" if dirty else "")
 
 
-SOURCE_PACKAGES = ("kernels", "sweepengine")  # the code that produces a store's numbers
+SOURCE_PACKAGES = ("kernels", "sweepengine")  # the code that produces a store's numbers (not analysis/)
+
+
+def source_files(root: Path | None = None) -> dict[str, Path]:
+    """The simulation code's files, keyed by their checkout paths (``kernels/x.py``,
+    ``sweepengine/y.py``), from a checkout folder ``root``, or (None) from wherever the running
+    package lives. Installed, ``sweepengine.kernels`` and ``sweepengine.analysis`` sit inside the
+    package (setup.py maps them); the keys stay the checkout's, so that one code has one digest
+    however it is installed."""
+    if root is not None:
+        root = Path(root)
+        return {f.relative_to(root).as_posix(): f for p in SOURCE_PACKAGES for f in (root / p).rglob("*.py")}
+    package = Path(__file__).resolve().parent
+    spec = importlib.util.find_spec("sweepengine.kernels")
+    kernels = Path(next(iter(spec.submodule_search_locations))).resolve()
+    files = {f"kernels/{f.relative_to(kernels).as_posix()}": f for f in kernels.rglob("*.py")}
+    for f in package.rglob("*.py"):
+        rel = f.relative_to(package)
+        if rel.parts[0] not in ("kernels", "analysis"):  # the sub-packages an install nests here
+            files[f"sweepengine/{rel.as_posix()}"] = f
+    return files
 
 
 def source_digest(root: Path | None = None) -> str:
-    """sha256 (16 hex digits) of the simulation code: every ``*.py`` under ``SOURCE_PACKAGES``.
+    """sha256 (16 hex digits) of the simulation code: every ``*.py`` of ``SOURCE_PACKAGES``
+    (``source_files``), the same for a checkout, an editable or a plain install.
 
     Identifies the code where git cannot (an exported tree, a copy whose ``.git`` is stale).
     """
-    root = Path(__file__).resolve().parent.parent if root is None else Path(root)
     digest = hashlib.sha256()
-    for package in SOURCE_PACKAGES:
-        for f in sorted((root / package).rglob("*.py")):
-            digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes())
+    for key, f in sorted(source_files(root).items()):
+        digest.update(key.encode() + b"\0" + f.read_bytes())
     return digest.hexdigest()[:16]
 
 

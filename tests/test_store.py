@@ -162,3 +162,36 @@ def test_source_digest_follows_the_code_not_git(tmp_path):
     assert source_digest(b) == source_digest(a)
     f.rename(b / "kernels" / "collide2.py")
     assert source_digest(b) != source_digest(a)
+
+
+def test_source_digest_is_the_same_for_the_installed_layout(tmp_path):
+    """Installed, kernels/ and analysis/ sit inside the sweepengine package (setup.py maps them): the
+    running package's digest there equals the checkout's, and analysis/ still does not count."""
+    import shutil
+    import subprocess
+    import sys
+
+    from sweepengine.provenance import source_digest
+
+    repo = Path(__file__).resolve().parent.parent
+    site = tmp_path / "site"
+    ignore = shutil.ignore_patterns("__pycache__")
+    shutil.copytree(repo / "sweepengine", site / "sweepengine", ignore=ignore)
+    shutil.copytree(repo / "kernels", site / "sweepengine" / "kernels", ignore=ignore)
+    shutil.copytree(repo / "analysis", site / "sweepengine" / "analysis", ignore=ignore)
+
+    def installed_digest() -> str:
+        code = "import sweepengine.provenance as p; print(p.__file__); print(p.source_digest())"
+        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        where, digest = r.stdout.split()
+        assert Path(where).resolve().is_relative_to(site.resolve())  # the copy ran, not the checkout
+        return digest
+
+    assert installed_digest() == source_digest(repo) == source_digest()
+    (site / "sweepengine" / "analysis" / "fits.py").write_text("# analysis is not simulation code\n")
+    assert installed_digest() == source_digest(repo)
+    f = site / "sweepengine" / "kernels" / "collide.py"
+    f.write_bytes(f.read_bytes() + b" ")
+    assert installed_digest() != source_digest(repo)
