@@ -296,7 +296,7 @@ def run_campaign(
         claims.close()
         log(f"{store}: campaign already complete ({grid.n_cells} cells); nothing to do")
         return RunReport(0, 0, cells_done, grid.n_cells, time.time() - t0, True)
-    seeds = engine_seeds(writer.array("cell_seed")[:], read_attrs(store).get("engine_seed"))
+    seeds = engine_seeds(writer.array("cell_seed")[:], writer.attrs.get("engine_seed"))
     costs = unit_costs(cell_costs(spec.coords(), grid.axes, round(spec.T / spec.dt)), grid.chunks)
     log(
         f"{store}: {len(pending)} of {grid.n_units} units pending ({grid.n_cells - cells_done} of {grid.n_cells} "

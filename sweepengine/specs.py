@@ -66,11 +66,9 @@ def check_seeds(raw) -> np.ndarray:
         if a.dtype.kind == "f":
             if not np.all(np.isfinite(a)) or np.any(a != np.round(a)) or np.any((a < 0) | (a >= 2.0**64)):
                 raise ValueError
-            a = a.astype(np.uint64)
         elif a.dtype.kind == "i":
             if np.any(a < 0):
                 raise ValueError
-            a = a.astype(np.uint64)
         elif a.dtype.kind != "u":
             raise ValueError
     except (TypeError, ValueError, OverflowError):
