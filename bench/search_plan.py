@@ -1,6 +1,6 @@
 """What a lam_min search costs before it runs: its rounds, collisions and device waves (issue 13).
 
-The planner of ``sweepengine.search`` (``plan_round``, ``bracket``, ``points_for``) is replayed
+The planner of ``sweepengine.search`` (``next_round``: ``choose_points``, ``plan_round``) is replayed
 against an *oracle*: every replica of cell c mills exactly when lam >= lam_true[c], with lam_true
 taken from a measured dense run (the midpoints of its lam_min intervals in a
 ``bench/early_exit.py fig4`` JSON). Nothing is simulated. It counts what the search would launch:
@@ -21,29 +21,24 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from sweepengine.search import CellState, bracket, parse_search, plan_round, points_for
+from sweepengine.search import CellState, SearchSpec, bracket, next_round, parse_search
 
 REPO = Path(__file__).resolve().parent.parent
 
 
-def plan(lam_true: np.ndarray, text: str, resident: int, seed: float | None) -> dict:
-    """Rounds of the search campaign ``text`` against the oracle ``lam_true`` [cells]."""
-    spec = parse_search(text)
+def plan(lam_true: np.ndarray, spec: SearchSpec, resident: int, seed: float | None) -> dict:
+    """Rounds of the search ``spec`` against the oracle ``lam_true`` [cells], planned as
+    ``search.run_search`` plans them (``next_round``) on a CUDA device of ``resident`` systems."""
     states = [CellState() for _ in range(spec.n_cells)]
     rounds = []
     while len(rounds) < spec.max_rounds:
-        brackets = [bracket(st, spec) if st.points else ("open", spec.low, spec.high, []) for st in states]
-        open_cells = sum(b[0] == "open" for b in brackets)
-        if seed is not None and not rounds:
-            widest = min(spec.high, 2.0 * seed) / seed  # plan_round's seed bracket [th, 2 th]
-        else:
-            widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
-        k = spec.points_per_round or points_for(resident, spec.replicas * max(open_cells, 1), widest, spec.rel_tol)
-        points = plan_round(spec, states, k, (lambda c: seed) if seed is not None and not rounds else None)
+        seed_bracket = (lambda c: seed) if seed is not None and not rounds else None
+        k, open_cells, points = next_round(spec, states, "cuda", seed_bracket, resident)
         if not points:
             break
         for c, lam in points:
@@ -71,14 +66,14 @@ def main() -> None:
     args = p.parse_args()
     dense = json.loads(Path(args.dense).read_text())
     lam_true = np.array([math.sqrt(a * b) for a, b in dense["dense_lam_min_interval"]])
-    text = (REPO / "campaigns" / "fig4_search.toml").read_text()
+    spec = parse_search((REPO / "campaigns" / "fig4_search.toml").read_text())
     seed = None if args.no_seed else args.theory
     out = {
         "oracle": args.dense,
         "lam_true": lam_true.tolist(),
         "resident": args.resident,
         "seed_bracket_low": seed,
-    } | plan(lam_true, text, args.resident, seed)
+    } | plan(lam_true, spec, args.resident, seed)
     # the latency floor: each wave takes at least one full-occupancy wave of the dense run without
     # early exit (dense seconds / dense waves); early exit shortens waves of scattering systems only
     dense_waves = math.ceil(dense["collisions_dense"] / args.resident)
@@ -86,13 +81,12 @@ def main() -> None:
     out["dense_seconds_per_wave"] = per_wave
     out["seconds_at_dense_wave_time"] = per_wave * out["waves"]
     if seed is not None:  # beside it: round 0 over the whole range
-        r = plan(lam_true, text, args.resident, None)
+        r = plan(lam_true, spec, args.resident, None)
         out["whole_range"] = {"rounds": len(r["rounds"]), "collisions": r["collisions"], "waves": r["waves"]}
     # the same with k fixed (``points_per_round``): more points per round, fewer rounds
     out["fixed_k"] = {}
     for k in (1, 3, 5, 8):
-        fixed = text.replace("replicas = 4", f"replicas = 4\npoints_per_round = {k}")
-        r = plan(lam_true, fixed, args.resident, seed)
+        r = plan(lam_true, replace(spec, points_per_round=k), args.resident, seed)
         out["fixed_k"][k] = {"rounds": len(r["rounds"]), "collisions": r["collisions"], "waves": r["waves"]}
     print(json.dumps(out, indent=1))
     if args.out:

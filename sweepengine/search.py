@@ -188,32 +188,29 @@ def sm_count(device: str) -> int:
     return int(wp.get_device(device).sm_count)
 
 
-def choose_points(spec: SearchSpec, device: str, systems_per_point: int, widest: float) -> int:
+def choose_points(
+    spec: SearchSpec, device: str, systems_per_point: int, widest: float, resident: int | None = None
+) -> int:
     """k, lam values per open cell and round: as many as run at once on the device.
 
     On a CPU (one system at a time per core) nothing is free: k = 1, bisection, the fewest
     collisions. On CUDA a round costs about one collision's latency until the device's resident
     systems are used up (``kernels.launch.resident_systems``: threads, registers and blocks per
-    SM), and a second wave doubles it: k = resident systems / (R x open cells), at least 1 and at
-    most 15, and no more than the widest open bracket (hi/lo = ``widest``) needs to reach rel_tol
-    in this round.
+    SM; or ``resident`` where given), and a second wave doubles it: k = resident systems / (R x
+    open cells), at least 1 and at most 15, and no more than the widest open bracket
+    (hi/lo = ``widest``) needs to reach rel_tol in this round.
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
     if not device.startswith("cuda"):
         return 1
-    from sweepengine.kernels.collide import CUDA_MAX_REGISTERS
-    from sweepengine.kernels.launch import resident_systems
+    if resident is None:
+        from sweepengine.kernels.collide import CUDA_MAX_REGISTERS
+        from sweepengine.kernels.launch import resident_systems
 
-    M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
-    resident = resident_systems(M, sm_count(device), CUDA_MAX_REGISTERS[bool(spec.base.fast_math)])
-    return points_for(resident, systems_per_point, widest, spec.rel_tol)
-
-
-def points_for(resident: int, systems_per_point: int, widest: float, rel_tol: float) -> int:
-    """``choose_points`` for a device of ``resident`` systems at once: resident // systems_per_point,
-    in [1, 15], and no more than the widest bracket (hi/lo) needs to reach rel_tol this round."""
-    needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(rel_tol)) - 1
+        M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
+        resident = resident_systems(M, sm_count(device), CUDA_MAX_REGISTERS[bool(spec.base.fast_math)])
+    needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(spec.rel_tol)) - 1
     return int(min(15, needed, max(1, resident // max(systems_per_point, 1))) if needed > 1 else 1)
 
 
@@ -300,6 +297,18 @@ def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) 
         if status == "open":
             plan += [(c, x) for x in ends + interior(lo, hi, k)]
     return plan
+
+
+def next_round(
+    spec: SearchSpec, states: list[CellState], device: str, seed_bracket=None, resident: int | None = None
+) -> tuple[int, int, list[tuple[int, float]]]:
+    """(k, open cells, plan) of the next round, from every cell's evaluated points (``choose_points``
+    for ``device``, ``plan_round`` with ``seed_bracket`` in round 0); the plan is [] when all are closed."""
+    brackets = [bracket(st, spec) if st.points else ("open", spec.low, spec.high, []) for st in states]
+    open_cells = sum(1 for b in brackets if b[0] == "open")
+    widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
+    k = choose_points(spec, device, spec.replicas * max(open_cells, 1), widest, resident)
+    return k, open_cells, plan_round(spec, states, k, seed_bracket)
 
 
 def run_round(
@@ -394,19 +403,16 @@ def run_search(
                 f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
             )
     else:
-        create_search_store(store, store_attrs(spec, spec.base.device))
-    seed_rule = read_attrs(store).get("engine_seed")
+        attrs = store_attrs(spec, spec.base.device)
+        create_search_store(store, attrs)
+    seed_rule = attrs.get("engine_seed")
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
     if rounds:
         log(f"{store}: resuming after {len(rounds)} stored round(s)")
     new = 0
     while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
         states = cell_states(spec, rounds)
-        brackets = [bracket(st, spec) if st.points else ("open", spec.low, spec.high, []) for st in states]
-        open_cells = sum(1 for b in brackets if b[0] == "open")
-        widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
-        k = choose_points(spec, spec.base.device, spec.replicas * max(open_cells, 1), widest)
-        plan = plan_round(spec, states, k, seed_bracket if not rounds else None)
+        k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket if not rounds else None)
         if not plan:
             break
         out = run_round(spec, plan, len(rounds), classify, seed_rule)
