@@ -46,13 +46,13 @@ def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
     """Device memory one system needs in ``integrate``: inputs, outputs and the feature record.
 
     Per agent: x0, v0, x_out, v_out and the early-exit state x_exit, v_swarm (in and out), eight
-    vec2, and alpha, lam (float); twelve per-system scalars (n_a, n_b, beta, C, l, speed_limit,
-    snapshot_slot, exit_distance, exit_start, exit_kind in and out, exit_index); features
+    vec2, and alpha, lam (float); fourteen per-system scalars (n_a, n_b, beta, C, l, speed_limit,
+    snapshot_slot, exit_distance, exit_start, exit_kind and exit_streak in and out, exit_index); features
     [S, n_saves, N_FEATURES] float32. Nothing scales with M^2 (pairs live in registers).
     pair_loop "newton" adds the reaction scratch [S, M] vec2, "serial" its scratch [S, 5 M] vec2.
     """
     scratch = {"newton": 2, "serial": 10}.get(pair_loop, 0)  # floats per agent
-    return 4 * (M * (8 * 2 + 2 + scratch) + 12 + n_saves * N_FEATURES)
+    return 4 * (M * (8 * 2 + 2 + scratch) + 14 + n_saves * N_FEATURES)
 
 
 def device_vec2(a) -> wp.array:

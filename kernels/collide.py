@@ -161,6 +161,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         exit_distance: wp.array(dtype=float),
         exit_start: wp.array(dtype=int),
         exit_kind_in: wp.array(dtype=int),
+        exit_streak_in: wp.array(dtype=int),
         k_start: int,
         x_exit_in: wp.array2d(dtype=wp.vec2),
         v_swarm_in: wp.array2d(dtype=wp.vec2),
@@ -173,6 +174,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         v_out: wp.array2d(dtype=wp.vec2),
         exit_index: wp.array(dtype=int),
         exit_kind_out: wp.array(dtype=int),
+        exit_streak_out: wp.array(dtype=int),
         x_exit_out: wp.array2d(dtype=wp.vec2),
         v_swarm_out: wp.array2d(dtype=wp.vec2),
         react: wp.array2d(dtype=wp.vec2),
@@ -189,14 +191,20 @@ def _make_integrate(fast: bool, newton: bool = False):
         once none of its systems integrates; with early_exit = 0 nothing of this runs. A launch
         can resume a longer run: its save point 0 is the run's save point k_start, and a system
         with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in / exit_kind_in
-        (the previous launch's x_exit_out / v_swarm_out / exit_kind_out), so that resumed launches give the single
-        launch's records bit for bit; exit_index is then the run's save point too.
+        (the previous launch's x_exit_out / v_swarm_out / exit_kind_out); a system still integrating
+        continues its merged-flock streak from exit_streak_in (the previous exit_streak_out), so
+        that resumed launches give the single launch's records and exits bit for bit; exit_index
+        is then the run's save point too.
 
         newton: lane i of a system of n agents evaluates the pairs (i, i + k mod n), k = 1 .. n/2
         (the n/2-apart pair, n even, only from i < n/2): every unordered pair once, n(n-1)/2, the
         same count per lane to within one. It adds f_ij to its own force and -f_ij to react[s, j]
         (zero between stages); after a barrier each lane adds and clears its own entry. Only the
-        order of the sums differs from the default loop (float32 round-off).
+        order of the sums differs from the default loop (float32 round-off), and the order in which
+        react[s, j] gathers its terms follows the lanes' schedule: CUDA atomics in any order, and on
+        the CPU the fibers' order, which differs after a launch boundary (measured: a segmented
+        run's records differ from one launch's in round-off), so newton repeats itself only to
+        round-off.
         """
         b, lane = wp.tid()
         g = lane / slot_size
@@ -241,6 +249,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         x_exit = wp.vec2(0.0, 0.0)
         v_swarm = wp.vec2(0.0, 0.0)  # the continuation's velocity of this agent's swarm
         if valid:
+            streak = exit_streak_in[sr]  # a resumed launch continues the previous one's streak
             if exit_start[sr] >= 0:
                 has_exited = 1
                 exited = exit_start[sr] - k_start
@@ -344,6 +353,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         if valid and i == 0:
             exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
             exit_kind_out[s] = kind
+            exit_streak_out[s] = streak
 
     return _integrate_collisions
 
@@ -453,7 +463,8 @@ def integrate(
     ``exit_kind`` [S] its continuation (kernels/exit.py ``EXIT_KINDS``: apart or merged flock).
     ``resume`` (a previous launch's outputs, x0/v0 its ``x``/``v``) and ``k_start`` (the run's
     save point of this launch's first record) continue a longer run in several launches, bit for
-    bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] are returned for that. ``pair_loop``
+    bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] and ``exit_streak`` [S] (save points in a
+    row as a merged flock) are returned for that. ``pair_loop``
     "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring);
     "serial" integrates each system in one CPU thread (kernels/serial.py; ``fast_math`` and the
     launch-shape arguments do not apply to it).
@@ -472,12 +483,14 @@ def integrate(
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)
         out["exit_kind"] = wp.zeros(S, dtype=int)
+        out["exit_streak"] = wp.zeros(S, dtype=int)
         out["x_exit"] = wp.zeros((S, M), dtype=wp.vec2)
         out["v_swarm"] = wp.zeros((S, M), dtype=wp.vec2)
         scratch = {"newton": (S, M), "serial": (S, M * SCRATCH_ROWS if pair_loop == "serial" else 0)}
         react = wp.zeros(scratch.get(pair_loop, (1, 1)), dtype=wp.vec2)  # newton: zero between stages
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
         kind_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_kind"], np.int32)
+        streak_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_streak"], np.int32)
         zeros = np.zeros((S, M, 2), np.float32)
         x_exit_in = zeros if resume is None else resume["x_exit"]
         v_swarm_in = zeros if resume is None else resume["v_swarm"]
@@ -493,6 +506,7 @@ def integrate(
                 device_array(cutoff),
                 device_array(start, np.int32),
                 device_array(kind_in, np.int32),
+                device_array(streak_in, np.int32),
                 int(k_start),
                 device_vec2(x_exit_in),
                 device_vec2(v_swarm_in),

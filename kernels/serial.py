@@ -60,6 +60,7 @@ def integrate_serial(
     exit_distance: wp.array(dtype=float),
     exit_start: wp.array(dtype=int),
     exit_kind_in: wp.array(dtype=int),
+    exit_streak_in: wp.array(dtype=int),
     k_start: int,
     x_exit_in: wp.array2d(dtype=wp.vec2),
     v_swarm_in: wp.array2d(dtype=wp.vec2),
@@ -72,6 +73,7 @@ def integrate_serial(
     v_out: wp.array2d(dtype=wp.vec2),
     exit_index: wp.array(dtype=int),
     exit_kind_out: wp.array(dtype=int),
+    exit_streak_out: wp.array(dtype=int),
     x_exit_out: wp.array2d(dtype=wp.vec2),
     v_swarm_out: wp.array2d(dtype=wp.vec2),
     work: wp.array2d(dtype=wp.vec2),
@@ -98,7 +100,7 @@ def integrate_serial(
     has_exited = int(0)
     exited = int(0)
     kind = int(0)
-    streak = int(0)
+    streak = exit_streak_in[s]
     if exit_start[s] >= 0:
         has_exited = 1
         exited = exit_start[s] - k_start
@@ -172,3 +174,4 @@ def integrate_serial(
                     snap_v[slot, k / snapshot_stride, i] = v_out[s, i]
     exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
     exit_kind_out[s] = kind
+    exit_streak_out[s] = streak

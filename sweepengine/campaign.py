@@ -8,7 +8,8 @@ count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` 
 save_interval of the decimated series, optional snapshot_interval); ``[run]`` holds how to run it
 (device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
 decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, "newton":
-each pair evaluated once per stage, the same collisions to float32 round-off, or "serial": the
+each pair evaluated once per stage, the same collisions to float32 round-off (a rerun or a resume
+repeats it only to round-off too: specs.CollisionBatch), or "serial": the
 CPU path, a thread per system, the default's results bit for bit).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
