@@ -12,8 +12,9 @@ the callback) every ``segment_seconds`` or so. A launch starts with the feature 
 initial state, which is the previous launch's last record recomputed from the same float32 state,
 so it is dropped; a diverged system is frozen and its record says so again at every launch start.
 The segmented result equals the single launch's bit for bit, early exit included (the kernel
-resumes its exit state; tests/test_progress.py). Batches with a delay or noise run in one launch
-per history chunk.
+resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py),
+except with pair_loop "newton", whose reaction sums follow the lanes' schedule. Batches with a
+delay or noise run in one launch per history chunk.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -203,6 +204,37 @@ def test_a_segmented_run_resumes_early_exit_bit_for_bit():
     np.testing.assert_array_equal(seg.exit_time, one.exit_time)
     for name in ("features", "x", "v"):
         assert np.array_equal(getattr(seg, name), getattr(one, name)), name
+
+
+#: (device, pair_loop): the default loop on every device, "serial" on the CPU (its only device)
+SEGMENT_LOOPS = [
+    pytest.param(d.values[0], pl, id=f"{d.id}-{pl}", marks=d.marks)
+    for d in DEVICES
+    for pl in ("all", "serial")
+    if pl == "all" or d.id == "cpu"
+]
+
+
+@pytest.mark.parametrize(("device", "pair_loop"), SEGMENT_LOOPS)
+def test_a_segmented_run_keeps_the_merged_flock_streak(device, pair_loop):
+    """Merged flocks exit after MERGED_STREAK save points in a row, and that count is carried from
+    launch to launch: with a launch per save interval every streak straddles a boundary. (It once
+    restarted at each launch: segmented merged flocks then exited later or never, and a Ctrl-C'd
+    and resumed store differed from an uninterrupted run in exit_time.) Not "newton": its reaction
+    sums follow the lanes' schedule, so it repeats a run only to round-off (specs.CollisionBatch)."""
+    from sweepengine.campaign import load_campaign
+    from sweepengine.grid import batch_kwargs, cell_seeds
+
+    spec = load_campaign(Path(__file__).parent / "data" / "campaigns" / "sigint.toml")  # N = 10, T = 400
+    flat = np.array([0, 4, 7, 8, 9, 10])  # cells that part, merge, and neither
+    kw = batch_kwargs(spec, flat, cell_seeds(spec).reshape(-1)[flat]) | {"device": device, "pair_loop": pair_loop}
+    batch = CollisionBatch(**kw)
+    one = simulate(batch)
+    seg = simulate(batch, on_segment=lambda done, total: None, segment_seconds=0.0)
+    assert set(one.exit_kind.tolist()) == {EXIT_NONE, EXIT_APART, EXIT_FLOCK}
+    np.testing.assert_array_equal(seg.exit_kind, one.exit_kind)
+    np.testing.assert_array_equal(seg.exit_time, one.exit_time)
+    assert np.array_equal(seg.features, one.features, equal_nan=True)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")  # zarr's own, from editing the store by hand

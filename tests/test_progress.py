@@ -18,7 +18,6 @@ from sweepengine.campaign import load_campaign, parse_campaign
 from sweepengine.cli import main
 from sweepengine.engine import simulate
 from sweepengine.grid import batch_kwargs, cell_seeds, make_grid
-from sweepengine.kernels.exit import EXIT_APART, EXIT_FLOCK, EXIT_NONE
 from sweepengine.progress import cell_costs, unit_costs
 from sweepengine.runner import open_or_create, run_campaign, status
 from sweepengine.specs import CollisionBatch
@@ -43,25 +42,6 @@ def test_segmented_time_loop_equals_one_launch():
     for name in ("features", "diverged", "x", "v", "snapshot_x", "snapshot_v", "snapshot_times", "times"):
         a, b = getattr(one, name), getattr(seg, name)
         assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
-
-
-@pytest.mark.parametrize("pair_loop", ["all", "serial"])
-def test_segmented_exits_equal_one_launch(pair_loop):
-    """Exits of both kinds survive launch boundaries at every save point: a merged flock must be one
-    for MERGED_STREAK save points in a row, and that streak is carried from launch to launch (it
-    once restarted at every launch, so a segmented run's merged flocks exited later or never, and a
-    Ctrl-C'd and resumed store differed from an uninterrupted one in exit_time). Not "newton": its
-    reaction sums follow the lanes' schedule, so it repeats a run only to round-off (specs.py)."""
-    spec = load_campaign(DATA / "sigint.toml")  # N = 10, T = 400: swarms that part and flocks that merge
-    flat = np.array([0, 4, 7, 8, 9, 10])
-    kw = batch_kwargs(spec, flat, cell_seeds(spec).reshape(-1)[flat])
-    batch = CollisionBatch(**(kw | {"pair_loop": pair_loop}))
-    one = simulate(batch)
-    seg = simulate(batch, on_segment=lambda done, total: None, segment_seconds=0.0)  # a launch per save interval
-    assert set(one.exit_kind.tolist()) == {EXIT_NONE, EXIT_APART, EXIT_FLOCK}
-    assert np.array_equal(one.exit_kind, seg.exit_kind)
-    assert np.array_equal(one.exit_time, seg.exit_time, equal_nan=True)
-    assert np.array_equal(one.features, seg.features, equal_nan=True)
 
 
 def test_a_single_batch_campaign_reports_progress_while_it_runs(tmp_path):
