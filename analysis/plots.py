@@ -1,5 +1,5 @@
 """The paper's diagrams from a campaign store and its analysis group (with plots_delay: the plotting modules,
-the only matplotlib importers).
+the only matplotlib importers; plot_outcomes: how an outcome map colours its cells, and its legend key).
 
 docs/physics.md §3-§5 (Hindes et al., Phys. Rev. E 103, 062602 (2021); Schwartz, Edwards, Hindes,
 "Interacting Swarm Sensing and Stabilization"): polarization over (theta, lam); the outcome map at
@@ -7,10 +7,12 @@ small theta (scatter blue, mill red, flock green, fractions over replicas mixed 
 of the approach to a mill; the two centres of mass with the theory's limit cycle (radius d*/2);
 the largest excursion of a centre of mass at lam_min against C with the theory's d*/2; the
 collapse N lam_min / v^2 against C/l - 1 with theory and fit; gamma(r) with its fitted slope.
-Theory is drawn wherever it predicts. Lengths are in units of the attraction length l_a, times in
-model time units; lam and theta (rad) as in the campaign. Each figure is written as PNG and PDF.
-A search store's analysis (``search_pipeline``) feeds ``lam_min_curve`` and ``collapse`` through
-the same functions (``SEARCH_FIGURES``); the figures of a dense lam grid are skipped for it.
+Theory is drawn wherever it predicts; where it cannot be, a caption says why. A legend lists only what is
+drawn, and a figure with nothing finished to show is skipped with a reason (``make_figures``). Lengths are
+in units of the attraction length l_a, times in model time units; lam and theta (rad) as in the campaign.
+Each figure is written as PNG and PDF. A search store's analysis (``search_pipeline``) feeds
+``lam_min_curve`` and ``collapse`` through the same functions (``SEARCH_FIGURES``); the figures of a
+dense lam grid are skipped for it.
 """
 
 from __future__ import annotations
@@ -31,18 +33,16 @@ from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 from sweepengine.analysis import plots_delay  # noqa: E402
 from sweepengine.analysis.classify import Outcome  # noqa: E402
 from sweepengine.analysis.mixing import fit_slope, gamma  # noqa: E402
+from sweepengine.analysis.plot_outcomes import RGB, outcome_image, outcome_key  # noqa: E402
 from sweepengine.features import INDEX  # noqa: E402
+from sweepengine.outcomes import COUNTED  # noqa: E402
 
 COLOURS = {o: o.colour for o in Outcome}
-RGB = {
-    Outcome.SCATTER: (0.12, 0.47, 0.71),
-    Outcome.MILL: (0.84, 0.15, 0.16),
-    Outcome.FLOCK: (0.17, 0.63, 0.17),
-    Outcome.BOUND: (0.58, 0.40, 0.74),
-}
 #: the outcome map shows collision angles up to this (rad): the paper's Fig. 4 range
 OUTCOME_MAP_THETA = 0.5
 LENGTH = "(units of $l_a$)"
+#: why a theory curve is absent (pipeline.theory_from_radii: NaN without flock radii or a threshold)
+NO_THEORY = "no prediction here (no simulated flock radius, or no threshold in the theory)"
 
 
 def default_selection(an: xr.Dataset) -> dict:
@@ -65,6 +65,34 @@ _save = plots_delay.save_figure  # one writer of figure files for both plotting 
 
 def _title(sel: dict) -> str:
     return ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
+
+
+def _legend(ax, **kw) -> None:
+    """``ax.legend(**kw)`` only where something drawn carries a label (never matplotlib's empty-legend warning)."""
+    if kw.get("handles") or ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
+
+
+def _note(ax, text: str, line: int = 0) -> None:
+    """A small caption line under the axes (below the x label): why something the figure would show is not drawn."""
+    ax.annotate(text, (0, 0), xycoords="axes fraction", xytext=(0, -32 - 9 * line), textcoords="offset points",
+                fontsize=7, color="0.3", ha="left", va="top")  # fmt: skip
+
+
+def _need_values(an: xr.Dataset, sel: dict, values: np.ndarray, why: str) -> None:
+    """Skip a figure (ValueError: make_figures' reason) whose ``values`` hold no finite number: for want of
+    finished cells at ``sel`` (an unfinished store) where that is the cause, else ``why``."""
+    if np.isfinite(values).any():
+        return
+    if "done" in an and not an["done"].sel(sel).values.any():
+        k, n = int(an["done"].values.sum()), int(an["done"].size)
+        raise ValueError(f"no finished cell at {_title(sel)}: {k} of {n} cells of the store done")
+    raise ValueError(why)
+
+
+def _key(fractions: np.ndarray, prefix: str = "") -> list[Patch]:
+    """The outcome maps' colour key as legend patches (``plot_outcomes.outcome_key``: mixed cells included)."""
+    return [Patch(color=colour, label=label) for colour, label in outcome_key(fractions, prefix)]
 
 
 def _theory_vline(ax, an: xr.Dataset, sel: dict, orientation: str = "v") -> None:
@@ -100,33 +128,37 @@ def polarization(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     """Late-window polarization P (mean over replicas) over (theta, lam)."""
     sel = default_selection(an)
     p = an["polarization_late"].sel(sel).mean("seed").transpose("theta", "lam").values
+    _need_values(an, sel, p, f"no replica's polarization at {_title(sel)}")
     lam, theta = an["lam"].values, an["theta"].values
     log = _is_log(lam)
     fig, ax = plt.subplots(figsize=(6, 4))
     mesh = ax.pcolormesh(_edges(lam, log), _edges(theta), p, vmin=0, vmax=1, cmap="viridis", shading="flat")
     fig.colorbar(mesh, ax=ax, label="polarization P (late window, mean over replicas)")
+    if np.isnan(p).any():  # a cell not run (unfinished store) or with no replica's P: grey
+        ax.set_facecolor("0.8")
     if log:
         _log_lam_axis(ax, lam)
     _theory_vline(ax, an, sel)
     ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
     ax.set_ylabel(r"collision angle $\theta$ (rad)")
     ax.set_title(f"Polarization after the collision\n{_title(sel)}", fontsize=9)
-    ax.legend(loc="upper right", fontsize=8)
+    grey = [Patch(color="0.8", label="not run (no value)")] if np.isnan(p).any() else []
+    _legend(ax, handles=ax.get_legend_handles_labels()[0] + grey, loc="upper right", fontsize=8)
     return _save(fig, out_dir, "polarization")
 
 
 def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
-    """Outcome fractions at small theta as RGB (scatter blue, mill red, flock green), measured and theory lam_min."""
+    """Outcome fractions at small theta as RGB (scatter blue, mill red, flock green, bound purple, diverged
+    grey), measured and theory lam_min. A cell whose replicas differ is the blend of its outcomes' colours
+    weighted by their fractions (half mill, half flock: brown); the legend shows one such cell of the map
+    as an example. A cell not run (or with no classified replica) is light grey; none at all: skipped."""
     sel = default_selection(an)
     small = an["theta"].values <= OUTCOME_MAP_THETA
     if not small.any():
         small[:] = True
     fr = an["outcome_fraction"].sel(sel).isel(theta=np.flatnonzero(small)).transpose("theta", "lam", "kind").values
-    img = np.zeros(fr.shape[:2] + (3,))
-    for o, rgb in RGB.items():
-        img += fr[..., int(o), None] * np.array(rgb)
-    img += np.nan_to_num(fr[..., int(Outcome.DIVERGED), None]) * 0.5
-    img = np.nan_to_num(img, nan=0.8)
+    _need_values(an, sel, fr[..., [int(o) for o in COUNTED]], f"no classified replica at {_title(sel)}")
+    img = outcome_image(fr)
     lam, theta = an["lam"].values, an["theta"].values[small]
     log = _is_log(lam)
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -135,11 +167,11 @@ def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
         _log_lam_axis(ax, lam)
     if "lam_min" in an:
         lm = an["lam_min"].sel(sel).isel(theta=np.flatnonzero(small)).values
-        ax.plot(lm, theta, "wo", mec="k", ms=7, label=r"measured $\lambda_{min}$ (mill fraction 1/2)")
+        if np.isfinite(lm).any():
+            ax.plot(lm, theta, "wo", mec="k", ms=7, label=r"measured $\lambda_{min}$ (mill fraction 1/2)")
     _theory_vline(ax, an, sel)
-    handles = [Patch(color=RGB[o], label=o.name.lower()) for o in RGB]
-    h, _ = ax.get_legend_handles_labels()
-    ax.legend(handles=handles + h, fontsize=7, loc="upper left", framealpha=0.9)
+    h, _ = ax.get_legend_handles_labels()  # the outcome key explains mixed (blended) and grey cells
+    ax.legend(handles=_key(fr) + h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1), borderaxespad=0)
     ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
     ax.set_ylabel(r"collision angle $\theta$ (rad)")
     ax.set_title(f"Outcome at small angles (fractions over replicas)\n{_title(sel)}", fontsize=9)
@@ -256,20 +288,23 @@ def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
         vals = cells["excursion"].values[mills]
         if len(vals):
             meas[i], err[i] = vals.mean(), vals.std()
-    ax.errorbar(
-        C,
-        meas,
-        yerr=err,
-        fmt="o",
-        color=COLOURS[Outcome.MILL],
-        label=r"simulated, mills at $\lambda \geq \lambda_{min}$",
-    )
     theory = an["orbit_radius_theory"].sel(sel).values
-    ax.plot(C, theory, "k--", label=r"theory $d^*/2$")
+    if not (np.isfinite(meas).any() or np.isfinite(theory).any()):
+        plt.close(fig)
+        _need_values(an, sel, meas, f"no mill at lam_min and no theory orbit at {_title(sel)}")
+    if np.isfinite(meas).any():
+        ax.errorbar(C, meas, yerr=err, fmt="o", color=COLOURS[Outcome.MILL],
+                    label=r"simulated, mills at $\lambda \geq \lambda_{min}$")  # fmt: skip
+    if np.isfinite(theory).any():  # the tick marks show a lone C's value, which a dashed line alone would not
+        ax.plot(C, theory, "k--", marker="_", ms=14, label=r"theory $d^*/2$")
+    else:
+        _note(ax, f"theory $d^*/2$ not drawn: {NO_THEORY}")
+    if not np.isfinite(meas).any():
+        _note(ax, r"no mills at the first $\lambda \geq \lambda_{min}$ to measure", line=1)
     ax.set_xlabel("repulsion strength C (units of the attraction strength)")
     ax.set_ylabel(f"max x of swarm A's centre of mass {LENGTH}")
     ax.set_title(f"Orbit size at the mill threshold\n{_title(sel)}", fontsize=9)
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     return _save(fig, out_dir, "excursion")
 
 
@@ -285,21 +320,32 @@ def collapse(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     N = np.broadcast_to(an["N"].values.reshape([-1 if d == "N" else 1 for d in dims]), x.shape)
     fig, ax = plt.subplots(figsize=(5.5, 4))
     markers = "osD^v<>p"
+    theory_label, opens = "constant-density theory (open)", []
     for j, n in enumerate(np.unique(N)):
         m = N == n
-        ax.errorbar(x[m], y[m], yerr=e[m], fmt=markers[j % len(markers)], ms=5, capsize=2, label=f"simulated, N = {n}")
-        ax.plot(x[m], yt[m], markers[j % len(markers)], mfc="none", mec="k", ms=8)
-    order = np.argsort(x.ravel())
-    ax.plot(x.ravel()[order], yt.ravel()[order], "k--", lw=1, label="constant-density theory (open)")
+        if np.isfinite(y[m]).any():
+            ax.errorbar(x[m], y[m], yerr=e[m], fmt=markers[j % len(markers)], ms=5, capsize=2,
+                        label=f"simulated, N = {n}")  # fmt: skip
+        opens += ax.plot(x[m], yt[m], markers[j % len(markers)], mfc="none", mec="k", ms=8)
+    ok = np.isfinite(x) & np.isfinite(yt)
+    order = np.argsort(x[ok])
+    if ok.sum() > 1:  # a line needs two points; the open markers carry the label otherwise
+        ax.plot(x[ok][order], yt[ok][order], "k--", lw=1, label=theory_label)
+    elif ok.any():
+        next(a for a in opens if np.isfinite(a.get_ydata()).any()).set_label(theory_label)
+        _note(ax, "theory line not drawn: one theory point only (open marker)")
+    else:
+        _note(ax, f"constant-density theory not drawn: {NO_THEORY}")
     fit = json.loads(an.attrs.get("collapse_fit", "null"))
     if fit:
         xs = np.linspace(np.nanmin(x), np.nanmax(x), 50)
         ax.plot(xs, fit["a"] * xs ** fit["b"], color="0.4", lw=1, label=f"fit {fit['a']:.3g} x^{fit['b']:.2f}")
-    spread = an.attrs.get("collapse_spread", float("nan"))
+    spread = float(an.attrs.get("collapse_spread", float("nan")))
     ax.set_xlabel(r"repulsion at contact $C/l - 1$")
     ax.set_ylabel(r"$N \lambda_{min} / v^2$")
-    ax.set_title(f"Scaling collapse (mean relative spread {spread:.2g})", fontsize=9)
-    ax.legend(fontsize=7)
+    spread_text = f"mean relative spread {spread:.2g}" if np.isfinite(spread) else "spread: no x with two points"
+    ax.set_title(f"Scaling collapse ({spread_text})", fontsize=9)
+    _legend(ax, fontsize=7)
     return _save(fig, out_dir, "collapse")
 
 
@@ -519,10 +565,7 @@ def replay_grid_map(
     slice of the grid's other axes (named in the title).
     """
     fr = np.asarray(fractions, dtype=float)
-    img = np.zeros(fr.shape[:2] + (3,))
-    for o, rgb in RGB.items():
-        img += fr[..., int(o), None] * np.array(rgb)
-    img += fr[..., int(Outcome.DIVERGED), None] * 0.5
+    img = outcome_image(fr)
     lam, theta = np.asarray(lam, dtype=float), np.asarray(theta, dtype=float)
     log = bool(np.all(lam > 0) and len(lam) > 1 and lam[-1] / lam[0] > 3)
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -540,7 +583,7 @@ def replay_grid_map(
         ax.scatter([e["lam"]], [e["theta"]], s=70, marker=markers.get(e["agreement"], "o"), facecolors=[face],
                    edgecolors="k" if face != "none" else [c], linewidths=1.3, zorder=3)  # fmt: skip
         ax.annotate(e["label"], (e["lam"], e["theta"]), textcoords="offset points", xytext=(6, 4 + 7 * row), fontsize=6)
-    handles = [Patch(color=RGB[o], label=f"grid: {o.name.lower()}") for o in RGB]
+    handles = _key(fr, prefix="grid: ")  # mixed (blended) cells explained as in outcome_map
     handles += [
         plt.Line2D([], [], ls="", marker=m, color="k", mfc="w", label=f"experiment {a}") for a, m in markers.items()
     ]
