@@ -6,8 +6,13 @@ The repository keeps ``kernels/`` and ``analysis/`` beside ``sweepengine/``; the
 under the three roots is found automatically (``tests/test_packaging.py`` checks the wheel).
 """
 
-from setuptools import find_packages, setup
+import subprocess
+from pathlib import Path
 
+from setuptools import find_packages, setup
+from setuptools.command.build_py import build_py
+
+HERE = Path(__file__).resolve().parent
 ROOTS = {"sweepengine": "sweepengine", "sweepengine.kernels": "kernels", "sweepengine.analysis": "analysis"}
 
 packages = [
@@ -16,4 +21,35 @@ packages = [
     for package in [name, *(f"{name}.{sub}" for sub in find_packages(where=folder))]
 ]
 
-setup(packages=packages, package_dir=ROOTS)
+
+def checkout_commit(root: Path) -> str:
+    """git sha of the checkout at ``root`` ('+dirty' with local changes), or 'unknown' (not a
+    checkout of its own, e.g. a copy inside another repository, or no git)."""
+    try:
+        top, sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
+            capture_output=True, text=True, timeout=10, check=True,
+        ).stdout.split()  # fmt: skip
+        if Path(top).resolve() != root.resolve():
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True, text=True, timeout=10,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, ValueError, subprocess.SubprocessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")
+
+
+class BuildPyWithCommit(build_py):
+    """build_py that also writes ``sweepengine/BUILD_COMMIT``: the commit a plain (non-editable)
+    install was built from, which ``sweepengine.provenance.code_version`` reports where the
+    installed package is no git checkout."""
+
+    def run(self) -> None:
+        super().run()
+        target = Path(self.build_lib) / "sweepengine" / "BUILD_COMMIT"
+        target.write_text(checkout_commit(HERE) + "\n")
+
+
+setup(packages=packages, package_dir=ROOTS, cmdclass={"build_py": BuildPyWithCommit})

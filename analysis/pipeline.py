@@ -381,11 +381,16 @@ def add_collapse(out: xr.Dataset, beta: float, interval: str = "68 % interval") 
     out["collapse_y_hi"] = _attrs(out["lam_min_best_hi"] * scale, "1", f"N lam_min / v^2, {interval} high")
     out["collapse_y_theory"] = _attrs(out["lam_min_theory"] * scale, "1", "theory N lam_min / v^2")
     out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
+    notes = []
+    if not np.isfinite(out.attrs["collapse_spread"]):
+        notes.append("no spread: it needs two finite lam_min at one C/l (several N or alpha)")
     try:
         fit = fits.fit_power_law(xb.values, yb.values)
         out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
-    except ValueError:
+    except ValueError as exc:
         out.attrs["collapse_fit"] = json.dumps(None)
+        notes.append(f"no power-law fit: {exc}")
+    out.attrs["collapse_note"] = "; ".join(notes)  # why a value above is NaN / null ("" when none is)
     return out
 
 
@@ -504,5 +509,9 @@ def summary(an) -> str:
                 ratio = f", small-theta / theory {b / th:.3g}" if np.isfinite(b) and np.isfinite(th) else ""
             lines.append(f"  {_label(sel)}: " + "; ".join(parts) + f" (theory {th:.4g}{ratio})")
         lines.append(f"theory radius: {an.attrs.get('theory_radius', '')}")
-        lines.append(f"collapse spread {an.attrs.get('collapse_spread')}, fit {an.attrs.get('collapse_fit')}")
+        note = an.attrs.get("collapse_note", "")
+        lines.append(
+            f"collapse spread {an.attrs.get('collapse_spread')}, fit {an.attrs.get('collapse_fit')}"
+            + (f" ({note})" if note else "")
+        )
     return "\n".join(lines)

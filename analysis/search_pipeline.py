@@ -128,12 +128,13 @@ def analysis_dataset(
 def run(path: str | os.PathLike, group: str = "analysis") -> str:
     """``sweepengine analyze`` of a search store: write ``analyze(path)`` to ``group``; returns the summary."""
     from sweepengine import search
+    from sweepengine.search_text import format_report
     from sweepengine.store import write_analysis
 
     spec, report, radii = search.stored_result(path)
     an = analysis_dataset(spec, report, radii)
     write_analysis(path, an, group=group)
-    return "\n".join([f"{path}: analysis written to group {group!r}", search.format_report(spec, report), summary(an)])
+    return "\n".join([f"{path}: analysis written to group {group!r}", format_report(spec, report), summary(an)])
 
 
 def summary(an: xr.Dataset) -> str:

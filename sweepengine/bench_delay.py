@@ -1,4 +1,4 @@
-"""Delay/noise throughput in ``python -m sweepengine.bench --delay TAU ...`` (issue 15, item 5).
+"""Delay/noise throughput in ``python -m sweepengine.bench --delay TAU ...`` (bench/README.md).
 
     python -m sweepengine.bench --delay 0.5 2.0 --device cuda:0 --agents 10 100 [--noise 0.01] [--out F.json]
     python -m sweepengine.bench --delay 0.5 --quick                # CPU smoke run (seconds)

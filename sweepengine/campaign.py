@@ -225,7 +225,7 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
 
     if "search" in doc:
         raise fail("[search]", "a search campaign: run it with `sweepengine run` (sweepengine.search), not as a grid")
-    _no_unknown(doc, TOP_KEYS, "", fail)
+    _no_unknown(doc, TOP_KEYS + ("search",), "", fail)  # a [search] table makes a search campaign (above)
     for key in ("name", "description"):
         if key in doc and not isinstance(doc[key], str):
             raise fail(key, f"must be a string, got {_type(doc[key])}")
@@ -422,10 +422,11 @@ def _axis(raw, name: str, fail) -> tuple:
 #: the embedded default campaign (``sweepengine run`` without a campaign file); campaigns/quickstart.toml
 #: holds the same text (tests/test_campaign.py keeps the two equal).
 QUICKSTART = """\
-# Quickstart: the README's example (CPU, about a minute).
+# Quickstart: the README's example (CPU, 10-30 s).
 # Two swarms of N = 10 collide at nearly head-on angles; the coupling lam sweeps across the
-# scatter -> mill -> flock transition (theory: lam_min ~ 0.5 for N = 10). Paper parameters:
-# alpha = 1, beta = 5, C = 10/9, l = 0.75 (Hindes et al., Phys. Rev. E 103, 062602, 2021).
+# scatter -> mill -> flock transition (theory: lam_min ~ 0.71 for N = 10, docs/physics.md §4).
+# Paper parameters: alpha = 1, beta = 5, C = 10/9, l = 0.75 (Hindes et al., Phys. Rev. E 103,
+# 062602, 2021).
 name = "quickstart"
 description = "N = 10 per swarm, lam across the scatter-mill transition, 2 angles, 2 replicas"
 

@@ -20,7 +20,9 @@ fills an ``argparse`` sub-parser, ``handler(args) -> int`` returns the exit stat
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
+import os
 import shlex
 import sys
 from collections.abc import Callable
@@ -35,6 +37,7 @@ from sweepengine.store import StoreError
 EXIT_USAGE = 2
 EXIT_FAILED = 1  # the verb could not do what was asked (not bad input)
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: stdout's reader went away
 PROG = "sweepengine"
 log = logging.getLogger("sweepengine")
 
@@ -50,11 +53,11 @@ class Verb:
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with the one error prefix of every sweepengine message (``sweepengine: error:``)."""
+    """argparse whose errors are one line with the prefix of every sweepengine message
+    (``sweepengine: error: ...``) and a pointer to the verb's --help, instead of the usage block."""
 
     def error(self, message: str):  # noqa: D401 - argparse's signature
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_USAGE, f"{PROG}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{PROG}: error: {message} (see: {self.prog} --help)\n")
 
 
 class _Formatter(logging.Formatter):
@@ -79,6 +82,27 @@ def configure_logging(verbosity: int) -> None:
 def _error(message: str) -> int:
     log.error(message)
     return EXIT_USAGE
+
+
+def _out_folder_problem(out: str | None) -> str | None:
+    """Why ``--out`` cannot be an output folder (None: it can): it, or the nearest part of its path
+    that exists, must be a folder."""
+    if out is None:
+        return None
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        return f"--out {out}: exists and is not a folder"
+    parent = next((q for q in path.absolute().parents if q.exists()), None)
+    if not path.exists() and parent is not None and not parent.is_dir():
+        return f"--out {out}: cannot be made, {parent} is not a folder"
+    return None
+
+
+def _os_error(exc: OSError) -> int:
+    """A file-system failure as one line naming the path (the traceback under -v)."""
+    log.debug("file-system error", exc_info=exc)
+    where = exc.filename if exc.filename is not None else "error"
+    return _error(f"{where}: {exc.strerror or exc}")
 
 
 def _positive_int(text: str) -> int:
@@ -112,19 +136,7 @@ def _run(args: argparse.Namespace) -> int:
     from sweepengine import search
 
     if args.campaign and search.is_search_campaign(args.campaign):  # lam_min search (sweepengine.search)
-        from sweepengine.analysis.classify import classify
-        from sweepengine.analysis.theory import symmetric_threshold
-
-        unsupported = [
-            f"--{k.replace('_', '-')}" for k in ("workers", "scheduler", "dry_run", "max_units") if getattr(args, k)
-        ]
-        if unsupported:
-            return _error(f"{', '.join(unsupported)}: not available for a search campaign (it runs in-process)")
-        try:
-            search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
-        except (CampaignError, StoreError, ValueError) as exc:
-            return _error(str(exc))
-        return 0
+        return _run_search(args)
     try:
         spec = load_campaign(args.campaign) if args.campaign else default_campaign()
     except CampaignError as exc:
@@ -185,6 +197,34 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_search(args: argparse.Namespace) -> int:
+    """``run`` of a search campaign: in-process, round by round (sweepengine.search)."""
+    from sweepengine import search, search_text
+
+    unsupported = [f"--{k.replace('_', '-')}" for k in ("workers", "scheduler", "max_units") if getattr(args, k)]
+    if unsupported:
+        return _error(f"{', '.join(unsupported)}: not available for a search campaign (it runs in-process)")
+    if args.dry_run:
+        try:
+            spec = search.load_search(args.campaign)
+            if args.device is not None:
+                spec = dataclasses.replace(spec, base=spec.base.with_device(check_device(args.device)))
+        except (CampaignError, ValueError) as exc:
+            return _error(str(exc))
+        print(search_text.format_estimate(spec))
+        return 0
+    from sweepengine.analysis.classify import classify  # the search classifies every round as it runs
+    from sweepengine.analysis.theory import symmetric_threshold
+
+    try:
+        spec = search.load_search(args.campaign)
+        report = search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
+    except (CampaignError, StoreError, ValueError) as exc:
+        return _error(str(exc))
+    print(search_text.format_report(spec, report))
+    return 0
+
+
 def _resume_command(args: argparse.Namespace) -> str:
     """The ``sweepengine run`` command line that resumes this run."""
     parts = [PROG, "run"] + ([args.campaign] if args.campaign else []) + ["--store", args.store]
@@ -198,14 +238,17 @@ def _resume_command(args: argparse.Namespace) -> str:
 
 
 def _status_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("store", help="a campaign Zarr store")
+    p.add_argument("store", help="a campaign or search Zarr store")
 
 
 def _status(args: argparse.Namespace) -> int:
-    from sweepengine import runner
+    from sweepengine import runner, search_text
+    from sweepengine.store import is_search_store
 
     try:
-        print(runner.format_status(args.store))
+        print(
+            search_text.format_status(args.store) if is_search_store(args.store) else runner.format_status(args.store)
+        )
     except StoreError as exc:
         return _error(str(exc))
     return 0
@@ -231,10 +274,21 @@ def _analyze(args: argparse.Namespace) -> int:
     from sweepengine.analysis.classify import ClassifierThresholds
 
     kw = {k: getattr(args, k) for k in ("late_fraction", "flock_polarization") if getattr(args, k) is not None}
+    try:
+        thresholds = ClassifierThresholds(**kw)
+    except ValueError as exc:  # name the flag, not the field
+        message = str(exc)
+        for k in kw:
+            message = message.replace(k, "--" + k.replace("_", "-"))
+        return _error(message)
     from sweepengine import store
 
     if store.is_search_store(args.store):  # lam_min per cell of a search, theory, collapse
         from sweepengine.analysis import search_pipeline
+
+        if kw:  # the search classified every collision as it ran, and chose its next lam from that
+            flag = "--" + next(iter(kw)).replace("_", "-")
+            return _error(f"{flag}: not available for a search store (its outcomes were classified as it ran)")
 
         try:
             print(search_pipeline.run(args.store, group=args.group))
@@ -242,7 +296,7 @@ def _analyze(args: argparse.Namespace) -> int:
             return _error(str(exc))
         return 0
     try:
-        an = pipeline.run(args.store, ClassifierThresholds(**kw), group=args.group, partial=args.partial)
+        an = pipeline.run(args.store, thresholds, group=args.group, partial=args.partial)
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
     print(f"{args.store}: analysis written to group {args.group!r}")
@@ -265,6 +319,8 @@ def _plot(args: argparse.Namespace) -> int:
     unknown = [n for n in args.figure or () if n not in FIGURES]
     if unknown:
         return _error(f"--figure {unknown[0]!r}: unknown figure (known: {', '.join(FIGURES)})")
+    if problem := _out_folder_problem(args.out):
+        return _error(problem)
     try:
         if is_search_store(args.store):  # lam_min per cell: the figures of a dense grid are skipped
             import xarray as xr
@@ -283,10 +339,14 @@ def _plot(args: argparse.Namespace) -> int:
             try:
                 an = open_analysis(args.store, group=args.group)
             except StoreError:
+                if args.group != "analysis":  # the default group is computed in memory if absent, as documented
+                    log.warning(f"--group {args.group}: not in the store; drawing from an analysis made in memory")
                 an = pipeline.analyze(ds)
         done = make_figures(ds, an, Path(args.out), list(args.figure or FIGURES))
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
+    except OSError as exc:
+        return _os_error(exc)
     # a figure the store has no data for is skipped and reported; only one asked for by name
     # (--figure NAME) that cannot be drawn is a failure
     asked = set(args.figure or ())
@@ -325,6 +385,8 @@ def _replay(args: argparse.Namespace) -> int:
     from sweepengine.analysis.replay.batch import is_bag, run_replay_many, sidecar_of
 
     single = len(args.log) == 1 and not args.table and (not Path(args.log[0]).is_dir() or is_bag(Path(args.log[0])))
+    if problem := _out_folder_problem(args.out):
+        return _error(problem)
     try:
         if single:
             meta = args.meta or sidecar_of(Path(args.log[0]))
@@ -335,6 +397,8 @@ def _replay(args: argparse.Namespace) -> int:
         text, errors = run_replay_many(args.log, args.meta, args.grid, args.table, args.out, strict=args.strict)
     except ReplayError as exc:
         return _error(str(exc))
+    except OSError as exc:
+        return _os_error(exc)
     print(text)
     for message in errors:
         log.error(message)
@@ -384,7 +448,11 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point: parse ``argv`` (default sys.argv[1:]) and run the verb; returns the exit status."""
     args = build_parser().parse_args(argv)
     configure_logging(-1 if args.quiet else 1 if args.verbose else 0)
-    return int(args.handler(args))
+    try:
+        return int(args.handler(args))
+    except BrokenPipeError:  # the reader left (``sweepengine analyze S | head -1``): stop quietly, as filters do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -1,9 +1,11 @@
 """Cost-based progress of a run, and the driver's Ctrl-C handling (core layer, no zarr, no Warp).
 
-Cost: a cell's work is counted in pair evaluations, ``(N + N_B)^2 x steps`` (the RK4 pair loop
-dominates; relaxation and the feature record are ignored), so that a unit of 20-agent cells
-counts four times one of 10-agent cells and the ETA follows the work, not the cell count.
-``unit_costs`` sums it over the store's work units (store chunks, C order, as ``unit_cells``).
+Cost: a cell's work is counted in directed pair-force evaluations of its time loop,
+``4 M (M - 1) x steps`` with M = N + N_B (RK4's four stages; ``time_loop_pair_evaluations``, the one
+count that progress, ``status`` and the --dry-run estimate share; relaxation and the feature record
+are left out here), so that a unit of 20-agent cells counts about four times one of 10-agent cells
+and the ETA follows the work, not the cell count. ``unit_costs`` sums it over the store's work
+units (store chunks, C order, as ``unit_cells``).
 
 ``Progress`` is what the runner reports to: the bar (tqdm, in pair evaluations, cells done as its
 postfix) and an optional ``on_progress(done, total)`` callback. In-process tasks report inside a
@@ -32,8 +34,31 @@ log = logging.getLogger("sweepengine")
 ProgressCallback = Callable[[float, float], None]
 
 
+def time_loop_pair_evaluations(M, n_steps: int):
+    """Directed pair-force evaluations of one system of M agents over n_steps RK4 steps:
+    4 M (M - 1) per step (every ordered pair at each of the four stages; pair_loop "newton"
+    and "serial" compute each unordered pair once, half of them). M: int or array."""
+    return 4.0 * M * (M - 1) * float(n_steps)
+
+
+def relaxation_pair_evaluations(n, iterations: int):
+    """Directed pair-force evaluations of relaxing one flock of n agents: n (n - 1) per iteration
+    (an upper bound: FIRE stops at its tolerance, usually sooner). n: int or array."""
+    return n * (n - 1) * float(iterations)
+
+
+def format_duration(s: float) -> str:
+    """Seconds as "42 s", "3.5 min" or "2.0 h" (estimates, ETAs)."""
+    if s < 120:
+        return f"{s:.0f} s"
+    if s < 7200:
+        return f"{s / 60:.1f} min"
+    return f"{s / 3600:.1f} h"
+
+
 def cell_costs(coords: Mapping[str, np.ndarray], axes: Sequence[str], n_steps: int) -> np.ndarray:
-    """Pair evaluations of every cell [grid...] float64: (N + N_B)^2 x n_steps (N_B = N if absent)."""
+    """Work of every cell [grid...] float64: ``time_loop_pair_evaluations(N + N_B, n_steps)``
+    (N_B = N if absent)."""
     shape = tuple(len(coords[a]) for a in axes)
 
     def along(name: str) -> np.ndarray:
@@ -41,7 +66,7 @@ def cell_costs(coords: Mapping[str, np.ndarray], axes: Sequence[str], n_steps: i
         return values.reshape([-1 if a == name else 1 for a in axes])
 
     total = along("N") + (along("N_B") if "N_B" in axes else along("N"))
-    return np.broadcast_to(total**2 * float(n_steps), shape).astype(np.float64)
+    return np.broadcast_to(time_loop_pair_evaluations(total, n_steps), shape).astype(np.float64)
 
 
 def unit_costs(costs: np.ndarray, chunks: Sequence[int]) -> np.ndarray:
@@ -120,8 +145,8 @@ class Progress:
 
     def _add(self, delta: float) -> None:
         self.done += delta
-        if self._bar is not None:
-            self._bar.update(delta)
+        if self._bar is not None:  # the bar within [0, total]: the fractions' sum may round past it
+            self._bar.update(min(max(self.done, 0.0), self.total) - self._bar.n)
         if self.on_progress is not None:
             self.on_progress(self.done, self.total)
 

@@ -14,20 +14,29 @@ from pathlib import Path
 
 
 def code_version() -> str:
-    """git sha of the checkout holding this package ('+dirty' with local changes), or 'unknown'."""
+    """git sha of the code ('+dirty' with local changes), or 'unknown': the checkout holding this
+    package, or, for a plain install (no checkout of its own), the commit it was built from
+    (``BUILD_COMMIT``, written by setup.py)."""
     root = Path(__file__).resolve().parent.parent
     try:
-        sha = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10, check=True
-        ).stdout.strip()
+        top, sha = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.split()
+        if Path(top).resolve() != root:  # a venv inside some other repository: not our checkout
+            raise ValueError(top)
         dirty = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
             capture_output=True,
             text=True,
             timeout=10,
         ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
+    except (OSError, ValueError, subprocess.SubprocessError):
+        built = Path(__file__).resolve().parent / "BUILD_COMMIT"
+        return (built.read_text().strip() or "unknown") if built.is_file() else "unknown"
     return sha + ("+dirty" if dirty else "")
 
 

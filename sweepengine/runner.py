@@ -31,16 +31,34 @@ from sweepengine.claims import Claims, live_claims
 from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
-from sweepengine.progress import Progress, ProgressCallback, cell_costs, interrupt_guard, unit_costs
+from sweepengine.progress import (
+    Progress,
+    ProgressCallback,
+    cell_costs,
+    format_duration,
+    interrupt_guard,
+    relaxation_pair_evaluations,
+    time_loop_pair_evaluations,
+    unit_costs,
+)
 from sweepengine.provenance import code_version, package_version, source_digest
 from sweepengine.scheduling import Cancelled, Pipelined
 from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch, history_bytes_per_system
-from sweepengine.store import CampaignWriter, StoreError, StoreExists, create_campaign, is_campaign, read_attrs
+from sweepengine.store import (
+    CampaignWriter,
+    StoreError,
+    StoreExists,
+    check_creatable,
+    create_campaign,
+    is_campaign,
+    read_attrs,
+)
 
 #: assumed CPU throughput for --dry-run estimates: directed pair-force evaluations per second per
-#: process (RK4: 4 evaluations per step; relaxation: 1 per iteration); measured: the quickstart, 1.1e9
-#: evaluations, in 33 s on one core of the project's CPU machine
+#: process (``progress.time_loop_pair_evaluations`` + ``relaxation_pair_evaluations``); measured: the
+#: quickstart, 1.1e9 evaluations, in 33 s on one core of a 2-core CPU machine (before early exit,
+#: which makes a sweep with scatter cells faster than this predicts)
 CPU_PAIR_RATE = 3.5e7
 
 
@@ -154,6 +172,7 @@ def check_store(spec: CampaignSpec, path: str | Path) -> dict | None:
     """
     path = Path(path)
     if not path.exists():
+        check_creatable(path)
         return None
     if not is_campaign(path):
         raise StoreError(f"{path}: exists and is not a sweepengine campaign store; refusing to touch it")
@@ -397,8 +416,9 @@ def _held_elsewhere(writer: CampaignWriter, claims: Claims) -> int:
 def estimate(spec: CampaignSpec) -> dict[str, float]:
     """Grid size, memory and a CPU time estimate of ``spec`` (for --dry-run).
 
-    Time assumes ``CPU_PAIR_RATE`` directed pair-force evaluations per second per process: RK4
-    costs 4 M(M-1) per step per system (M = N + N_B), relaxation one n(n-1) per iteration per swarm.
+    Time assumes ``CPU_PAIR_RATE`` directed pair-force evaluations per second per process: the
+    time loop's ``time_loop_pair_evaluations`` (4 M(M-1) per step, M = N + N_B) and the relaxation's
+    ``relaxation_pair_evaluations`` (n(n-1) per iteration per swarm, at most relax_iterations).
     """
     coords = spec.coords()
     n_a = coords["N"].astype(float)
@@ -410,9 +430,14 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
     n_steps = round(spec.T / spec.dt)
     K = round(spec.T / spec.save_interval) + 1
     F = len(FEATURE_NAMES)
-    pair_evals = per_pair * float(
-        np.sum(4 * n_steps * M * (M - 1) + spec.relax_iterations * (na * (na - 1) + nb * (nb - 1)))
+    loop = per_pair * float(np.sum(time_loop_pair_evaluations(M, n_steps)))
+    relax = per_pair * float(
+        np.sum(
+            relaxation_pair_evaluations(na, spec.relax_iterations)
+            + relaxation_pair_evaluations(nb, spec.relax_iterations)
+        )
     )
+    pair_evals = loop + relax
     cell_bytes = 4 * F * (K + 1) + 1 + 2 * 4 + 8
     if spec.snapshot_interval is not None:
         cell_bytes += 2 * (round(spec.T / spec.snapshot_interval) + 1) * int(M.max()) * 2 * 4
@@ -425,6 +450,7 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
         "store_bytes": spec.n_cells * cell_bytes,
         "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6 + history),
         "pair_evals": pair_evals,
+        "loop_pair_evals": loop,
         "cpu_seconds": pair_evals / CPU_PAIR_RATE,
     }
 
@@ -441,9 +467,10 @@ def format_estimate(spec: CampaignSpec, workers: int = 1) -> str:
             f"saves: {round(spec.T / spec.save_interval) + 1}",
             f"store size: {_bytes(e['store_bytes'])} uncompressed; engine batch of {spec.systems_per_batch}: "
             f"about {_bytes(e['batch_bytes'])}",
-            f"work: {e['pair_evals']:.3g} directed pair-force evaluations; at an assumed "
-            f"{CPU_PAIR_RATE:.0e}/s per CPU process: about {_duration(e['cpu_seconds'] / max(1, workers))}"
-            f" on {max(1, workers)} CPU process(es) (GPU: measure with a short run)",
+            f"work: {e['pair_evals']:.3g} directed pair-force evaluations ({e['loop_pair_evals']:.3g} in the "
+            f"time loop, the measure of `status`); at an assumed {CPU_PAIR_RATE:.2g}/s per CPU process: at most "
+            f"about {format_duration(e['cpu_seconds'] / max(1, workers))} on {max(1, workers)} CPU process(es) "
+            "(early exit shortens it; GPU: measure with a short run)",
         ]
     )
 
@@ -456,22 +483,14 @@ def _bytes(n: float) -> str:
     return f"{n:.1f} TiB"
 
 
-def _duration(s: float) -> str:
-    if s < 120:
-        return f"{s:.0f} s"
-    if s < 7200:
-        return f"{s / 60:.1f} min"
-    return f"{s / 3600:.1f} h"
-
-
 def status(path: str | Path) -> dict[str, float]:
     """Progress of the store at ``path``: cells and pair evaluations done/total, active seconds,
     throughput, ETA.
 
     Active seconds are the union of the units' [started, finished] intervals (parallel units count
-    once, idle time between runs not at all); throughput and ETA are in pair evaluations
-    (``progress.cell_costs``: (N + N_B)^2 x steps per cell), so units of larger swarms weigh more;
-    both are NaN until a unit has finished.
+    once, idle time between runs not at all); throughput and ETA are in directed pair-force
+    evaluations of each cell's time loop (``progress.cell_costs``), so units of larger swarms weigh
+    more; both are NaN until a unit has finished.
     """
     writer = CampaignWriter(path, mode="r")
     done = writer.done()
@@ -512,11 +531,13 @@ def format_status(path: str | Path) -> str:
     if s["cells_done"] == s["cells_total"]:
         eta = "done"
     elif np.isfinite(s["eta_seconds"]):
-        eta = _duration(s["eta_seconds"])
+        eta = format_duration(s["eta_seconds"])
     else:
         eta = "unknown (no unit finished yet)"
     if np.isfinite(s["pairs_per_second"]):
-        speed = f"throughput: {s['pairs_per_second']:.3g} pair evaluations/s ({s['cells_per_second']:.3g} cells/s)"
+        speed = (
+            f"throughput: {s['pairs_per_second']:.3g} pair-force evaluations/s ({s['cells_per_second']:.3g} cells/s)"
+        )
     else:
         speed = "throughput: no unit finished yet"
     last = "never"
@@ -528,8 +549,8 @@ def format_status(path: str | Path) -> str:
             f"device {attrs['device']} ({attrs['device_name']}), created {attrs['created']}, "
             f"code {attrs['code_version']} (source {attrs.get('source_digest', 'unknown')})",
             f"cells done: {s['cells_done']} / {s['cells_total']}, units {s['units_done']} / {s['units_total']}, "
-            f"work {pct:.1f} % of {s['pairs_total']:.3g} pair evaluations, diverged {s['diverged']}",
-            f"elapsed (active): {_duration(s['active_seconds'])}, {speed}, ETA: {eta}, last write {last}",
+            f"work {pct:.1f} % of {s['pairs_total']:.3g} directed pair-force evaluations, diverged {s['diverged']}",
+            f"elapsed (active): {format_duration(s['active_seconds'])}, {speed}, ETA: {eta}, last write {last}",
         ]
         + _claims_line(path)
     )

@@ -512,11 +512,12 @@ def run_search_file(
     path: str | Path, store: str | Path, classify: Classify, threshold: Callable | None, device: str | None = None
 ) -> SearchReport:
     """``sweepengine run SEARCH.toml``: validate everything, then run or resume (CampaignError,
-    StoreError or ValueError, one line, before anything is stored)."""
+    StoreError or ValueError, one line, before anything is stored); the caller prints the report
+    (``search_text.format_report``)."""
     from dataclasses import replace
 
     from sweepengine.engine import resolve_device
-    from sweepengine.store import StoreError, read_attrs
+    from sweepengine.store import StoreError, check_creatable, read_attrs
 
     spec = load_search(path)
     if device is not None:
@@ -529,27 +530,10 @@ def run_search_file(
             raise StoreError(
                 f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
             )
+    else:
+        check_creatable(store)
     seed = theory_seeds(spec, threshold) if spec.theory_seed and threshold is not None else None
-    report = run_search(spec, store, classify, seed_bracket=seed, log=print)
-    print(format_report(spec, report))
-    return report
-
-
-def format_report(spec: SearchSpec, report: SearchReport) -> str:
-    """One line per cell: its parameters, lam_min [lo, hi] and status, then the totals."""
-    lines = []
-    for idx in np.ndindex(*spec.cell_shape):
-        where = " ".join(f"{a}={spec.base.axes[a][i]:g}" for a, i in zip(spec.cell_axes, idx, strict=True))
-        lo, hi, status = report.lam_lo[idx], report.lam_hi[idx], report.status[idx]
-        value = (
-            f"lam_min = {report.lam_min[idx]:.4g} in [{lo:.4g}, {hi:.4g}], "
-            f"{100 * report.ci_level:.1f} % CI [{report.ci_lo[idx]:.4g}, {report.ci_hi[idx]:.4g}]"
-            if np.isfinite(report.lam_min[idx])
-            else (f"no crossing in [{spec.low:g}, {spec.high:g}]")
-        )
-        lines.append(f"{where}: {value} ({status}, {report.collisions_per_cell[idx]} collisions)")
-    lines.append(f"{report.collisions} collisions in {report.rounds} rounds")
-    return "\n".join(lines)
+    return run_search(spec, store, classify, seed_bracket=seed, log=print)
 
 
 def cell_radii(spec: SearchSpec, rounds: list) -> np.ndarray:

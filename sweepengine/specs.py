@@ -171,7 +171,7 @@ class CollisionBatch:
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"{name} must be finite, got {raw!r}")
             if low is not None and (np.any(a < low) if inclusive else np.any(a <= low)):
-                raise ValueError(f"{name} must be {'>=' if inclusive else '>'} {low}, got {a.min()!r}")
+                raise ValueError(f"{name} must be {'>=' if inclusive else '>'} {low}, got {float(a.min())!r}")
             if dtype is not np.float64 and np.any(a != np.round(a)):
                 raise ValueError(f"{name} must be whole numbers, got {raw!r}")
             arrays[name] = a

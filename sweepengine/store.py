@@ -150,6 +150,16 @@ class StoreExists(StoreError):
     """``create_campaign`` found a store at its path (another driver made it first)."""
 
 
+def check_creatable(path: str | os.PathLike) -> None:
+    """StoreError (one line naming ``path``) unless a new store can be made at ``path``: its
+    folder must exist and be writable. Changes nothing."""
+    parent = Path(path).absolute().parent
+    if not parent.is_dir():
+        raise StoreError(f"{path}: cannot be created: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise StoreError(f"{path}: cannot be created: the folder {parent} is not writable")
+
+
 @contextmanager
 def _quiet():
     """Silence zarr's notes on consolidated metadata and fixed-length string dtypes in Zarr v3."""
@@ -158,6 +168,8 @@ def _quiet():
         warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
         # the claims folder (sweepengine.claims) is a plain folder inside the store, not a Zarr node
         warnings.filterwarnings("ignore", message=f".*{CLAIMS_DIR} is not recognized as a component of a Zarr.*")
+        # nor is a search round being written (``write_search_round``'s staging folder)
+        warnings.filterwarnings("ignore", message=r".*\.creating is not recognized as a component of a Zarr.*")
         yield
 
 
@@ -190,6 +202,7 @@ def create_campaign(
     path = Path(path)
     if path.exists():
         raise StoreExists(f"{path}: already exists")
+    check_creatable(path)
     axes = _grid_axes(grid)
     shape = tuple(len(grid[a]) for a in axes)
     chunks = tuple(int(unit_chunks[a]) for a in axes)
@@ -435,8 +448,10 @@ class CampaignWriter:
 # ``OUT.zarr`` is a Zarr group whose attrs hold the search campaign (``kind = "search"``,
 # ``campaign``, ``campaign_hash``, the cell grid, provenance); each finished round r is the group
 # ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``, ``swarm``), built beside its
-# place and renamed into it, so a SIGKILL leaves whole rounds only (stray ``.NNNN.creating``
-# folders are removed by ``read_search_rounds``). Analysis goes to ``write_analysis`` as usual.
+# place and renamed into it, so a SIGKILL leaves whole rounds only (a stray ``.NNNN.creating``
+# folder is ignored by readers and replaced when that round is written again; a reader never
+# removes it, since it may be a running search's round in the making). Analysis goes to
+# ``write_analysis`` as usual.
 
 
 def create_search_store(path: str | os.PathLike, attrs: Mapping[str, object]) -> None:
@@ -444,6 +459,7 @@ def create_search_store(path: str | os.PathLike, attrs: Mapping[str, object]) ->
     path = Path(path)
     if path.exists():
         raise StoreError(f"{path}: already exists")
+    check_creatable(path)
     staging = path.with_name(f".{path.name}.creating")
     shutil.rmtree(staging, ignore_errors=True)
     with _quiet():
@@ -484,8 +500,6 @@ def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None 
     if not is_search_store(path):
         raise StoreError(f"{path}: not a sweepengine search store")
     rounds = Path(path) / "rounds"
-    for stray in rounds.glob(".*.creating"):
-        shutil.rmtree(stray, ignore_errors=True)
     out = []
     for k, d in enumerate(sorted(p for p in rounds.iterdir() if p.name.isdigit())):
         if int(d.name) != k:

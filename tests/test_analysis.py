@@ -130,7 +130,7 @@ def test_cli_analyze_summary_and_bad_input(analysed, tmp_path):
     bad = _cli("analyze", str(tmp_path / "missing.zarr"))
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "missing.zarr" in bad.stderr
     thr = _cli("analyze", str(store), "--late-fraction", "1.5")
-    assert thr.returncode == 2 and "late_fraction" in thr.stderr
+    assert thr.returncode == 2 and "--late-fraction must be <= 1" in thr.stderr and thr.stderr.count("\n") == 1
     fig = _cli("plot", str(store), "--out", str(tmp_path), "--figure", "nonsense")
     assert fig.returncode == 2
 

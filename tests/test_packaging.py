@@ -276,6 +276,10 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
         if (REPO / name).is_file():
             (src / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO / name, src / name)
+    git = ["git", "-C", str(src), "-c", "user.name=test", "-c", "user.email=test@example.org"]
+    for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
+        subprocess.run(git + args, check=True, capture_output=True)
+    sha = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
     out = tmp_path / "wheels"
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
@@ -299,6 +303,8 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
     tops = {n.split("/")[0] for n in names}
     assert tops == {"sweepengine", f"sweepengine-{importlib.metadata.version('sweepengine')}.dist-info"}, tops
     assert not [n for n in names if n.startswith(("kernels/", "analysis/"))]
+    # the commit it was built from, for code_version where the install is no checkout
+    assert zipfile.ZipFile(wheel).read("sweepengine/BUILD_COMMIT").decode().strip() == sha
 
 
 # ----------------------------------------------------------------------------------------------

@@ -59,7 +59,7 @@ def test_a_single_batch_campaign_reports_progress_while_it_runs(tmp_path):
     print(f"one batch of {spec.n_cells} cells: {report.seconds:.1f} s, {len(calls)} progress reports")
     assert report.cells_done == spec.n_cells
     total = calls[-1][2]
-    assert total == pytest.approx(spec.n_cells * 20**2 * round(spec.T / spec.dt))
+    assert total == pytest.approx(spec.n_cells * 4 * 20 * 19 * round(spec.T / spec.dt))  # RK4: 4 stages x ordered pairs
     inside = [done for _, done, _ in calls if 0 < done < total]
     assert len(inside) >= 2, calls  # moved at least twice before the batch ended
     assert all(b >= a for a, b in zip(inside, inside[1:], strict=False))
@@ -73,7 +73,7 @@ def test_unit_costs_weigh_agent_counts():
     assert costs.shape == spec.shape
     per_unit = unit_costs(costs, grid.chunks)
     assert per_unit.shape == (grid.n_units,) and per_unit.sum() == pytest.approx(costs.sum())
-    assert set(np.round(per_unit / per_unit.min(), 6)) == {1.0, 4.0}  # (20/10)^2 = 4
+    assert set(np.round(per_unit / per_unit.min(), 6)) == {1.0, round(20 * 19 / (10 * 9), 6)}  # M (M - 1), M = 2N
 
 
 def test_status_before_the_first_unit_and_after(tmp_path, capsys):
@@ -87,4 +87,45 @@ def test_status_before_the_first_unit_and_after(tmp_path, capsys):
     s = status(path)
     assert s["pairs_done"] == pytest.approx(s["pairs_total"] * 2 / 6) and np.isfinite(s["eta_seconds"])
     assert main(["status", str(path)]) == 0
-    assert "pair evaluations/s" in capsys.readouterr().out
+    assert "pair-force evaluations/s" in capsys.readouterr().out
+
+
+def test_the_bar_stays_within_its_total_when_the_fractions_round_past_it(capsys):
+    """Tasks' reported fractions add up, in float64, to a little more than the total (found below
+    by drawing task costs and fractions until the plain sum exceeds it); the bar is held at its
+    total (tqdm once warned "clamping frac to range [0, 1]" and showed a negative ETA), while
+    ``done`` keeps the exact sum."""
+    import warnings
+
+    from sweepengine.progress import Progress
+
+    def plain_sum(costs, fractions):
+        done = 0.0
+        for c, fs in zip(costs, fractions, strict=True):
+            reported = 0.0
+            for f in fs:
+                done += (f - reported) * c
+                reported = f
+            done += (1.0 - reported) * c
+        return done
+
+    rng = np.random.default_rng(0)
+    for _ in range(10_000):
+        costs = rng.uniform(1e8, 1e9, size=6)
+        fractions = np.sort(rng.uniform(0, 1, size=(6, 5)), axis=1)
+        if plain_sum(costs, fractions) > costs.sum():
+            break
+    total = float(costs.sum())
+    assert plain_sum(costs, fractions) > total
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a TqdmWarning fails the test
+        progress = Progress(total, 0.0, 6, 0, bar=True)
+        for key, (cost, fs) in enumerate(zip(costs, fractions, strict=True)):
+            progress.start(key, cost)
+            for f in fs:
+                progress.advance(key, f)
+            progress.finish(key, 1)
+        assert progress.done > total
+        assert progress._bar.n == total
+        progress.close()
+    assert "clamping" not in capsys.readouterr().err

@@ -195,3 +195,40 @@ def test_source_digest_is_the_same_for_the_installed_layout(tmp_path):
     f = site / "sweepengine" / "kernels" / "collide.py"
     f.write_bytes(f.read_bytes() + b" ")
     assert installed_digest() != source_digest(repo)
+
+
+def test_code_version_of_an_install_inside_another_repository(tmp_path):
+    """A plain install in a venv inside the user's own git repository reports the commit it was
+    built from (BUILD_COMMIT, setup.py), never the user's repository's HEAD; without that file,
+    'unknown'. The checkout itself reports its own HEAD."""
+    import shutil
+    import subprocess
+    import sys
+
+    from sweepengine.provenance import code_version
+
+    repo = Path(__file__).resolve().parent.parent
+    user = tmp_path / "user-project"
+    git = ["git", "-C", str(user), "-c", "user.name=test", "-c", "user.email=test@example.org"]
+    user.mkdir()
+    (user / "notes.txt").write_text("the user's own work\n")
+    for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "user"]):
+        subprocess.run(git + args, check=True, capture_output=True)
+    user_sha = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    site = user / ".venv" / "lib" / "site-packages"
+    shutil.copytree(repo / "sweepengine", site / "sweepengine", ignore=shutil.ignore_patterns("__pycache__"))
+
+    def installed_version() -> str:
+        code = "import sweepengine.provenance as p; print(p.code_version())"
+        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+                           capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        return r.stdout.strip()
+
+    (site / "sweepengine" / "BUILD_COMMIT").unlink(missing_ok=True)
+    assert installed_version() == "unknown"
+    (site / "sweepengine" / "BUILD_COMMIT").write_text("0123abcd\n")
+    assert installed_version() == "0123abcd" != user_sha
+    head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # this checkout (CI's clone) reports its own HEAD
+        assert code_version().split("+")[0] == head.stdout.strip()

@@ -1,0 +1,176 @@
+"""The command line as a newcomer meets it: every refusal is one line naming the flag, key or path
+(exit 2, no traceback), a closed pipe ends quietly, and ``status`` / ``--dry-run`` know search
+campaigns too. Real stores on disk; ``main`` in-process except where a real pipe is needed."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sweepengine.campaign import load_campaign
+from sweepengine.cli import EXIT_BROKEN_PIPE, main
+from sweepengine.runner import run_campaign
+from tests.test_search import SEARCH
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = Path(__file__).parent / "data" / "campaigns" / "tiny.toml"
+
+
+@pytest.fixture(scope="module")
+def grid_store(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cli") / "tiny.zarr"
+    run_campaign(load_campaign(TINY), path, progress=False, log=lambda s: None)
+    return path
+
+
+@pytest.fixture(scope="module")
+def search_store(tmp_path_factory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("cli-search")
+    campaign = folder / "search.toml"
+    campaign.write_text(SEARCH.replace("T = 100.0", "T = 2.0"))
+    store = folder / "s.zarr"
+    assert main(["run", str(campaign), "--store", str(store)]) == 0
+    return campaign, store
+
+
+def one_line_error(capsys, *needles: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("sweepengine: error: ") and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["run", "--store", "x.zarr", "--workers", "0"], "--workers"),
+        (["run", "--store", "x.zarr", "--max-units", "-1"], "--max-units"),
+        (["analyze", "x.zarr", "--late-fraction", "abc"], "--late-fraction"),
+        (["run"], "--store"),
+        (["nosuchverb"], "nosuchverb"),
+    ],
+)
+def test_argparse_errors_are_one_line_with_a_pointer_to_help(argv, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 2
+    one_line_error(capsys, needle, "--help)")
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_bad_threshold_names_the_flag(grid_store, capsys):
+    assert main(["analyze", str(grid_store), "--late-fraction", "-1"]) == 2
+    one_line_error(capsys, "--late-fraction must be a positive finite number")
+
+
+def test_plot_and_replay_refuse_an_out_that_is_a_file(grid_store, tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder")
+    assert main(["plot", str(grid_store), "--out", str(afile)]) == 2
+    one_line_error(capsys, f"--out {afile}: exists and is not a folder")
+    logs = Path(__file__).parent / "data" / "replay"
+    log = next(iter(sorted(logs.glob("*.csv"))))
+    assert main(["replay", str(log), "--meta", str(next(iter(sorted(logs.glob("*.toml"))))), "--out", str(afile)]) == 2
+    one_line_error(capsys, "--out", "not a folder")
+    assert main(["plot", str(grid_store), "--out", str(afile / "below")]) == 2
+    one_line_error(capsys, "cannot be made", "is not a folder")
+    assert afile.read_text() == "not a folder"
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux /proc")
+def test_plot_into_a_folder_that_cannot_be_made_is_one_line(grid_store, capsys):
+    assert main(["plot", str(grid_store), "--out", "/proc/sweepengine-nope"]) == 2
+    one_line_error(capsys, "/proc/sweepengine-nope")
+
+
+def test_a_store_in_a_missing_folder_is_refused_before_anything_runs(tmp_path, capsys):
+    target = tmp_path / "no" / "such" / "x.zarr"
+    assert main(["run", str(TINY), "--store", str(target), "--no-progress"]) == 2
+    err = one_line_error(capsys, f"{target}: cannot be created: the folder {target.parent} does not exist")
+    assert ".creating" not in err and not (tmp_path / "no").exists()
+
+
+def test_a_misspelt_table_lists_search_among_the_known_keys(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TINY.read_text().replace("[run]", "[serch]\nreplicas = 4\n\n[run]"))
+    assert main(["run", str(bad), "--store", str(tmp_path / "x.zarr")]) == 2
+    one_line_error(capsys, "serch: unknown key", "search")
+
+
+def test_a_closed_pipe_ends_quietly(grid_store):
+    """``sweepengine status S | head -0``: the reader is gone before the first write (its end
+    of the pipe closed before the process starts), so every write fails with EPIPE."""
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        cmd = [sys.executable, "-m", "sweepengine", "status", str(grid_store)]
+        done = subprocess.run(cmd, stdout=write, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
+    finally:
+        os.close(write)
+    assert done.returncode == EXIT_BROKEN_PIPE, done.stderr
+    assert done.stderr == ""
+
+
+def test_status_of_a_search_store(search_store, capsys):
+    _, store = search_store
+    capsys.readouterr()
+    assert main(["status", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "search campaign search-test" in out and "rounds: " in out and "collisions stored" in out
+    assert "finished" in out and "not finished" not in out
+
+
+def test_status_reads_a_search_store_without_touching_a_round_in_the_making(search_store, capsys):
+    """A round being written (its staging folder) is not the reader's to remove."""
+    _, store = search_store
+    staging = store / "rounds" / ".9999.creating"
+    staging.mkdir()
+    try:
+        assert main(["status", str(store)]) == 0
+        assert main(["analyze", str(store)]) == 0
+        assert staging.is_dir()
+    finally:
+        staging.rmdir()
+
+
+def test_dry_run_of_a_search_estimates_and_creates_nothing(search_store, tmp_path, capsys):
+    campaign, _ = search_store
+    target = tmp_path / "dry.zarr"
+    capsys.readouterr()
+    assert main(["run", str(campaign), "--store", str(target), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    # one cell, bisection on the CPU from the whole range [0.1, 3] to rel_tol 0.1: log-width
+    # ln 30 = 3.40 halves to <= ln 1.1 = 0.095 in ceil(log2(35.7)) = 6 later rounds, 7 in all;
+    # 4 replicas x (3 points in round 0 + 1 per later round) = 36 collisions
+    assert "cells: 1" in out and "about 7 rounds" in out and "about 36 collisions" in out, out
+    assert not target.exists()
+
+
+def test_threshold_flags_are_refused_for_a_search_store(search_store, capsys):
+    _, store = search_store
+    assert main(["analyze", str(store), "--late-fraction", "0.3"]) == 2
+    one_line_error(capsys, "--late-fraction: not available for a search store")
+
+
+def test_analyze_says_why_the_collapse_has_no_spread_or_fit(grid_store, capsys):
+    """The tiny campaign has one N, one C and one l: one collapse point, so neither a spread nor a
+    power law; the summary says so instead of a bare nan / null."""
+    capsys.readouterr()
+    assert main(["analyze", str(grid_store)]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("collapse spread"))
+    assert "nan" in line and "null" in line
+    assert "no spread: it needs two finite lam_min at one C/l" in line and "no power-law fit" in line
+
+
+def test_plot_from_a_group_the_store_lacks_warns(grid_store, tmp_path, capsys):
+    capsys.readouterr()
+    assert main(["plot", str(grid_store), "--out", str(tmp_path / "f"), "--group", "nosuch"]) == 0
+    assert "--group nosuch: not in the store" in capsys.readouterr().err
