@@ -1,4 +1,4 @@
-"""The delay and noise figures (issue 15, docs/delay-noise.md §6): a plotting module beside plots.py.
+"""The delay and noise figures (docs/delay-noise.md §6): a plotting module beside plots.py.
 
 ``tau_map`` and ``noise_map``: mill fraction and mean late polarization on the (tau, lam) and
 (D_xi, lam) planes of ``delay_noise.parameter_maps`` (one row per N); ``escape``: escape fraction

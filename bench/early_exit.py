@@ -1,4 +1,4 @@
-"""Time early exit (issue 13): the same collisions with and without it, and a lam_min search.
+"""Time early exit (docs/search.md): the same collisions with and without it, and a lam_min search.
 
     python bench/early_exit.py cpu --out bench/results/early-exit-cpu.json          # CPU batch
     python bench/early_exit.py cpu-capture --repeats 1 --out bench/results/early-exit-cpu-capture.json

@@ -1,4 +1,4 @@
-"""Time a Fig.-4-sized campaign end to end, store writes included (issue 6, campaign level).
+"""Time a Fig.-4-sized campaign end to end, store writes included (the campaign-level benchmark of bench/README.md).
 
     python bench/fig4_timing.py --device cuda:0 --out bench/results/fig4-h100.json      # one GPU
     python bench/fig4_timing.py --gpus 1 --out ...;  python bench/fig4_timing.py --gpus 2 --out ...

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Campaign-level GPU runs (issues 3, 6), one call on one GPU right after bench/gpu_h100.sh:
+# Campaign-level GPU runs (bench/README.md), one call on one GPU right after bench/gpu_h100.sh:
 #   the runner's CUDA test, quickstart on cuda:0 (systems/s), the Fig.-4-sized timing campaign
 #   with fast math, fast math again through the Dask path (one GPU worker), then accurate
 #   (ACCURATE=0 skips it).

@@ -3,9 +3,9 @@
 # named benchmarks, in the order given. On a CUDA machine where the package cannot be
 # pip-installed, bench/gpu_env.sh stages it (see there); every Python runs with -P.
 #
-#     bash bench/gpu_check.sh tests early_exit          # issue 13: CUDA tests, Fig.-4 off/on + search
-#     bash bench/gpu_check.sh tests paper               # issue 12: the figure campaigns (bench/gpu_paper.sh)
-#     bash bench/gpu_check.sh tests newton              # issue 13: pair_loop "newton" vs "all", same run
+#     bash bench/gpu_check.sh tests early_exit          # CUDA tests, Fig.-4 early exit off/on + search
+#     bash bench/gpu_check.sh tests paper               # the figure campaigns (bench/gpu_paper.sh)
+#     bash bench/gpu_check.sh tests newton              # pair_loop "newton" vs "all", same run
 #
 # Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log, and per stage
 # its JSON or log. Stages: tests, early_exit, paper, delay, newton. TESTS="..." overrides the test
@@ -45,7 +45,7 @@ for stage in "$@"; do
     paper)
       OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;
     delay)
-      # issue 15 item 5: --agents per swarm, i.e. 20 and 200 agents per system
+      # delay/noise throughput: --agents per swarm, i.e. 20 and 200 agents per system
       timeout "${DELAY_S:-200}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --delay 0.5 2.0 \
         --out "$OUT/delay-gpu.json" 2>&1 | grep -v "^Module" | tail -20 ;;
     newton)

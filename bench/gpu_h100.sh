@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One call on one H100 (issue 6): the CUDA tests of the kernel and harness, then the benchmark.
+# One call on one H100: the CUDA tests of the kernel and harness, then the benchmark.
 # Writes $OUT/cuda-tests.log, $OUT/bench-h100.json, $OUT/bench-h100.png, $OUT/gpu.txt.
 # Budget: tests <= 150 s (Warp CUDA compiles), benchmark --budget ${BUDGET:-230} s for new
 # configurations, then the fast-math accuracy check and the plot (the H100 runs took ~2 min).

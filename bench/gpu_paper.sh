@@ -1,19 +1,25 @@
 #!/usr/bin/env bash
-# Every paper-scale figure campaign (campaigns/fig_*.toml) on one GPU, with the issue-12 analysis
-# (classifier, lam_min(theta) with bootstrap intervals, theory from the simulated flocks), the
-# figures and the numbers of docs/reproduction.md (bench/paper_numbers.py). One call, ~8 min cap:
+# Every paper-scale figure campaign (campaigns/fig_*.toml) on one GPU, with the analysis of
+# `sweepengine analyze` (the classifier of docs/physics.md §8, lam_min(theta) with bootstrap
+# intervals, theory from the simulated flocks), the figures and the numbers of
+# docs/reproduction.md (bench/paper_numbers.py). One call, ~8 min cap:
 #
 #   OUT=/path bash bench/gpu_paper.sh          # DEVICE=cuda:0 by default; BUDGET=470 s of wall time
-#   CAMPAIGNS=campaigns/cpu DEVICE=cpu OUT=/tmp/x bash bench/gpu_paper.sh   # the CPU-sized dry run (~2 min)
-#   LIST="delay_lam_min noise_escape" FIRE=0 OUT=/path bash bench/gpu_paper.sh   # issue 15's demos instead
+#   CAMPAIGNS=campaigns/cpu DEVICE=cpu OUT=/tmp/x WORK=/tmp/paper_cpu bash bench/gpu_paper.sh
+#                                              # the CPU-sized campaigns on the CPU, about 2.5 min on
+#                                              # 2 CPU cores (own WORK: same store names as the GPU run's)
+#   LIST="delay_lam_min noise_escape" FIRE=0 OUT=/path bash bench/gpu_paper.sh   # the delay and noise campaigns (docs/delay-noise.md) instead
 #
 # Expected on one H100 (fast math, ~8.5e11 directed pair evaluations/s end to end, bench/README.md):
-# collision work 2.5e13 (collapse) + 1.5e13 (limit cycle) + 2.1e12 (outcome) + 6e11 (asymmetric)
-# + 5e10 (polarization) pairs, about 50 s of GPU time, plus the first CUDA compile (~1 min, once;
-# Warp's kernel cache serves the later processes), analysis and plots on the host CPU (~1-2 min):
-# about 3-4 min in all. A step that would start after BUDGET seconds is skipped and says so.
+# work by `sweepengine run ... --dry-run`: fig_collapse 2.6e13 + fig_limitcycle 1.5e13 +
+# fig_outcome 2.1e12 + fig_asymmetric 6.4e11 + fig_polarization 5.4e10 = 4.4e13 pairs (the same
+# numbers as docs/figures/README.md), about 50 s of GPU time, plus the first CUDA compile (~1 min,
+# once; Warp's kernel cache serves the later processes), analysis and plots on the host CPU
+# (~1-2 min): about 3-4 min in all. A step that would start after BUDGET seconds is skipped and
+# says so. Not yet run on a GPU.
 #
-# Writes (at most 8 files come back from the lead's device tool):
+# Writes three files, few and small so that they can be copied back from a remote GPU machine
+# (stores stay under WORK, default /tmp/gpu_paper/<campaign>.zarr):
 #   $OUT/summaries.txt  device, the FIRE residuals at N = 100/200/400 on this device (accurate and
 #                       fast math), per-step timings,
 #                       every `analyze` summary, the reproduction numbers
@@ -31,7 +37,8 @@ T0=$(date +%s)
 since() { echo $(( $(date +%s) - T0 )); }
 say() { echo "== $* (t = $(since) s)" >> "$S"; }
 { echo "bench/gpu_paper.sh $(date -u +%FT%TZ) device $DEV"; git rev-parse HEAD 2>/dev/null
-  nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader 2>&1; } > "$S"
+  if command -v nvidia-smi > /dev/null; then nvidia-smi --query-gpu=name,clocks.max.sm,memory.total --format=csv,noheader 2>&1
+  else echo "no nvidia-smi here (CPU run)"; fi; } > "$S"
 # the one sweepengine namespace from this checkout, without pip (bench/gpu_env.sh); hence python3 -P
 source "$(dirname "$0")/gpu_env.sh"
 # the FIRE relaxation on this device, accurate and fast-math builds (one row each per N; residuals
@@ -40,7 +47,9 @@ source "$(dirname "$0")/gpu_env.sh"
 if [ "${FIRE:-1}" = 1 ]; then
   say "FIRE relaxation check"
   timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 --fast-math 2>&1 | grep -v "^Module" >> "$S"
-  timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
+  if python3 -c "import pytest" 2> /dev/null; then
+    timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
+  else echo "tests/test_cross_device.py not run: no pytest here (pip install -e '.[test]')" >> "$S"; fi
 fi
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 pack() {

@@ -1,4 +1,4 @@
-"""Does early exit for settled mills pay? (issue 13, item 2, optional.) How settled captured swarms are.
+"""Does early exit for settled mills pay? (docs/search.md, "Mills never exit") How settled captured swarms are.
 
 A continuation that is accurate to a tolerance needs a *settled* mill: the common centre of mass
 at rest, every agent on a circle about it at its free speed v0 = sqrt(alpha/beta), all in one

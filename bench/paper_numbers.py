@@ -1,4 +1,4 @@
-"""The numbers of docs/reproduction.md from analysed figure-campaign stores (issue 12).
+"""The numbers of docs/reproduction.md from analysed figure-campaign stores.
 
 Reads each store written by ``sweepengine run`` + ``sweepengine analyze`` (campaign names
 fig_collapse, fig_asymmetric, fig_limitcycle, fig_outcome; CPU-sized ``*_cpu`` variants too) and

@@ -1,4 +1,4 @@
-"""Flock relaxation (FIRE) residuals and cost against a collision, per N (issue 12, item 4).
+"""Flock relaxation (FIRE) residuals and cost against a collision, per N (docs/physics.md §2).
 
 For each N: relax ``--seeds`` swarms (one launch), report the kernel's max|F|, the same residual
 recomputed in float64 by the NumPy reference, the FIRE iterations, and the seconds; then time a

@@ -1,4 +1,4 @@
-"""What a lam_min search costs before it runs: its rounds, collisions and device waves (issue 13).
+"""What a lam_min search costs before it runs: its rounds, collisions and device waves (docs/search.md).
 
 The planner of ``sweepengine.search`` (``next_round``: ``choose_points``, ``plan_round``) is replayed
 against an *oracle*: every replica of cell c mills exactly when lam >= lam_true[c], with lam_true

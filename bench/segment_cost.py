@@ -1,4 +1,4 @@
-"""What segmenting the time loop costs (issue 11, item 5): one launch against segmented launches.
+"""What segmenting the time loop costs (progress and Ctrl-C inside a batch): one launch against segmented launches.
 
 ``python3 bench/segment_cost.py --device cuda:0`` times ``engine.integrate`` on the same initial
 states three ways: one launch for the whole time loop; segments of about 1 s (what the runner uses

@@ -2,7 +2,7 @@
 real runner, analysed by the pipeline, summarised, and every figure the campaign is for drawn.
 
 These are small stand-ins for campaigns/fig_*.toml (the GPU runs, bench/gpu_paper.sh). Measured on
-the project's contended 2-core VM (run + analyze, in process): polarization ~11 s, collapse ~23 s,
+a contended 2-core CPU machine (run + analyze, in process): polarization ~11 s, collapse ~23 s,
 the others 18-35 s each. The default run keeps the two fastest (~45 s with the first compile);
 ``SWEEPENGINE_ALL_CPU_CAMPAIGNS=1`` adds the other three (all five: ~130 s).
 Besides running, each asserts what its campaign is for, against independent facts: the theory is
