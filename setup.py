@@ -29,7 +29,7 @@ def checkout_commit(root: Path) -> str:
         top, sha = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
             capture_output=True, text=True, timeout=10, check=True,
-        ).stdout.split()  # fmt: skip
+        ).stdout.splitlines()  # fmt: skip
         if Path(top).resolve() != root.resolve():
             return "unknown"
         dirty = subprocess.run(

@@ -217,10 +217,14 @@ def _run_search(args: argparse.Namespace) -> int:
     from sweepengine.analysis.theory import symmetric_threshold
 
     try:
-        spec = search.load_search(args.campaign)
-        report = search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
+        spec, report = search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
     except (CampaignError, StoreError, ValueError) as exc:
         return _error(str(exc))
+    except OSError as exc:
+        return _os_error(exc)
+    except KeyboardInterrupt:  # rounds are written whole (store.write_search_round): the finished ones stay
+        log.warning(f"interrupted; finished rounds are stored - to resume, run: {_resume_command(args)}")
+        return EXIT_INTERRUPTED
     print(search_text.format_report(spec, report))
     return 0
 
@@ -449,7 +453,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(-1 if args.quiet else 1 if args.verbose else 0)
     try:
-        return int(args.handler(args))
+        status = int(args.handler(args))
+        sys.stdout.flush()  # a pipe is block-buffered: its write (and EPIPE) happen here, not at exit
+        return status
     except BrokenPipeError:  # the reader left (``sweepengine analyze S | head -1``): stop quietly, as filters do
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
         return EXIT_BROKEN_PIPE

@@ -146,7 +146,8 @@ class Progress:
     def _add(self, delta: float) -> None:
         self.done += delta
         if self._bar is not None:  # the bar within [0, total]: the fractions' sum may round past it
-            self._bar.update(min(max(self.done, 0.0), self.total) - self._bar.n)
+            self._bar.n = min(max(self.done, 0.0), self.total)  # set, not added (n + (t - n) may miss t)
+            self._bar.update(0)  # redraws when due (tqdm's own rate limits)
         if self.on_progress is not None:
             self.on_progress(self.done, self.total)
 

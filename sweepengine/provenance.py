@@ -25,7 +25,7 @@ def code_version() -> str:
             text=True,
             timeout=10,
             check=True,
-        ).stdout.split()
+        ).stdout.splitlines()  # lines: a path may hold spaces
         if Path(top).resolve() != root:  # a venv inside some other repository: not our checkout
             raise ValueError(top)
         dirty = subprocess.run(

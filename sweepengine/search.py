@@ -510,10 +510,10 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
 
 def run_search_file(
     path: str | Path, store: str | Path, classify: Classify, threshold: Callable | None, device: str | None = None
-) -> SearchReport:
+) -> tuple[SearchSpec, SearchReport]:
     """``sweepengine run SEARCH.toml``: validate everything, then run or resume (CampaignError,
-    StoreError or ValueError, one line, before anything is stored); the caller prints the report
-    (``search_text.format_report``)."""
+    StoreError or ValueError, one line, before anything is stored). Returns the campaign (with
+    ``device`` applied) and its report, which the caller prints (``search_text.format_report``)."""
     from dataclasses import replace
 
     from sweepengine.engine import resolve_device
@@ -533,7 +533,7 @@ def run_search_file(
     else:
         check_creatable(store)
     seed = theory_seeds(spec, threshold) if spec.theory_seed and threshold is not None else None
-    return run_search(spec, store, classify, seed_bracket=seed, log=print)
+    return spec, run_search(spec, store, classify, seed_bracket=seed, log=print)
 
 
 def cell_radii(spec: SearchSpec, rounds: list) -> np.ndarray:

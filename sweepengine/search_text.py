@@ -39,10 +39,16 @@ def format_report(spec: SearchSpec, report: SearchReport) -> str:
 def format_status(path: str | Path) -> str:
     """``sweepengine status`` of a search store: rounds and collisions stored, cells by status,
     active time (the rounds' own [started, finished]), and whether it is finished."""
-    from sweepengine.store import read_attrs, read_search_rounds
+    from sweepengine.campaign import CampaignError
+    from sweepengine.store import StoreError, read_attrs, read_search_rounds
 
     attrs = read_attrs(path)
-    spec = parse_search(attrs["campaign"], source=f"{path} (stored campaign)")
+    if "campaign" not in attrs or "campaign_hash" not in attrs:
+        raise StoreError(f"{path}: a search store without its campaign attributes (not made by sweepengine?)")
+    try:
+        spec = parse_search(attrs["campaign"], source=f"{path} (stored campaign)")
+    except CampaignError as exc:
+        raise StoreError(str(exc)) from None
     rounds = read_search_rounds(path, STATE_VARIABLES)
     report = search_result(spec, rounds)
     counts = {s: int(np.sum(report.status == s)) for s in STATUS}
@@ -69,12 +75,13 @@ def format_status(path: str | Path) -> str:
 
 def rounds_needed(spec: SearchSpec, k: int) -> int:
     """Rounds for a bracket of round 0's ratio (``SEEDED_BRACKET`` with the theory seed, else
-    high/low) to close at rel_tol by k-section: each later round divides its log-width by k + 1,
-    and a cell closes once the log-width is about rel_tol. At most max_rounds."""
+    high/low) to close at rel_tol by k-section: every round, round 0 included (its two ends and k
+    interior points), divides the log-width by k + 1, and a cell closes once the log-width is
+    about rel_tol (tests/test_search.py replays it). At least 1, at most max_rounds."""
     ratio = SEEDED_BRACKET if spec.theory_seed else spec.high / spec.low
     width = math.log(min(ratio, spec.high / spec.low))
-    later = max(0, math.ceil(math.log(width / math.log1p(spec.rel_tol)) / math.log(k + 1)))
-    return min(spec.max_rounds, 1 + later)
+    rounds = math.ceil(math.log(width / math.log1p(spec.rel_tol)) / math.log(k + 1))
+    return min(spec.max_rounds, max(1, rounds))
 
 
 def format_estimate(spec: SearchSpec, workers: int = 1) -> str:
@@ -88,7 +95,7 @@ def format_estimate(spec: SearchSpec, workers: int = 1) -> str:
     device = spec.base.device
     k = spec.points_per_round or 1  # the CPU's bisection (search.choose_points); CUDA picks k at run time
     rounds = rounds_needed(spec, k)
-    per_cell = spec.replicas * ((k + 2) + k * (rounds - 1))  # round 0 adds the bracket's two ends
+    per_cell = spec.replicas * (2 + k * rounds)  # k per round, and round 0 the bracket's two ends
     collisions = per_cell * spec.n_cells
     seconds = collisions * per_collision / CPU_PAIR_RATE / max(1, workers)
     shape = " x ".join(f"{a}={n}" for a, n in zip(spec.cell_axes, spec.cell_shape, strict=True))

@@ -110,8 +110,8 @@ def test_a_closed_pipe_ends_quietly(grid_store):
     read, write = os.pipe()
     os.close(read)
     try:
-        env = {**os.environ, "PYTHONPATH": str(ROOT)}
-        cmd = [sys.executable, "-m", "sweepengine", "status", str(grid_store)]
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"} | {"PYTHONPATH": str(ROOT)}
+        cmd = [sys.executable, "-m", "sweepengine", "status", str(grid_store)]  # stdout block-buffered
         done = subprocess.run(cmd, stdout=write, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
     finally:
         os.close(write)
@@ -147,10 +147,10 @@ def test_dry_run_of_a_search_estimates_and_creates_nothing(search_store, tmp_pat
     capsys.readouterr()
     assert main(["run", str(campaign), "--store", str(target), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    # one cell, bisection on the CPU from the whole range [0.1, 3] to rel_tol 0.1: log-width
-    # ln 30 = 3.40 halves to <= ln 1.1 = 0.095 in ceil(log2(35.7)) = 6 later rounds, 7 in all;
-    # 4 replicas x (3 points in round 0 + 1 per later round) = 36 collisions
-    assert "cells: 1" in out and "about 7 rounds" in out and "about 36 collisions" in out, out
+    # one cell, bisection on the CPU from the whole range [0.1, 3] to rel_tol 0.1: every round
+    # halves the log-width, ln 30 = 3.40 to <= ln 1.1 = 0.095 in ceil(log2(35.7)) = 6 rounds;
+    # 4 replicas x (2 ends in round 0 + 1 point per round) = 32 collisions
+    assert "cells: 1" in out and "about 6 rounds" in out and "about 32 collisions" in out, out
     assert not target.exists()
 
 
@@ -174,3 +174,31 @@ def test_plot_from_a_group_the_store_lacks_warns(grid_store, tmp_path, capsys):
     capsys.readouterr()
     assert main(["plot", str(grid_store), "--out", str(tmp_path / "f"), "--group", "nosuch"]) == 0
     assert "--group nosuch: not in the store" in capsys.readouterr().err
+
+
+def test_ctrl_c_during_a_search_keeps_its_rounds_and_says_how_to_resume(tmp_path):
+    """A real SIGINT to a real search process after its first round: exit 130, one warning line
+    with the resume command, the whole rounds kept; the same command then finishes the search."""
+    import signal
+    import time
+
+    campaign = tmp_path / "search.toml"
+    campaign.write_text(SEARCH)  # T = 100: rounds of a few seconds each on a CPU
+    store = tmp_path / "s.zarr"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "sweepengine", "run", str(campaign), "--store", str(store)]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while proc.poll() is None and not (store / "rounds" / "0000").exists() and time.time() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the search ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and f"to resume, run: sweepengine run {campaign} --store {store}" in err
+    kept = sorted(p.name for p in (store / "rounds").iterdir() if p.name.isdigit())
+    assert kept and kept[0] == "0000"
+    again = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"resuming after {len(kept)} stored round(s)" in again.stdout
+    assert "collisions in" in again.stdout

@@ -128,4 +128,14 @@ def test_the_bar_stays_within_its_total_when_the_fractions_round_past_it(capsys)
         assert progress.done > total
         assert progress._bar.n == total
         progress.close()
+        # a bar already part-way that jumps to its end: n + (total - n) need not be total in
+        # float64 (it overshoots by an ulp in a few % of these draws); the bar is set, not added to
+        for _ in range(300):
+            total, first = rng.uniform(1e8, 1e12), rng.uniform(0, 0.5)
+            progress = Progress(total, 0.0, 1, 0, bar=True)
+            progress.start(0, total)
+            progress.advance(0, first)
+            progress.finish(0, 1)
+            assert progress._bar.n <= total and progress._bar.n == pytest.approx(total, rel=1e-12)
+            progress.close()
     assert "clamping" not in capsys.readouterr().err

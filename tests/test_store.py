@@ -7,6 +7,7 @@ cells (same parameters, the stored cell seeds) bit for bit on CPU.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -182,7 +183,8 @@ def test_source_digest_is_the_same_for_the_installed_layout(tmp_path):
 
     def installed_digest() -> str:
         code = "import sweepengine.provenance as p; print(p.__file__); print(p.source_digest())"
-        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path,
+                           env={"PYTHONPATH": str(site), "PATH": os.environ["PATH"]},
                            capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode == 0, r.stderr
         where, digest = r.stdout.split()
@@ -220,7 +222,8 @@ def test_code_version_of_an_install_inside_another_repository(tmp_path):
 
     def installed_version() -> str:
         code = "import sweepengine.provenance as p; print(p.code_version())"
-        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path,
+                           env={"PYTHONPATH": str(site), "PATH": os.environ["PATH"]},
                            capture_output=True, text=True, timeout=60)  # fmt: skip
         assert r.returncode == 0, r.stderr
         return r.stdout.strip()
