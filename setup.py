@@ -11,6 +11,7 @@ from pathlib import Path
 
 from setuptools import find_packages, setup
 from setuptools.command.build_py import build_py
+from setuptools.command.sdist import sdist
 
 HERE = Path(__file__).resolve().parent
 ROOTS = {"sweepengine": "sweepengine", "sweepengine.kernels": "kernels", "sweepengine.analysis": "analysis"}
@@ -41,6 +42,16 @@ def checkout_commit(root: Path) -> str:
     return sha + ("+dirty" if dirty else "")
 
 
+def build_commit() -> str:
+    """The commit this source tree is: its checkout's, or, in an unpacked sdist (no checkout), the
+    BUILD_COMMIT the sdist was made with."""
+    commit = checkout_commit(HERE)
+    recorded = HERE / "sweepengine" / "BUILD_COMMIT"
+    if commit == "unknown" and recorded.is_file():
+        commit = recorded.read_text().strip() or "unknown"
+    return commit
+
+
 class BuildPyWithCommit(build_py):
     """build_py that also writes ``sweepengine/BUILD_COMMIT``: the commit a plain (non-editable)
     install was built from, which ``sweepengine.provenance.code_version`` reports where the
@@ -48,8 +59,22 @@ class BuildPyWithCommit(build_py):
 
     def run(self) -> None:
         super().run()
-        target = Path(self.build_lib) / "sweepengine" / "BUILD_COMMIT"
-        target.write_text(checkout_commit(HERE) + "\n")
+        (Path(self.build_lib) / "sweepengine" / "BUILD_COMMIT").write_text(build_commit() + "\n")
 
 
-setup(packages=packages, package_dir=ROOTS, cmdclass={"build_py": BuildPyWithCommit})
+class SdistWithCommit(sdist):
+    """sdist that records the commit in the archive (``sweepengine/BUILD_COMMIT``), so that a wheel
+    built from it (``python -m build``, ``pip install X.tar.gz``) still names its commit."""
+
+    def make_release_tree(self, base_dir, files) -> None:
+        super().make_release_tree(base_dir, files)
+        target = Path(base_dir) / "sweepengine" / "BUILD_COMMIT"
+        target.unlink(missing_ok=True)  # may be a hard link to a source file: never write through it
+        target.write_text(build_commit() + "\n")
+
+
+setup(
+    packages=packages,
+    package_dir=ROOTS,
+    cmdclass={"build_py": BuildPyWithCommit, "sdist": SdistWithCommit},
+)

@@ -307,6 +307,37 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
     assert zipfile.ZipFile(wheel).read("sweepengine/BUILD_COMMIT").decode().strip() == sha
 
 
+def test_a_wheel_built_from_the_sdist_still_names_its_commit(tmp_path: Path) -> None:
+    """``python setup.py sdist`` records the commit in the archive; a wheel built from the
+    unpacked archive (no checkout there) carries it, with the whole namespace."""
+    if not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    src = tmp_path / "src"
+    names = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout
+    for name in filter(None, names.decode().split("\0")):
+        if (REPO / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(REPO / name, src / name)
+    git = ["git", "-C", str(src), "-c", "user.name=test", "-c", "user.email=test@example.org"]
+    for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
+        subprocess.run(git + args, check=True, capture_output=True)
+    sha = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    dist = tmp_path / "dist"
+    made = subprocess.run([sys.executable, "setup.py", "-q", "sdist", "-d", str(dist)], cwd=src, env=_env(),
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert made.returncode == 0, made.stderr[-3000:]
+    (archive,) = dist.glob("sweepengine-*.tar.gz")
+    wheels = tmp_path / "wheels"
+    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(wheels), str(archive)],
+                           cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert build.returncode == 0, build.stderr[-3000:]
+    (wheel,) = wheels.glob("sweepengine-*.whl")
+    with zipfile.ZipFile(wheel) as z:
+        assert z.read("sweepengine/BUILD_COMMIT").decode().strip() == sha
+        assert {"sweepengine/kernels/collide.py", "sweepengine/analysis/classify.py"} <= set(z.namelist())
+    assert not (src / "sweepengine" / "BUILD_COMMIT").exists()  # the checkout itself is left as it was
+
+
 # ----------------------------------------------------------------------------------------------
 # layers import downward only: kernels -> core -> analysis -> CLI (every import, lazy ones too)
 
