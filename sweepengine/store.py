@@ -40,6 +40,7 @@ the drivers' unit claims and the writes log (``sweepengine.claims``). Every vari
 from __future__ import annotations
 
 import glob
+import json
 import os
 import shutil
 import socket
@@ -447,11 +448,12 @@ class CampaignWriter:
 #
 # ``OUT.zarr`` is a Zarr group whose attrs hold the search campaign (``kind = "search"``,
 # ``campaign``, ``campaign_hash``, the cell grid, provenance); each finished round r is the group
-# ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``, ``swarm``), built beside its
-# place and renamed into it, so a SIGKILL leaves whole rounds only (a stray ``.NNNN.creating``
-# folder is ignored by readers and replaced when that round is written again; a reader never
-# removes it, since it may be a running search's round in the making). Analysis goes to
-# ``write_analysis`` as usual.
+# ``rounds/NNNN`` (dims ``run`` = the round's collisions, ``time``, ``feature``, ``swarm``), built
+# beside the store (``.OUT.zarr.round-NNNN.creating``, outside it, so that no reader or metadata
+# consolidation of the store ever sees a round in the making) and renamed into its place, so a
+# SIGKILL leaves whole rounds only; a stray staging folder is replaced when its round is written
+# again. Analysis goes to ``write_analysis`` as usual; once it has consolidated the root's
+# metadata, each new round refreshes it, so that ``xr.open_datatree`` lists every round.
 
 
 def create_search_store(path: str | os.PathLike, attrs: Mapping[str, object]) -> None:
@@ -481,16 +483,20 @@ def write_search_round(
     path: str | os.PathLike, index: int, data: Mapping[str, tuple[tuple[str, ...], np.ndarray]], attrs: Mapping
 ) -> None:
     """Write round ``index`` (``data``: name -> (dims, array)) as ``rounds/NNNN``, whole or not at all."""
-    rounds = Path(path) / "rounds"
+    path = Path(path)
+    rounds = path / "rounds"
     target = rounds / f"{index:04d}"
     if target.exists():
         raise StoreError(f"{target}: round {index} is already stored")
-    staging = rounds / f".{index:04d}.creating"
+    shutil.rmtree(rounds / f".{index:04d}.creating", ignore_errors=True)  # where older versions staged it
+    staging = path.parent / f".{path.name}.round-{index:04d}.creating"
     shutil.rmtree(staging, ignore_errors=True)
     ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
     with _quiet():
         ds.to_zarr(staging, zarr_format=3, consolidated=False)
-    os.rename(staging, target)
+        os.rename(staging, target)
+        if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
+            zarr.consolidate_metadata(path)  # analyze consolidated it: keep the listing whole
 
 
 def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None = None) -> list[xr.Dataset]:

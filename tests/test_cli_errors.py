@@ -128,17 +128,25 @@ def test_status_of_a_search_store(search_store, capsys):
     assert "finished" in out and "not finished" not in out
 
 
-def test_status_reads_a_search_store_without_touching_a_round_in_the_making(search_store, capsys):
-    """A round being written (its staging folder) is not the reader's to remove."""
-    _, store = search_store
-    staging = store / "rounds" / ".9999.creating"
-    staging.mkdir()
-    try:
-        assert main(["status", str(store)]) == 0
-        assert main(["analyze", str(store)]) == 0
-        assert staging.is_dir()
-    finally:
-        staging.rmdir()
+def test_a_round_in_the_making_is_outside_the_store(tmp_path):
+    """A search stages each round beside its store and renames it in; readers and analyze's
+    metadata consolidation never see it, and a round added after analyze is listed too."""
+    import xarray as xr
+
+    from sweepengine.analysis.classify import classify
+    from sweepengine.search import load_search, run_search
+
+    campaign = tmp_path / "search.toml"
+    campaign.write_text(SEARCH.replace("replicas = 4", "replicas = 2\nmax_rounds = 3"))  # T = 100: rounds
+    spec = load_search(campaign)
+    store = tmp_path / "s.zarr"
+    run_search(spec, store, classify, max_new_rounds=1, log=lambda s: None)
+    assert main(["analyze", str(store)]) == 0  # consolidates the root's metadata
+    report = run_search(spec, store, classify, log=lambda s: None)
+    assert report.rounds == 3
+    assert not [p for p in (store / "rounds").iterdir() if not p.name.isdigit() and p.name != "zarr.json"]
+    tree = xr.open_datatree(store, engine="zarr")  # default arguments: the consolidated listing
+    assert sorted(tree["rounds"].children) == [f"{r:04d}" for r in range(report.rounds)]
 
 
 def test_dry_run_of_a_search_estimates_and_creates_nothing(search_store, tmp_path, capsys):

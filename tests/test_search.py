@@ -121,9 +121,11 @@ def test_search_resumes_after_a_kill_at_round_granularity(tmp_path):
     whole = run_search(spec, tmp_path / "whole.zarr", classify, log=quiet)
     part = tmp_path / "part.zarr"
     run_search(spec, part, classify, max_new_rounds=2, log=quiet)
-    # a kill during the next round's write leaves its staging folder: it is discarded
-    shutil.copytree(part / "rounds" / "0001", part / "rounds" / ".0002.creating")
+    # a kill during the next round's write leaves its staging folder (beside the store): replaced
+    stray = part.parent / f".{part.name}.round-0002.creating"
+    shutil.copytree(part / "rounds" / "0001", stray)
     resumed = run_search(spec, part, classify, log=quiet)
+    assert not stray.exists()
     assert resumed.rounds == whole.rounds and resumed.collisions == whole.collisions
     np.testing.assert_array_equal(resumed.lam_lo, whole.lam_lo)
     np.testing.assert_array_equal(resumed.lam_hi, whole.lam_hi)
