@@ -14,7 +14,7 @@ import pytest
 from sweepengine.campaign import load_campaign
 from sweepengine.cli import EXIT_BROKEN_PIPE, main
 from sweepengine.runner import run_campaign
-from tests.test_search import SEARCH
+from tests.test_search import SEARCH, stored  # noqa: F401 (a fixture)
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = Path(__file__).parent / "data" / "campaigns" / "tiny.toml"
@@ -28,13 +28,10 @@ def grid_store(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def search_store(tmp_path_factory) -> tuple[Path, Path]:
-    folder = tmp_path_factory.mktemp("cli-search")
-    campaign = folder / "search.toml"
-    campaign.write_text(SEARCH.replace("T = 100.0", "T = 2.0"))
-    store = folder / "s.zarr"
-    assert main(["run", str(campaign), "--store", str(store)]) == 0
-    return campaign, store
+def search_store(stored) -> tuple[Path, Path]:  # noqa: F811 (the imported fixture)
+    """(campaign file, store) of tests/test_search.py's finished tiny search (T = 2)."""
+    folder, store = stored
+    return folder / "good.toml", store
 
 
 def one_line_error(capsys, *needles: str) -> str:

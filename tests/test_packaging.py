@@ -266,10 +266,11 @@ def test_verbosity_flags_set_the_logging_level(tmp_path: Path, flags, shown, hid
 # ---------------------------------------------------------------------------------------------
 
 
-def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
+def _tracked_copy(tmp_path: Path) -> tuple[Path, str]:
+    """A fresh git checkout of the tracked files as they are in the working tree (one commit), and
+    its sha: what a user's clone holds, without build/ or other untracked leftovers."""
     if not (REPO / ".git").exists():
         pytest.skip("not a git checkout")
-    # build from a copy of the tracked files, so a stale build/ folder cannot leak into the wheel
     src = tmp_path / "src"
     names = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout
     for name in filter(None, names.decode().split("\0")):
@@ -280,6 +281,11 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
     for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
         subprocess.run(git + args, check=True, capture_output=True)
     sha = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    return src, sha
+
+
+def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
+    src, sha = _tracked_copy(tmp_path)  # a stale build/ folder cannot leak into the wheel
     out = tmp_path / "wheels"
     build = subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(src)],
@@ -310,18 +316,7 @@ def test_wheel_holds_the_sweepengine_namespace_only(tmp_path: Path) -> None:
 def test_a_wheel_built_from_the_sdist_still_names_its_commit(tmp_path: Path) -> None:
     """``python setup.py sdist`` records the commit in the archive; a wheel built from the
     unpacked archive (no checkout there) carries it, with the whole namespace."""
-    if not (REPO / ".git").exists():
-        pytest.skip("not a git checkout")
-    src = tmp_path / "src"
-    names = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True).stdout
-    for name in filter(None, names.decode().split("\0")):
-        if (REPO / name).is_file():
-            (src / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(REPO / name, src / name)
-    git = ["git", "-C", str(src), "-c", "user.name=test", "-c", "user.email=test@example.org"]
-    for args in (["init", "-q"], ["add", "-A"], ["commit", "-q", "-m", "copy"]):
-        subprocess.run(git + args, check=True, capture_output=True)
-    sha = subprocess.run(git + ["rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    src, sha = _tracked_copy(tmp_path)
     dist = tmp_path / "dist"
     made = subprocess.run([sys.executable, "setup.py", "-q", "sdist", "-d", str(dist)], cwd=src, env=_env(),
                           capture_output=True, text=True, timeout=300)  # fmt: skip

@@ -165,12 +165,23 @@ def test_source_digest_follows_the_code_not_git(tmp_path):
     assert source_digest(b) != source_digest(a)
 
 
+def run_installed(site: Path, code: str, cwd: Path) -> str:
+    """stdout of ``code`` (with ``p`` = sweepengine.provenance) in a fresh Python that imports the
+    package from ``site`` only (-P: not from the checkout); PATH passed, so git is found."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-P", "-c", "import sweepengine.provenance as p; " + code], cwd=cwd,
+                       env={"PYTHONPATH": str(site), "PATH": os.environ["PATH"]},
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
 def test_source_digest_is_the_same_for_the_installed_layout(tmp_path):
     """Installed, kernels/ and analysis/ sit inside the sweepengine package (setup.py maps them): the
     running package's digest there equals the checkout's, and analysis/ still does not count."""
     import shutil
-    import subprocess
-    import sys
 
     from sweepengine.provenance import source_digest
 
@@ -182,12 +193,8 @@ def test_source_digest_is_the_same_for_the_installed_layout(tmp_path):
     shutil.copytree(repo / "analysis", site / "sweepengine" / "analysis", ignore=ignore)
 
     def installed_digest() -> str:
-        code = "import sweepengine.provenance as p; print(p.__file__); print(p.source_digest())"
-        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path,
-                           env={"PYTHONPATH": str(site), "PATH": os.environ["PATH"]},
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        where, digest = r.stdout.split()
+        out = run_installed(site, "print(p.__file__); print(p.source_digest())", tmp_path)
+        where, digest = out.split()
         assert Path(where).resolve().is_relative_to(site.resolve())  # the copy ran, not the checkout
         return digest
 
@@ -205,7 +212,6 @@ def test_code_version_of_an_install_inside_another_repository(tmp_path):
     'unknown'. The checkout itself reports its own HEAD."""
     import shutil
     import subprocess
-    import sys
 
     from sweepengine.provenance import code_version
 
@@ -221,12 +227,7 @@ def test_code_version_of_an_install_inside_another_repository(tmp_path):
     shutil.copytree(repo / "sweepengine", site / "sweepengine", ignore=shutil.ignore_patterns("__pycache__"))
 
     def installed_version() -> str:
-        code = "import sweepengine.provenance as p; print(p.code_version())"
-        r = subprocess.run([sys.executable, "-P", "-c", code], cwd=tmp_path,
-                           env={"PYTHONPATH": str(site), "PATH": os.environ["PATH"]},
-                           capture_output=True, text=True, timeout=60)  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        return r.stdout.strip()
+        return run_installed(site, "print(p.code_version())", tmp_path).strip()
 
     (site / "sweepengine" / "BUILD_COMMIT").unlink(missing_ok=True)
     assert installed_version() == "unknown"
