@@ -10,13 +10,18 @@ and noise level. This module adds
 - ``mill_intervals`` / ``escape_statistics``: the switching statistics under noise. A replica is
   *in a mill* at save point k when, over the trailing window of ``window`` save points, the mean
   |L| exceeds ``mill_angular_momentum`` and the mean polarization stays below the classifier's
-  ``flock_polarization`` and the swarms are bound (separation < ``scatter_separation``). Replicas in
-  a mill at a start time past the collision's transient are followed; one *escapes* at the first
-  later point where it is no longer in a mill. Per noise level: the fraction of them that escape
-  within the run (Wilson
-  95 % interval) and the mean time to escape, estimated for a constant escape rate (exponential
-  waiting times, right-censored at the end of the run): mean = total time at risk / escapes, with
-  the exact chi-square 95 % interval (time-censored Poisson process).
+  ``flock_polarization`` and the swarms are bound (separation < ``scatter_separation``). It has
+  *left the mill's basin* (``escaped_state``) when, over the same trailing window, the mean
+  polarization reaches ``flock_polarization`` (one translating flock) or the mean separation
+  reaches ``scatter_separation`` (the swarms fly apart): the classifier's flock and scatter.
+  Replicas in a mill at a start time past the collision's transient are followed; one *escapes*
+  at the first later point where it has left the basin. A spell of the merged swarms with low
+  |L| and low P (rotation lost for a while, not translating) is not an escape: at N = 10 most
+  such spells turn back into a mill (docs/delay-noise.md §5). Per noise level: the fraction of
+  the followed replicas that escape within the run (Wilson 95 % interval) and the mean time to
+  escape, estimated for a constant escape rate (exponential waiting times, right-censored at the
+  end of the run): mean = total time at risk / escapes, with the exact chi-square 95 % interval
+  (time-censored Poisson process).
 
 The figures (``tau_map``, ``noise_map``, ``escape`` of ``sweepengine plot``) are drawn by
 ``plots_delay``; this module imports no matplotlib.
@@ -52,13 +57,9 @@ def parameter_maps(cells: xr.Dataset, axis: str, at: dict | None = None) -> xr.D
     return out
 
 
-def in_mill(
-    series: np.ndarray,
-    window: int = WINDOW,
-    mill_angular_momentum: float = MILL_ANGULAR_MOMENTUM,
-    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
-) -> np.ndarray:
-    """Bool [..., K]: the trailing ``window`` save points look like a mill (see the module doc)."""
+def _trailing(series: np.ndarray, window: int) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Trailing means over ``window`` save points of |L|, P and the separation [..., K], and where
+    they are defined: a full window, and a run that stayed finite."""
     s = np.asarray(series, dtype=np.float64)
 
     def trailing_mean(a: np.ndarray) -> np.ndarray:
@@ -68,27 +69,52 @@ def in_mill(
         lo = np.maximum(k + 1 - window, 0)
         return (c[..., k + 1] - c[..., lo]) / (k + 1 - lo)
 
-    L = trailing_mean(np.abs(s[..., INDEX["angular_momentum"]]))
-    P = trailing_mean(s[..., INDEX["polarization"]])
-    sep = trailing_mean(s[..., INDEX["separation"]])
+    means = {
+        "L": trailing_mean(np.abs(s[..., INDEX["angular_momentum"]])),
+        "P": trailing_mean(s[..., INDEX["polarization"]]),
+        "sep": trailing_mean(s[..., INDEX["separation"]]),
+    }
     full = np.arange(s.shape[-2]) >= window - 1
     ok = np.all(s[..., INDEX["finite"]] != 0, axis=-1, keepdims=True)
+    return means, full & ok
+
+
+def in_mill(
+    series: np.ndarray,
+    window: int = WINDOW,
+    mill_angular_momentum: float = MILL_ANGULAR_MOMENTUM,
+    thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS,
+) -> np.ndarray:
+    """Bool [..., K]: the trailing ``window`` save points look like a mill (see the module doc)."""
+    m, defined = _trailing(series, window)
     return (
-        full
-        & ok
-        & (L > mill_angular_momentum)
-        & (P < thresholds.flock_polarization)
-        & (sep < thresholds.scatter_separation)
+        defined
+        & (m["L"] > mill_angular_momentum)
+        & (m["P"] < thresholds.flock_polarization)
+        & (m["sep"] < thresholds.scatter_separation)
     )
 
 
-def mill_intervals(mill: np.ndarray, times: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(milling [...] bool, escaped [...] bool, time in the mill [...]) from ``in_mill`` [..., K].
+def escaped_state(
+    series: np.ndarray, window: int = WINDOW, thresholds: ClassifierThresholds = DEFAULT_THRESHOLDS
+) -> np.ndarray:
+    """Bool [..., K]: the trailing ``window`` save points have left the mill's basin, as one
+    translating flock (mean P >= flock_polarization) or apart (mean separation >=
+    scatter_separation); see the module doc."""
+    m, defined = _trailing(series, window)
+    return defined & ((m["P"] >= thresholds.flock_polarization) | (m["sep"] >= thresholds.scatter_separation))
+
+
+def mill_intervals(
+    mill: np.ndarray, gone: np.ndarray, times: np.ndarray, start: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(milling [...] bool, escaped [...] bool, time in the mill [...]) from ``in_mill`` and
+    ``escaped_state`` [..., K].
 
     A replica is followed when it is in a mill at the first save point at or after ``start`` (past
-    the collision's transient); it escapes at the first later save point where it is not in a mill.
-    Time in the mill: from ``start`` to the escape, or to the end of the run (censored); 0 where
-    the replica was not milling at ``start``.
+    the collision's transient); it escapes at the first later save point where it has left the
+    mill's basin (``gone``). Time in the mill: from ``start`` to the escape, or to the end of the
+    run (censored); 0 where the replica was not milling at ``start``.
     """
     mill = np.asarray(mill, dtype=bool)
     times = np.asarray(times, dtype=np.float64)
@@ -96,7 +122,7 @@ def mill_intervals(mill: np.ndarray, times: np.ndarray, start: float) -> tuple[n
     if k0 >= times.size - 1:
         raise ValueError(f"start={start!r} leaves no save point to escape in (run ends at {times[-1]!r})")
     milling = mill[..., k0]
-    left = (np.arange(mill.shape[-1]) > k0) & ~mill
+    left = (np.arange(mill.shape[-1]) > k0) & np.asarray(gone, dtype=bool)
     escaped = milling & left.any(-1)
     k1 = np.where(escaped, np.argmax(left, axis=-1), mill.shape[-1] - 1)
     duration = np.where(milling, times[k1] - times[k0], 0.0)
@@ -123,7 +149,8 @@ def escape_statistics(
     times = np.asarray(ds["time"].values, dtype=np.float64)
     series = ds["series"].transpose(..., "time", "feature")
     start = times[0] + 0.25 * (times[-1] - times[0]) if start is None else float(start)
-    mill_intervals(np.zeros((1, times.size), bool), times, start)  # a bad start fails here, before any work
+    none = np.zeros((1, times.size), bool)
+    mill_intervals(none, none, times, start)  # a bad start fails here, before any work
     dims = series.dims[:-2]
     keep = [d for d in (axis, "lam") if d in dims]
     if axis not in keep:
@@ -134,7 +161,10 @@ def escape_statistics(
     def intervals(block: np.ndarray) -> np.ndarray:
         """[..., K, F] records -> [..., 3]: (followed, escaped, time in the mill) per replica."""
         entered, escaped, duration = mill_intervals(
-            in_mill(block, window, mill_angular_momentum, thresholds), times, start
+            in_mill(block, window, mill_angular_momentum, thresholds),
+            escaped_state(block, window, thresholds),
+            times,
+            start,
         )
         return np.stack([entered, escaped, duration], axis=-1).astype(np.float64)
 

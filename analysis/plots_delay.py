@@ -125,7 +125,7 @@ def _draw_escape(fig, a, b, stats: xr.Dataset) -> None:
     b.set_yscale("log")
     a.set_xlabel(r"noise $D_\xi$")
     b.set_xlabel(r"noise $D_\xi$")
-    a.set_ylabel(f"fraction leaving the mill, t = {stats.attrs['start']:g} to {stats.attrs['run_time']:g}")
+    a.set_ylabel(f"fraction escaping (flock or apart), t = {stats.attrs['start']:g} to {stats.attrs['run_time']:g}")
     b.set_ylabel("mean escape time (exponential, censored)")
     a.legend(fontsize=7)
     if b.get_legend_handles_labels()[0]:

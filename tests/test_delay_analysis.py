@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
-from sweepengine.analysis.delay_noise import escape_statistics, in_mill, mill_intervals, parameter_maps, wilson
+from sweepengine.analysis.delay_noise import (
+    escape_statistics,
+    escaped_state,
+    in_mill,
+    mill_intervals,
+    parameter_maps,
+    wilson,
+)
 from sweepengine.features import FEATURE_NAMES, INDEX
 
 
@@ -28,14 +35,42 @@ def test_mill_intervals_follow_the_replicas_milling_at_the_start():
     starts = np.array([[[20.0, 30.0, 1e9]], [[20.0, 40.0, 70.0]]])
     ends = np.array([[[1e9, 1e9, 1e9]], [[80.0, 140.0, 1e9]]])
     ds = synthetic_store(starts, ends, times)
-    mill = in_mill(ds["series"].values, window=10)
-    milling, escaped, duration = mill_intervals(mill, times, start=50.0)
+    series = ds["series"].values
+    milling, escaped, duration = mill_intervals(in_mill(series, 10), escaped_state(series, 10), times, start=50.0)
     # the third replica of the second row starts milling only after t = 50: not followed
     assert milling.tolist() == [[[True, True, False]], [[True, True, False]]]
     assert escaped.tolist() == [[[False, False, False]], [[True, True, False]]]
-    # the detection lags the exit by half the trailing window
-    np.testing.assert_allclose(duration[1, 0, :2], [80 - 50 + 5, 140 - 50 + 5], atol=1.0)
+    # the detection lags the exit: the trailing mean separation (0.5 -> 30) reaches 20 once 2/3
+    # of the 10-point window is past the exit (P, 0.1 -> 0.95, would reach 0.7 only after 0.71 of it)
+    lag = np.ceil(10 * (20.0 - 0.5) / (30.0 - 0.5)) - 1  # save points after the first one outside
+    np.testing.assert_allclose(duration[1, 0, :2], [80 - 50 + lag, 140 - 50 + lag], atol=1.0)
     np.testing.assert_allclose(duration[0, 0, :2], [199 - 50, 199 - 50])  # censored at the end
+
+
+def test_a_spell_without_rotation_that_turns_back_into_a_mill_is_not_an_escape():
+    """Merged swarms that lose their rotation for a while (|L| 0.3, P 0.2, bound) and then mill
+    again never left the mill's basin; one that becomes a translating flock (P 0.95, still bound)
+    did, at the flock. Seen at N = 10: most such spells return (docs/delay-noise.md §5)."""
+    times = np.arange(0, 300.0, 1.0)
+    s = np.zeros((3, times.size, len(FEATURE_NAMES)), np.float32)
+    s[..., INDEX["finite"]] = 1.0
+    s[..., INDEX["angular_momentum"]] = 0.9
+    s[..., INDEX["polarization"]] = 0.1
+    s[..., INDEX["separation"]] = 0.5
+    spell = (times >= 100) & (times < 180)
+    s[0][spell, INDEX["angular_momentum"]] = 0.3  # replica 0: a spell without rotation, then a mill
+    s[0][spell, INDEX["polarization"]] = 0.2
+    s[1][times >= 100, INDEX["angular_momentum"]] = 0.3  # replica 1: the same, for good
+    s[1][times >= 100, INDEX["polarization"]] = 0.2
+    s[2][times >= 150, INDEX["angular_momentum"]] = 0.05  # replica 2: one translating flock
+    s[2][times >= 150, INDEX["polarization"]] = 0.95
+    mill = in_mill(s, 10)
+    assert not mill[0, 120] and mill[0, 250]  # it did leave the mill state, and came back
+    milling, escaped, duration = mill_intervals(mill, escaped_state(s, 10), times, start=50.0)
+    assert milling.tolist() == [True, True, True]
+    assert escaped.tolist() == [False, False, True]
+    # P's trailing mean (0.1 -> 0.95) reaches 0.7 once ceil(10 x 0.6 / 0.85) = 8 points are flock
+    np.testing.assert_allclose(duration, [299 - 50, 299 - 50, 150 + 7 - 50])
 
 
 def test_escape_statistics_estimate_an_exponential_escape_time():
