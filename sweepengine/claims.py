@@ -8,10 +8,14 @@ removes it once the unit's ``unit_done`` flag is written. A joining driver takes
 is pending and unclaimed, and reads ``unit_done`` again after winning the claim (the unit may
 have been finished between its first read and the claim).
 
-A claim expires when its owner is gone: on the same host, its pid is not alive; on any host, its
-heartbeat is older than ``STALE_SECONDS``. An expired claim is broken by renaming it to a unique
-name (one breaker wins the rename) and checking that the renamed file is the expired claim that
-was read; then the unit is claimed the normal way.
+A claim expires when its owner is gone: on the same host, its pid is not alive (a zombie, killed
+but not yet reaped by its parent, counts as gone); on any host, its heartbeat is older than
+``STALE_SECONDS``. An expired claim is broken by renaming it to a unique name (one breaker wins the
+rename) and checking that the renamed file is the expired claim that was read; then the unit is
+claimed the normal way. The first expired claim of a holder a driver meets makes it break all of
+that holder's expired claims at once and log one line for them (per unit: debug level).
+``scan_claims`` / ``describe_claims`` tell live claims from expired (stale) ones without changing
+anything (``sweepengine status``).
 
 ``store_lock`` serialises the read-modify-write of the small per-unit record arrays
 (``unit_done``, ``unit_started``, ``unit_finished``: many units share one chunk) between drivers
@@ -30,7 +34,7 @@ import socket
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -61,13 +65,56 @@ def store_lock(store: str | os.PathLike) -> Iterator[None]:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` of this host runs; a zombie (dead, its parent has not reaped it) does not."""
+    if pid <= 0:  # never a driver's pid (and os.kill(0, 0) signals the process group)
+        return False
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
+        pass  # alive, another user's
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:  # ended since, unless there is no /proc (not Linux): then trust kill
+        return not Path("/proc/self/stat").exists()
+    except OSError:
         return True
-    return True
+    fields = stat.rpartition(")")[2].split()  # after "pid (comm)": the comm may hold spaces
+    return not fields or fields[0] not in ("Z", "X", "x")
+
+
+def _expiry(content: dict, mtime: float, host: str, stale_seconds: float, own_pid: int | None = None) -> str | None:
+    """Why a claim (content, file mtime) has expired, "not running" or "no heartbeat"; None if it has not."""
+    pid = content.get("pid")
+    if content.get("host") == host and isinstance(pid, int) and pid != own_pid and not _pid_alive(pid):
+        return "not running"
+    if time.time() - mtime > stale_seconds:
+        return "no heartbeat"
+    return None
+
+
+def _holder_key(content: dict) -> tuple:
+    """Which driver a claim is of: its token (unique per driver), else its pid and host."""
+    return (content.get("token"), content.get("pid"), content.get("host"))
+
+
+def _who(content: dict) -> str:
+    pid, host = content.get("pid"), content.get("host")
+    return f"pid {pid} on {host}" if pid is not None else "a driver whose claim file is unreadable"
+
+
+def _ago(seconds: float) -> str:
+    seconds = max(0.0, seconds)
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _units(n: int, word: str = "unit") -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
 
 def _read(path: Path) -> dict | None:
@@ -111,6 +158,7 @@ class Claims:
         self.stale_seconds = stale_seconds
         self.heartbeat_seconds = heartbeat_seconds
         self.held: set[int] = set()
+        self._taken_over: set[tuple] = set()  # holders whose expired claims this driver broke
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._beat = threading.Thread(target=self._heartbeat, name="sweepengine-heartbeat", daemon=True)
@@ -125,10 +173,10 @@ class Claims:
 
     def expired(self, content: dict, mtime: float) -> bool:
         """Whether a claim (its content and file mtime) belongs to a driver that is gone."""
-        if time.time() - mtime > self.stale_seconds:
-            return True
-        pid, host = content.get("pid"), content.get("host")
-        return host == self.host and isinstance(pid, int) and pid != self.pid and not _pid_alive(pid)
+        return self._expiry(content, mtime) is not None
+
+    def _expiry(self, content: dict, mtime: float) -> str | None:
+        return _expiry(content, mtime, self.host, self.stale_seconds, own_pid=self.pid)
 
     def holder(self, unit: int) -> dict | None:
         """The live owner of ``unit``'s claim (content), or None if unclaimed or expired."""
@@ -162,30 +210,63 @@ class Claims:
         return False
 
     def _break_if_expired(self, unit: int) -> bool:
-        """Remove ``unit``'s claim if it has expired; True if it is gone now (claim again)."""
+        """Remove ``unit``'s claim if it has expired; True if it may be gone now (claim again).
+
+        The first expired claim of a holder breaks all of that holder's expired claims
+        (``_take_over``: one log line); later ones, expired since, are broken one by one.
+        """
         p = self.path(unit)
         claim = _read_claim(p)
         if claim is None:
             return True
-        if not self.expired(*claim):
+        why = self._expiry(*claim)
+        if why is None:
             return False
-        content = claim[0]
+        key = _holder_key(claim[0])
+        if key not in self._taken_over:
+            self._taken_over.add(key)
+            self._take_over(key, why, claim[1])
+            return True  # if a fresh claim replaced it meanwhile, the next O_EXCL fails and it is read again
+        if self._break(p, claim[0]) == "kept":
+            return False
+        log.debug(f"unit {unit}: claim of {_who(claim[0])} expired ({why}); taking it")
+        return True
+
+    def _take_over(self, key: tuple, why: str, mtime: float) -> None:
+        """Break every expired claim of the holder ``key``; one log line for them all."""
+        n, who = 0, None
+        for p in sorted(self.folder.glob("unit-*.json")):
+            claim = _read_claim(p)
+            if claim is None or _holder_key(claim[0]) != key or self._expiry(*claim) is None:
+                continue
+            who = _who(claim[0])
+            if self._break(p, claim[0]) == "broken":
+                n += 1
+                log.debug(f"{p.stem}: claim of {who} expired ({why}); taking it")
+        if n:
+            state = "which is no longer running"
+            if why != "not running":
+                state = f"whose heartbeat stopped {_ago(time.time() - mtime)} ago"
+            log.info(f"taking over {_units(n)} claimed by {who}, {state}")
+
+    def _break(self, p: Path, content: dict) -> str:
+        """Break the expired claim ``p`` read as ``content``: "broken" (by this driver), "gone"
+        (another driver broke it first) or "kept" (a fresh claim had replaced it: put back)."""
         aside = p.with_name(f"{p.name}.expired-{self.token}")
         try:
             os.rename(p, aside)
         except FileNotFoundError:
-            return True  # another driver broke it first
+            return "gone"
         if _read(aside) == content:
-            log.info(f"unit {unit}: claim of pid {content.get('pid')} on {content.get('host')} expired; taking it")
             aside.unlink(missing_ok=True)
-            return True
+            return "broken"
         # we renamed a fresh claim that replaced the expired one meanwhile: put it back
         try:
             os.link(aside, p)
         except FileExistsError:
             pass
         aside.unlink(missing_ok=True)
-        return False
+        return "kept"
 
     def release(self, unit: int) -> None:
         """Give ``unit`` back (after writing it, or when not computing it after all)."""
@@ -229,22 +310,62 @@ class Claims:
         self.close()
 
 
+def scan_claims(
+    store: str | os.PathLike, stale_seconds: float = STALE_SECONDS, skip: Collection[int] = ()
+) -> tuple[list[dict], list[dict]]:
+    """The claims on the store at ``store``, (live, stale), but those of units in ``skip``; reads only.
+
+    Each is the claim's content with ``unit`` (from the file name), ``age`` (s since its last
+    heartbeat) and, if stale, ``expired`` ("not running" or "no heartbeat") added.
+    """
+    host, live, stale = socket.gethostname(), [], []
+    skip = {int(u) for u in skip}
+    for p in sorted(claims_dir(store).glob("unit-*.json")):
+        try:
+            unit = int(p.stem.split("-")[1])
+        except ValueError:
+            continue
+        claim = _read_claim(p)
+        if claim is None or unit in skip:
+            continue
+        content, mtime = claim
+        why = _expiry(content, mtime, host, stale_seconds)
+        entry = content | {"unit": unit, "age": time.time() - mtime}
+        if why is None:
+            live.append(entry)
+        else:
+            stale.append(entry | {"expired": why})
+    return live, stale
+
+
 def live_claims(store: str | os.PathLike, stale_seconds: float = STALE_SECONDS) -> list[dict]:
     """The unexpired claims on the store at ``store`` (their contents); reads only."""
-    host, now, out = socket.gethostname(), time.time(), []
-    for p in sorted(claims_dir(store).glob("unit-*.json")):
-        content = _read(p)
-        try:
-            mtime = p.stat().st_mtime
-        except FileNotFoundError:
-            continue
-        if content is None or now - mtime > stale_seconds:
-            continue
-        pid = content.get("pid")
-        if content.get("host") == host and isinstance(pid, int) and not _pid_alive(pid):
-            continue
-        out.append(content)
-    return out
+    return scan_claims(store, stale_seconds)[0]
+
+
+def describe_claims(store: str | os.PathLike, done: Collection[int] = ()) -> list[str]:
+    """Lines for ``sweepengine status``: units being computed now (live claims) and stale claims
+    of stopped drivers, not counting units in ``done`` (a claim left on a written unit); reads only."""
+    live, stale = scan_claims(store, skip=done)
+    lines = []
+    if live:
+        drivers = sorted({_who(c) for c in live})
+        lines.append(f"being computed now: {len(live)} units by {len(drivers)} driver(s) ({', '.join(drivers)})")
+    if stale:
+        holders: dict[tuple, list[dict]] = {}
+        for c in stale:
+            holders.setdefault(_holder_key(c), []).append(c)
+        notes = []
+        for cs in holders.values():
+            c = min(cs, key=lambda c: c["age"])
+            why = "no longer running" if c["expired"] == "not running" else f"no heartbeat for {_ago(c['age'])}"
+            notes.append(f"{_who(c)}, {why}")
+        of = "a stopped driver" if len(holders) == 1 else f"{len(holders)} stopped drivers"
+        them = "it" if len(stale) == 1 else "them"
+        lines.append(
+            f"{_units(len(stale), 'stale claim')} of {of} ({'; '.join(sorted(notes))}): the next run takes {them} over"
+        )
+    return lines
 
 
 def read_writes(store: str | os.PathLike) -> list[dict]:

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from sweepengine.campaign import CampaignSpec
-from sweepengine.claims import Claims, live_claims
+from sweepengine.claims import Claims, describe_claims
 from sweepengine.features import FEATURE_NAMES
 from sweepengine.geometry import GEOMETRY_CONVENTION
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
@@ -221,36 +221,45 @@ def open_or_create(spec: CampaignSpec, path: str | Path, device: str, device_nam
     return CampaignWriter(path), grid
 
 
-def make_tasks(spec: CampaignSpec, grid: Grid, units: list[int], seeds: np.ndarray) -> list[Task]:
-    """Group ``units`` into tasks of one (N, N_B) each, up to systems_per_batch cells per task."""
+def pack_units(spec: CampaignSpec, grid: Grid, units: list[int]) -> list[list[int]]:
+    """``units`` in engine batches: one (N, N_B) each, up to systems_per_batch cells per batch."""
     axis = {a: k for k, a in enumerate(grid.axes)}
     groups: dict[tuple[int, ...], list[int]] = {}
     for u in units:
         region = grid.unit_region(u)
         key = tuple(region[axis[a]].start for a in ("N", "N_B") if a in axis)
         groups.setdefault(key, []).append(u)
-    flat_seeds = seeds.reshape(-1)
-    fast_math = spec.fast_math is not None and "fast_math" in CollisionBatch.__dataclass_fields__
-    tasks = []
+    batches = []
     for members in groups.values():
         batch: list[int] = []
         size = 0
-        for u in members + [None]:
-            n = 0 if u is None else int(np.prod([r.stop - r.start for r in grid.unit_region(u)]))
-            if batch and (u is None or size + n > spec.systems_per_batch):
-                cells = [grid.unit_cells(v) for v in batch]
-                flat = np.concatenate(cells)
-                kwargs = batch_kwargs(spec, flat, flat_seeds[flat])
-                if spec.snapshot_interval is not None:
-                    kwargs["snapshot_systems"] = tuple(range(len(flat)))
-                if fast_math:
-                    kwargs["fast_math"] = spec.fast_math
-                shapes = tuple(tuple(r.stop - r.start for r in grid.unit_region(v)) for v in batch)
-                tasks.append(Task(tuple(batch), tuple(len(c) for c in cells), shapes, kwargs))
+        for u in members:
+            n = int(np.prod([r.stop - r.start for r in grid.unit_region(u)]))
+            if batch and size + n > spec.systems_per_batch:
+                batches.append(batch)
                 batch, size = [], 0
-            if u is not None:
-                batch.append(u)
-                size += n
+            batch.append(u)
+            size += n
+        if batch:
+            batches.append(batch)
+    return batches
+
+
+def make_tasks(spec: CampaignSpec, grid: Grid, units: list[int], seeds: np.ndarray) -> list[Task]:
+    """One task per engine batch of ``units`` (``pack_units``)."""
+    flat_seeds = seeds.reshape(-1)
+    fast_math = spec.fast_math is not None and "fast_math" in CollisionBatch.__dataclass_fields__
+    tasks = []
+    for batch in pack_units(spec, grid, units):
+        cells = [grid.unit_cells(v) for v in batch]
+        flat = np.concatenate(cells)
+        kwargs = batch_kwargs(spec, flat, flat_seeds[flat])
+        if spec.snapshot_interval is not None:
+            kwargs["snapshot_systems"] = tuple(range(len(flat)))
+        if fast_math:
+            kwargs["fast_math"] = spec.fast_math
+        shapes = tuple(tuple(r.stop - r.start for r in grid.unit_region(v)) for v in batch)
+        tasks.append(Task(tuple(batch), tuple(len(c) for c in cells), shapes, kwargs))
     return tasks
 
 
@@ -447,6 +456,7 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
     return {
         "cells": spec.n_cells,
         "units": grid.n_units,
+        "batches": len(pack_units(spec, grid, list(range(grid.n_units)))),
         "store_bytes": spec.n_cells * cell_bytes,
         "batch_bytes": batch * (cell_bytes + 4 * 4 * int(M.max()) * 2 * 6 + history),
         "pair_evals": pair_evals,
@@ -458,19 +468,21 @@ def estimate(spec: CampaignSpec) -> dict[str, float]:
 def format_estimate(spec: CampaignSpec, workers: int = 1) -> str:
     """Human-readable ``estimate`` (the --dry-run output)."""
     e = estimate(spec)
+    busy = max(1, min(workers, e["batches"]))  # a batch is one task: more workers than batches idle
     shape = " x ".join(f"{a}={n}" for a, n in zip(spec.grid_axes, spec.shape, strict=True))
     return "\n".join(
         [
             f"campaign {spec.name or '(unnamed)'}  hash {spec.campaign_hash[:12]}",
-            f"grid: {shape} = {e['cells']} cells in {e['units']} units",
+            f"grid: {shape} = {e['cells']} cells in {e['units']} units, {e['batches']} engine batch(es)",
             f"time steps per system: {round(spec.T / spec.dt)} (dt={spec.dt:g}, T={spec.T:g}); "
             f"saves: {round(spec.T / spec.save_interval) + 1}",
             f"store size: {_bytes(e['store_bytes'])} uncompressed; engine batch of {spec.systems_per_batch}: "
             f"about {_bytes(e['batch_bytes'])}",
             f"work: {e['pair_evals']:.3g} directed pair-force evaluations ({e['loop_pair_evals']:.3g} in the "
             f"time loop, the measure of `status`); at an assumed {CPU_PAIR_RATE:.2g}/s per CPU process: at most "
-            f"about {format_duration(e['cpu_seconds'] / max(1, workers))} on {max(1, workers)} CPU process(es) "
-            "(early exit shortens it; GPU: measure with a short run)",
+            f"about {format_duration(e['cpu_seconds'] / busy)} on {max(1, workers)} CPU process(es)"
+            + (f", of which only {busy} can have a batch to run" if busy < workers else "")
+            + " (early exit shortens it; GPU: measure with a short run)",
         ]
     )
 
@@ -557,11 +569,8 @@ def format_status(path: str | Path) -> str:
 
 
 def _claims_line(path: str | Path) -> list[str]:
-    held = live_claims(path)
-    if not held:
-        return []
-    drivers = sorted({f"pid {c.get('pid')} on {c.get('host')}" for c in held})
-    return [f"being computed now: {len(held)} units by {len(drivers)} driver(s) ({', '.join(drivers)})"]
+    """Units being computed now and stale claims of stopped drivers (``claims.describe_claims``)."""
+    return describe_claims(path, done=np.flatnonzero(CampaignWriter(path, mode="r").done()).tolist())
 
 
 def _union_length(start: np.ndarray, end: np.ndarray) -> float:

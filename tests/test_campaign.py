@@ -20,6 +20,7 @@ import pytest
 from sweepengine.campaign import QUICKSTART, CampaignError, default_campaign, load_campaign, parse_campaign
 from sweepengine.cli import main
 from sweepengine.grid import cell_seeds, make_grid
+from sweepengine.runner import pack_units
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).parent / "data" / "campaigns"
@@ -182,6 +183,15 @@ def test_dry_run_prints_size_and_estimate_and_creates_nothing(tmp_path: Path, ca
     out = capsys.readouterr().out
     assert "48 cells in 6 units" in out and "store size" in out and "pair-force evaluations" in out and "/s" in out
     assert not store.exists()
+    # the quickstart's 48 cells fit one engine batch of 64: a second worker has nothing to run, so
+    # the time on 2 processes is the time on 1 (runner.pack_units; the run's own batching)
+    one = out.split("at most about ")[1].split(" on ")[0]
+    assert main(["run", "--store", str(store), "--dry-run", "--workers", "2"]) == 0
+    two = capsys.readouterr().out
+    assert "1 engine batch(es)" in two and "of which only 1 can have a batch to run" in two
+    assert two.split("at most about ")[1].split(" on ")[0] == one
+    spec = load_campaign(TINY)  # 12 cells, 4 per batch: 3 batches, each of the 2 workers busy
+    assert len(pack_units(spec, make_grid(spec), list(range(make_grid(spec).n_units)))) == 3
 
 
 def test_delay_and_noise_axes_go_last_and_default_to_zero():

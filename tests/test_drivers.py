@@ -107,13 +107,16 @@ def test_claims_of_dead_drivers_expire_and_live_ones_are_respected(reference, tm
     path = tmp_path / "claimed.zarr"
     open_or_create(spec, path, "cpu", "CPU")
     here = socket.gethostname()
-    _claim_file(path, 0, _dead_pid(), here)  # this host, process gone
+    dead = _dead_pid()
+    _claim_file(path, 0, dead, here)  # this host, process gone
     _claim_file(path, 1, 1, "elsewhere", age=3600.0)  # another host, heartbeat an hour old
     live = _claim_file(path, 2, 1, "elsewhere")  # another host, fresh heartbeat: respected
     proc = _start(path)
     out, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert "1 pending units are being computed by other drivers" in err  # logged (stderr)
+    assert f"taking over 1 unit claimed by pid {dead} on {here}, which is no longer running" in err
+    assert "taking over 1 unit claimed by pid 1 on elsewhere, whose heartbeat stopped 60 min ago" in err
     writes = _writes_per_unit(path)
     assert writes == collections.Counter(u for u in range(12) if u != 2)
     assert not bool(xr.open_zarr(path).unit_done.values[2]) and live.exists()
@@ -121,9 +124,13 @@ def test_claims_of_dead_drivers_expire_and_live_ones_are_respected(reference, tm
     # the other host's driver dies: its heartbeat stops, the claim expires, the unit is taken
     old = time.time() - 3600.0
     os.utime(live, (old, old))
+    status = format_status(path)
+    assert "being computed now" not in status
+    assert "1 stale claim of a stopped driver (pid 1 on elsewhere, no heartbeat for 60 min)" in status
     again = _start(path)
     out, err = again.communicate(timeout=600)
     assert again.returncode == 0, err
+    assert "taking over 1 unit claimed by pid 1 on elsewhere, whose heartbeat stopped 60 min ago" in err
     assert _writes_per_unit(path) == collections.Counter(range(12))
     assert_same_store(path, reference)
 
