@@ -482,8 +482,14 @@ def main(argv=None) -> int:
     print(f"wrote {out} ({report['wall_s']:.0f} s)")
     if not a.no_plot:
         plot = REPO / "bench" / "plot_results.py"
+        if not plot.is_file():  # an installed package: bench/ is part of the repository, not of the wheel
+            print("no plot: bench/plot_results.py is in the repository checkout, not in an install", file=sys.stderr)
+            return 0
         r = subprocess.run([sys.executable, str(plot), str(out)], capture_output=True, text=True)
         print(r.stdout.strip() or r.stderr.strip())
+        if r.returncode != 0:
+            print(f"bench/plot_results.py failed (exit {r.returncode}); the results are in {out}", file=sys.stderr)
+            return 1
     return 0
 
 

@@ -391,6 +391,9 @@ def _replay(args: argparse.Namespace) -> int:
     single = len(args.log) == 1 and not args.table and (not Path(args.log[0]).is_dir() or is_bag(Path(args.log[0])))
     if problem := _out_folder_problem(args.out):
         return _error(problem)
+    missing = [log for log in args.log if not Path(log).exists()]
+    if missing:
+        return _error(f"{missing[0]}: no such log file or folder")
     try:
         if single:
             meta = args.meta or sidecar_of(Path(args.log[0]))

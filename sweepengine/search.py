@@ -407,19 +407,22 @@ def run_search(
         create_search_store(store, attrs)
     seed_rule = attrs.get("engine_seed")
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
-    if rounds:
-        log(f"{store}: resuming after {len(rounds)} stored round(s)")
+    stored = len(rounds)
     new = 0
     while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
         states = cell_states(spec, rounds)
         k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket if not rounds else None)
         if not plan:
             break
+        if stored and not new:
+            log(f"{store}: resuming after {stored} stored round(s)")
         out = run_round(spec, plan, len(rounds), classify, seed_rule)
         write_search_round(store, len(rounds), out["data"], out["attrs"])
         rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
         new += 1
         log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k}")
+    if stored and not new and max_new_rounds != 0:
+        log(f"{store}: search already complete ({stored} rounds stored); nothing to run")
     report = search_result(spec, rounds)
     return SearchReport(**{**report.__dict__, "seconds": time.time() - t0})
 

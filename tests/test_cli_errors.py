@@ -207,3 +207,16 @@ def test_ctrl_c_during_a_search_keeps_its_rounds_and_says_how_to_resume(tmp_path
     assert again.returncode == 0, again.stderr
     assert f"resuming after {len(kept)} stored round(s)" in again.stdout
     assert "collisions in" in again.stdout
+
+
+def test_running_a_finished_search_again_says_it_is_complete(search_store, capsys):
+    campaign, store = search_store
+    capsys.readouterr()
+    assert main(["run", str(campaign), "--store", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert "search already complete" in out and "resuming" not in out
+
+
+def test_replay_of_a_missing_log_names_the_log_not_its_sidecar(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "nonexist.csv")]) == 2
+    one_line_error(capsys, "nonexist.csv: no such log file or folder")
