@@ -8,7 +8,8 @@ spacing / sqrt(12)) and the replicas (binomial error sqrt(1/4n) of a fraction ne
 into a lam error by the fraction's slope across the bracket), capped at the bracket width. The
 theory says N lam_min / v^2 (v^2 = alpha/beta) depends on (C, l) only: ``collapse`` forms those
 points, ``collapse_spread`` measures how well they collapse and ``fit_power_law`` fits
-y = a x^b with x = C/l - 1 (weighted least squares in log-log). Pure NumPy.
+y = a x^b with x = C/l - 1 (least squares in log-log; no error estimate through two points).
+Pure NumPy.
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ def collapse_spread(x: np.ndarray, y: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class PowerLawFit:
-    """y = a x^b: amplitude a, exponent b, their standard errors, points used, rms of log residuals."""
+    """y = a x^b: amplitude a, exponent b, their standard errors (NaN where the fit gives no estimate:
+    ``fit_power_law``), points used, rms of log residuals (NaN through two points)."""
 
     a: float
     b: float
@@ -104,7 +106,17 @@ class PowerLawFit:
 
 
 def fit_power_law(x: np.ndarray, y: np.ndarray, y_err: np.ndarray | None = None) -> PowerLawFit:
-    """Weighted least squares of log y = log a + b log x over finite positive points (>= 2 distinct x)."""
+    """Least squares of log y = log a + b log x over finite positive points (>= 2 distinct x).
+
+    Unweighted without ``y_err`` (the collapse fit): then the parameter errors scale the covariance
+    by the residual variance over ``n_points - 2`` degrees of freedom (``numpy.polyfit(...,
+    cov=True)`` on log-log data). With ``n_points == 2`` there is no residual degree of freedom: the
+    line passes exactly through both points, so a_err and b_err are NaN (no error estimate) and so
+    is rms_log_residual (0 by construction, not a measure of fit quality). With ``y_err`` the fit is
+    weighted by 1 / (y_err / y)^2 and the errors propagate those uncertainties (no residual
+    scaling: finite even through two points); rms_log_residual is NaN through two points.
+    rms_log_residual is the root mean square of the log residuals over the n_points.
+    """
     x = np.asarray(x, dtype=np.float64).ravel()
     y = np.asarray(y, dtype=np.float64).ravel()
     e = np.ones_like(y) if y_err is None else np.broadcast_to(np.asarray(y_err, dtype=np.float64), y.shape).ravel()
@@ -118,13 +130,15 @@ def fit_power_law(x: np.ndarray, y: np.ndarray, y_err: np.ndarray | None = None)
     cov = np.linalg.inv(A.T @ (A * w[:, None]))
     coef = cov @ (A.T @ (w * ly))
     resid = ly - A @ coef
-    dof = max(len(ly) - 2, 1)
-    scale = float(np.sum(w * resid**2) / dof) if y_err is None else 1.0
+    dof = len(ly) - 2  # residual degrees of freedom
+    if y_err is not None:
+        scale = 1.0
+    else:
+        scale = float(np.sum(w * resid**2) / dof) if dof > 0 else float("nan")
     err = np.sqrt(np.diag(cov) * scale)
     a = float(np.exp(coef[0]))
-    return PowerLawFit(
-        a, float(coef[1]), a * float(err[0]), float(err[1]), int(len(ly)), float(np.sqrt(np.mean(resid**2)))
-    )
+    rms = float(np.sqrt(np.mean(resid**2))) if dof > 0 else float("nan")
+    return PowerLawFit(a, float(coef[1]), a * float(err[0]), float(err[1]), int(len(ly)), rms)
 
 
 #: central coverage of the bootstrap interval (a 68 % interval: the analogue of +- 1 sigma)

@@ -94,19 +94,31 @@ def _snapshot_radii(x0: np.ndarray, n_a: np.ndarray, n_b: np.ndarray) -> np.ndar
     return np.stack([flock_radius(a), flock_radius(b)], -1).astype(np.float32)
 
 
+def _radii_source(ds: xr.Dataset) -> str | None:
+    """Where ``cell_radii`` takes the flock radii from: "flock_radius" (a finite value recorded by
+    the engine), else "snapshot" (the t = 0 snapshot), else None."""
+    if "flock_radius" in ds and bool(np.isfinite(ds["flock_radius"]).any()):
+        return "flock_radius"
+    return "snapshot" if "snapshot_x" in ds else None
+
+
 def cell_radii(ds: xr.Dataset) -> xr.DataArray | None:
     """The relaxed flocks' equivalent radii [grid..., swarm] of every cell: the store's ``flock_radius``
-    (recorded by the engine), else ``features.flock_radius`` of the t = 0 snapshot; None if neither."""
-    if "flock_radius" in ds and bool(np.isfinite(ds["flock_radius"]).any()):
-        return ds["flock_radius"]
-    if "snapshot_x" not in ds:
+    (recorded by the engine), else ``features.flock_radius`` of the t = 0 snapshot (NaN in cells not
+    run yet, whose unwritten snapshots would read as radius 0); None if neither."""
+    from sweepengine.store import cells_done
+
+    source = _radii_source(ds)
+    if source is None:
         return None
+    if source == "flock_radius":
+        return ds["flock_radius"]
     n_b = ds["N_B"] if "N_B" in ds.dims else ds["N"]
     return xr.apply_ufunc(
         _snapshot_radii, ds["snapshot_x"].isel(snap_time=0), ds["N"], n_b,
         input_core_dims=[["agent", "xy"], [], []], output_core_dims=[["swarm"]], dask="parallelized",
         output_dtypes=[np.float32], dask_gufunc_kwargs={"output_sizes": {"swarm": 2}},
-    )  # fmt: skip
+    ).where(cells_done(ds))  # fmt: skip
 
 
 def _classify(series, radius, residual, times, thresholds, use_radius):
@@ -192,17 +204,35 @@ def classify_dataset(ds: xr.Dataset, thresholds: ClassifierThresholds = DEFAULT_
     return out
 
 
+def _no_radii(ds: xr.Dataset) -> str:
+    """Why a store gives the theory no flock radii: no cell finished yet, none of the finished ones
+    holds a radius, or the store records none."""
+    from sweepengine.store import cells_done
+
+    done = cells_done(ds)
+    k, n = int(done.sum()), int(done.size)
+    if k == 0:
+        return f"no finished cell has flock radii yet (0 of {n} cells done): no theory"
+    if "flock_radius" in ds or "snapshot_x" in ds:
+        return f"no finite flock radius in the {k} finished cells (of {n}): no theory"
+    return "no flock radii in the store (neither flock_radius nor snapshots): no theory"
+
+
 def parameter_radii(ds: xr.Dataset) -> tuple[np.ndarray | None, list[str], str]:
     """Mean flock radius [params..., 2] (swarms A, B) over each parameter cell's theta, lam and seeds,
-    the param dims, and a sentence saying where it came from (None when the store has no radii)."""
+    the param dims, and a sentence saying where it came from (None and why when the store has no radii:
+    ``_no_radii``)."""
     dims = _param_dims(ds)
     radius = cell_radii(ds)
     if radius is None:
-        return None, dims, "no flock radii in the store (neither flock_radius nor snapshots): no theory"
-    how = "flock_radius recorded by the engine" if "flock_radius" in ds else "the t = 0 snapshot"
+        return None, dims, _no_radii(ds)
+    how = "flock_radius recorded by the engine" if _radii_source(ds) == "flock_radius" else "the t = 0 snapshot"
     mean = radius.mean([d for d in ("theta", "lam", "seed") if d in radius.dims]).transpose(*dims, ...)
+    values = np.asarray(mean.values, dtype=np.float64)
+    if not np.isfinite(values).any():  # e.g. the t = 0 snapshots of cells not run yet
+        return None, dims, _no_radii(ds)
     what = "equivalent disks R = sqrt(2 <r^2>) of the relaxed flocks actually simulated"
-    return np.asarray(mean.values, dtype=np.float64), dims, f"{what} (from {how}; mean over theta, lam, seeds)"
+    return values, dims, f"{what} (from {how}; mean over theta, lam, seeds)"
 
 
 def theory_dataset(ds: xr.Dataset) -> xr.Dataset:
@@ -235,7 +265,7 @@ def theory_from_radii(coords: dict[str, np.ndarray], radii: np.ndarray | None, b
         a1 = float(sel["alpha"])
         a2 = float(sel.get("alpha_B", a1))
         R, R_b = radius[idx]
-        if not (np.isfinite(R) and np.isfinite(R_b)):
+        if not (np.isfinite(R) and np.isfinite(R_b) and R > 0 and R_b > 0):
             continue
         density[idx] = theory.disk_density(N1, R), theory.disk_density(N2, R_b)
         try:
@@ -387,6 +417,8 @@ def add_collapse(out: xr.Dataset, beta: float, interval: str = "68 % interval") 
     try:
         fit = fits.fit_power_law(xb.values, yb.values)
         out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
+        if fit.n_points <= 2:
+            notes.append("fit through two points: no error estimate (a_err, b_err NaN)")
     except ValueError as exc:
         out.attrs["collapse_fit"] = json.dumps(None)
         notes.append(f"no power-law fit: {exc}")
@@ -477,9 +509,38 @@ def _label(sel: dict) -> str:
     return " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in sel.items())
 
 
+def no_lam_min_reason(lam: np.ndarray, mill_fraction: np.ndarray, level: float = 0.5) -> str:
+    """Why a minimum of lam_min over some theta is NaN, from the mill fractions [T, L] of those theta
+    over the lam grid [L] (``outcome_fraction`` of mill: over the counted replicas, NaN where none).
+
+    Below the grid if the fraction is already >= 1/2 at the smallest lam at one theta (lam_min lies
+    below it: the search's ``captures_at_low``); above the grid if it stays below 1/2 over the whole
+    grid, every (theta, lam) counted (the search's ``scatters_at_high``); not determined where it
+    reaches 1/2 just above, or stays below 1/2 around, a (theta, lam) with no counted replica (a
+    partial store); or no counted replica at all.
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    f = np.asarray(mill_fraction, dtype=np.float64).reshape(-1, len(lam))
+    counted = np.isfinite(f)
+    if not counted.any():
+        return "no counted replica (no finished cell, or every flock unrelaxed)"
+    reached = np.nan_to_num(f, nan=-1.0) >= level
+    if reached[:, 0].any():
+        return f"below the grid (mill fraction >= 1/2 at lam = {lam[0]:g}, the smallest)"
+    if reached.any():
+        k = int(np.argmax(reached[reached.any(-1)][0]))
+        return f"not determined (mill fraction >= 1/2 at lam = {lam[k]:g}; no counted replica at lam = {lam[k - 1]:g})"
+    if counted.all():
+        return f"above the grid (mill fraction < 1/2 up to lam = {lam[-1]:g}, the largest)"
+    top = float(lam[counted.any(0)].max())
+    missing = f"{int((~counted).sum())} of {counted.size} (theta, lam) with no counted replica"
+    return f"not determined (mill fraction < 1/2 wherever counted, up to lam = {top:g}; {missing})"
+
+
 def summary(an) -> str:
     """A few lines: outcome counts, flags, per parameter cell lam_min at small theta and over all theta
-    (each with its theta and 68 % interval) against the theory, and the collapse fit."""
+    (each with its theta and 68 % interval, or why there is none: ``no_lam_min_reason``) against the
+    theory, and the collapse fit."""
     oc = np.asarray(an["outcome"].values)
     counts = [f"{o.name.lower()} {int((oc == o).sum())}" for o in Outcome]
     if (oc == NOT_RUN).any():
@@ -493,16 +554,24 @@ def summary(an) -> str:
     ref = an["lam_min_all"] if "lam_min_all" in an else None
     if ref is not None:
         lines.append("lam_min (mill fraction 1/2; [68 % bootstrap interval incl. grid spacing] @ theta):")
+        lam, theta = np.asarray(an["lam"].values), np.asarray(an["theta"].values)
+        mill = an["outcome_fraction"].sel(kind="mill").transpose(*ref.dims, "theta", "lam").values
         for idx in np.ndindex(*ref.shape):
             sel = {d: ref[d].values[i] for d, i in zip(ref.dims, idx, strict=True)}
             th = float(an["lam_min_theory"].sel(sel).values)
             parts = []
-            for name, words in (("lam_min_best", f"theta<={small:g}"), ("lam_min_all", "min over theta")):
+            for name, words, mask in (
+                ("lam_min_best", f"theta<={small:g}", theta <= small),
+                ("lam_min_all", "min over theta", np.ones(len(theta), bool)),
+            ):
                 if name not in an:
                     parts.append(f"{words}: none")
                     continue
                 v = {k: float(an[name + k].sel(sel).values) for k in ("", "_lo", "_hi", "_theta")}
-                parts.append(f"{words}: {v['']:.4g} [{v['_lo']:.4g}, {v['_hi']:.4g}] @ {v['_theta']:.3g}")
+                if np.isfinite(v[""]):
+                    parts.append(f"{words}: {v['']:.4g} [{v['_lo']:.4g}, {v['_hi']:.4g}] @ {v['_theta']:.3g}")
+                else:
+                    parts.append(f"{words}: {no_lam_min_reason(lam, mill[idx][mask])}")
             ratio = ""
             if "lam_min_best" in an:
                 b = float(an["lam_min_best"].sel(sel).values)

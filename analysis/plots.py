@@ -33,13 +33,11 @@ from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 from sweepengine.analysis import plots_delay  # noqa: E402
 from sweepengine.analysis.classify import Outcome  # noqa: E402
 from sweepengine.analysis.mixing import fit_slope, gamma  # noqa: E402
-from sweepengine.analysis.plot_outcomes import RGB, outcome_image, outcome_key  # noqa: E402
+from sweepengine.analysis.plot_outcomes import RGB, map_rows, outcome_image, outcome_key, small_theta_bound  # noqa: E402
 from sweepengine.features import INDEX  # noqa: E402
 from sweepengine.outcomes import COUNTED  # noqa: E402
 
 COLOURS = {o: o.colour for o in Outcome}
-#: the outcome map shows collision angles up to this (rad): the paper's Fig. 4 range
-OUTCOME_MAP_THETA = 0.5
 LENGTH = "(units of $l_a$)"
 #: why a theory curve is absent (pipeline.theory_from_radii: NaN without flock radii or a threshold)
 NO_THEORY = "no prediction here (no simulated flock radius, or no threshold in the theory)"
@@ -90,9 +88,9 @@ def _need_values(an: xr.Dataset, sel: dict, values: np.ndarray, why: str) -> Non
     raise ValueError(why)
 
 
-def _key(fractions: np.ndarray, prefix: str = "") -> list[Patch]:
+def _key(fractions: np.ndarray, prefix: str = "", every: bool = False) -> list[Patch]:
     """The outcome maps' colour key as legend patches (``plot_outcomes.outcome_key``: mixed cells included)."""
-    return [Patch(color=colour, label=label) for colour, label in outcome_key(fractions, prefix)]
+    return [Patch(color=colour, label=label) for colour, label in outcome_key(fractions, prefix, every)]
 
 
 def _theory_vline(ax, an: xr.Dataset, sel: dict, orientation: str = "v") -> None:
@@ -148,25 +146,25 @@ def polarization(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
 
 
 def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
-    """Outcome fractions at small theta as RGB (scatter blue, mill red, flock green, bound purple, diverged
-    grey), measured and theory lam_min. A cell whose replicas differ is the blend of its outcomes' colours
+    """Outcome fractions at the analysis' small theta (``plot_outcomes.map_rows``: theta <= small_theta_max,
+    else the smallest theta) as RGB (scatter blue, mill red, flock green, bound purple, diverged grey),
+    measured and theory lam_min. A cell whose replicas differ is the blend of its outcomes' colours
     weighted by their fractions (half mill, half flock: brown); the legend shows one such cell of the map
-    as an example. A cell not run (or with no classified replica) is light grey; none at all: skipped."""
+    as an example and only the outcomes that occur. A cell not run (or with no classified replica) is
+    light grey; none at all: skipped."""
     sel = default_selection(an)
-    small = an["theta"].values <= OUTCOME_MAP_THETA
-    if not small.any():
-        small[:] = True
-    fr = an["outcome_fraction"].sel(sel).isel(theta=np.flatnonzero(small)).transpose("theta", "lam", "kind").values
+    rows, angles = map_rows(an["theta"].values, small_theta_bound(an.attrs))
+    fr = an["outcome_fraction"].sel(sel).isel(theta=rows).transpose("theta", "lam", "kind").values
     _need_values(an, sel, fr[..., [int(o) for o in COUNTED]], f"no classified replica at {_title(sel)}")
     img = outcome_image(fr)
-    lam, theta = an["lam"].values, an["theta"].values[small]
+    lam, theta = an["lam"].values, an["theta"].values[rows]
     log = _is_log(lam)
     fig, ax = plt.subplots(figsize=(6, 3.6))
     ax.pcolormesh(_edges(lam, log), _edges(theta), img, shading="flat")
     if log:
         _log_lam_axis(ax, lam)
     if "lam_min" in an:
-        lm = an["lam_min"].sel(sel).isel(theta=np.flatnonzero(small)).values
+        lm = an["lam_min"].sel(sel).isel(theta=rows).values
         if np.isfinite(lm).any():
             ax.plot(lm, theta, "wo", mec="k", ms=7, label=r"measured $\lambda_{min}$ (mill fraction 1/2)")
     _theory_vline(ax, an, sel)
@@ -174,7 +172,7 @@ def outcome_map(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     ax.legend(handles=_key(fr) + h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1), borderaxespad=0)
     ax.set_xlabel(r"coupling $\lambda$ (dimensionless)")
     ax.set_ylabel(r"collision angle $\theta$ (rad)")
-    ax.set_title(f"Outcome at small angles (fractions over replicas)\n{_title(sel)}", fontsize=9)
+    ax.set_title(f"Outcome at {angles} (fractions over replicas)\n{_title(sel)}", fontsize=9)
     return _save(fig, out_dir, "outcome_map")
 
 
@@ -283,7 +281,7 @@ def excursion(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
         if k >= an.sizes["lam"]:
             continue
         cells = an.sel(s).isel(lam=k)
-        small = cells["theta"].values <= float(an.attrs.get("small_theta_max", 0.5))
+        small = cells["theta"].values <= small_theta_bound(an.attrs)
         mills = (cells["outcome"].values == int(Outcome.MILL)) & small[:, None]
         vals = cells["excursion"].values[mills]
         if len(vals):
@@ -415,7 +413,7 @@ def lam_min_curve(ds: xr.Dataset, an: xr.Dataset, out_dir: Path) -> list[Path]:
     if not drawn:
         plt.close(fig)
         raise ValueError("no lam_min found at the default parameters")
-    ax.axvspan(theta.min() - 0.01, float(an.attrs.get("small_theta_max", 0.1)), color="0.92", zorder=0,
+    ax.axvspan(theta.min() - 0.01, small_theta_bound(an.attrs), color="0.92", zorder=0,
                label="small angles (theory applies)")  # fmt: skip
     ax.set_yscale("log")
     ax.set_xlabel(r"collision angle $\theta$ (rad)")
@@ -583,7 +581,7 @@ def replay_grid_map(
         ax.scatter([e["lam"]], [e["theta"]], s=70, marker=markers.get(e["agreement"], "o"), facecolors=[face],
                    edgecolors="k" if face != "none" else [c], linewidths=1.3, zorder=3)  # fmt: skip
         ax.annotate(e["label"], (e["lam"], e["theta"]), textcoords="offset points", xytext=(6, 4 + 7 * row), fontsize=6)
-    handles = _key(fr, prefix="grid: ")  # mixed (blended) cells explained as in outcome_map
+    handles = _key(fr, prefix="grid: ", every=True)  # every colour: experiments' markers use them too
     handles += [
         plt.Line2D([], [], ls="", marker=m, color="k", mfc="w", label=f"experiment {a}") for a, m in markers.items()
     ]

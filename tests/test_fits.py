@@ -85,3 +85,26 @@ def test_bootstrap_interval_covers_the_grid_bracket_and_widens_with_replica_nois
     assert (lo3, hi3) == (pytest.approx(0.2), pytest.approx(0.3))
     # no crossing on the grid: NaN
     assert np.isnan(lam_min_bootstrap(lam, np.zeros((5, 4), bool), np.ones((5, 4), bool))[0])
+
+
+def test_power_law_errors_nan_through_two_points_and_polyfit_cov_through_more():
+    # a two-parameter fit through two points: an exact line, no residual degree of freedom
+    two = fit_power_law(np.array([0.5, 2.0]), np.array([1.0, 3.0]))
+    assert two.n_points == 2 and two.b == pytest.approx(np.log(3.0) / np.log(4.0))
+    assert np.isnan(two.a_err) and np.isnan(two.b_err) and np.isnan(two.rms_log_residual)
+    # with stated uncertainties the errors propagate them (no residual scaling): finite through two points
+    weighted = fit_power_law(np.array([0.5, 2.0]), np.array([1.0, 3.0]), y_err=np.array([0.1, 0.3]))
+    assert np.isfinite(weighted.a_err) and np.isfinite(weighted.b_err) and np.isnan(weighted.rms_log_residual)
+    # 3+ noisy points: the unweighted fit's errors are numpy.polyfit's covariance on log-log data
+    rng = np.random.default_rng(7)
+    for n in (3, 4, 9):
+        x = np.geomspace(0.1, 3.0, n)
+        y = 2.5 * x**0.7 * np.exp(rng.normal(0.0, 0.1, n))
+        fit = fit_power_law(x, y)
+        (b, log_a), cov = np.polyfit(np.log(x), np.log(y), 1, cov=True)
+        assert fit.n_points == n
+        assert fit.b == pytest.approx(b, rel=1e-10) and fit.a == pytest.approx(np.exp(log_a), rel=1e-10)
+        assert fit.b_err == pytest.approx(np.sqrt(cov[0, 0]), rel=1e-8)
+        assert fit.a_err == pytest.approx(np.exp(log_a) * np.sqrt(cov[1, 1]), rel=1e-8)
+        resid = np.log(y) - np.polyval([b, log_a], np.log(x))
+        assert fit.rms_log_residual == pytest.approx(np.sqrt(np.mean(resid**2)), rel=1e-8) and fit.rms_log_residual > 0

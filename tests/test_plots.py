@@ -6,7 +6,10 @@
   legend says so.
 - Every legend entry is an artist that is drawn: the collapse's dashed theory line only where it
   has two finite points (else the open theory markers carry the label and a caption says why).
-- The outcome map's legend explains a mixed cell (colours blended by outcome fraction).
+- The outcome map's legend explains a mixed cell (colours blended by outcome fraction) and lists only the
+  outcomes that occur on the map.
+- The outcome map shows the analysis' small angles (theta <= small_theta_max, as lam_min_best) and says
+  the bound in its title; with no theta that small, the smallest theta, said so.
 """
 
 from __future__ import annotations
@@ -50,11 +53,13 @@ def _store(folder: Path, name: str, max_units: int | None = None, text: str | No
 def stores(tmp_path_factory) -> dict[str, Path]:
     folder = tmp_path_factory.mktemp("plots")
     two_c = TINY.read_text().replace("C = 1.1111111111111112", "C = [1.0, 1.1111111111111112]")
+    wide = TINY.read_text().replace("theta = [0.0, 0.2]", "theta = [0.2, 0.3]")  # no theta <= SMALL_THETA
     return {
         "empty": _store(folder, "empty", max_units=0),
         "partial": _store(folder, "partial", max_units=1),
         "full": _store(folder, "full"),
         "two_c": _store(folder, "two_c", text=two_c),
+        "wide": _store(folder, "wide", text=wide),
     }
 
 
@@ -135,6 +140,8 @@ def test_a_partly_run_store_maps_its_finished_cells_and_greys_the_rest(stores, t
         labels = [label for label, _ in _legend_entries(drawn[name])]
         assert any(label.startswith("not run") for label in labels), labels
         assert not any(label.startswith("mixed") for label in labels)  # the finished cells all scattered
+    outcomes = {label for label, _ in _legend_entries(drawn["outcome_map"])} & set(pipeline.OUTCOME_NAMES)
+    assert outcomes == {"scatter"}  # no bound, mill or flock cell: none listed
 
 
 def test_every_legend_entry_is_drawn(stores, tmp_path, drawn):
@@ -148,7 +155,8 @@ def test_every_legend_entry_is_drawn(stores, tmp_path, drawn):
         for label, artist in entries:
             assert artist is None or _is_drawn(artist), (name, label)
     proxies = {label for label, artist in _legend_entries(drawn["outcome_map"]) if artist is None}
-    assert proxies >= {"scatter", "mill", "flock", "bound"}  # the colour key (the mesh's colours)
+    assert proxies & set(pipeline.OUTCOME_NAMES) == _map_outcomes(an)  # the colour key: the outcomes shown
+    assert "flock" not in proxies  # tiny.toml at theta 0: no cell flocks
     assert all(artist is not None for _, artist in _legend_entries(drawn["collapse"]))
 
 
@@ -186,9 +194,35 @@ def test_collapse_over_two_c_draws_and_labels_the_dashed_theory_line(stores, tmp
     assert "not drawn" not in _notes(fig)
 
 
+def _map_outcomes(an) -> set[str]:
+    """The outcomes some cell of the outcome map has (theta <= the analysis' small_theta_max)."""
+    fr = an["outcome_fraction"].sel(plots.default_selection(an))
+    fr = fr.sel(theta=an["theta"].values <= an.attrs["small_theta_max"])
+    return {str(k) for k in fr["kind"].values if np.nan_to_num(fr.sel(kind=k).values).any()} - {"unrelaxed"}
+
+
+def test_outcome_map_shows_the_small_angles_of_the_analysis_and_says_so(stores, tmp_path, drawn):
+    ds, an = _analysed(stores["full"])
+    assert an.attrs["small_theta_max"] == pipeline.SMALL_THETA == 0.1
+    assert isinstance(_plot(ds, an, tmp_path, ["outcome_map"])["outcome_map"], list)
+    ax = drawn["outcome_map"].axes[0]
+    assert ax.get_title().startswith(r"Outcome at small angles $\theta \leq 0.1$ (fractions over replicas)")
+    (mesh,) = ax.collections
+    assert len(mesh.get_facecolors()) == an.sizes["lam"]  # one row: theta 0 (tiny.toml's 0.2 is not small)
+    # no theta within the bound: the smallest one, and the title says so
+    drawn.clear()
+    ds, an = _analysed(stores["wide"])
+    assert isinstance(_plot(ds, an, tmp_path, ["outcome_map"])["outcome_map"], list)
+    ax = drawn["outcome_map"].axes[0]
+    assert ax.get_title().startswith(r"Outcome at the smallest angle $\theta = 0.2$ (none $\leq 0.1$)")
+    (mesh,) = ax.collections
+    assert len(mesh.get_facecolors()) == an.sizes["lam"]
+
+
 def test_outcome_map_legend_explains_a_mixed_cell(stores, tmp_path, drawn):
     ds, an = _analysed(stores["full"])
     fr = an["outcome_fraction"].sel(plots.default_selection(an)).transpose("theta", "lam", "kind")
+    fr = fr.sel(theta=fr["theta"].values <= an.attrs["small_theta_max"])  # the rows the map shows
     mixed = (fr.isel(kind=[0, 1, 2, 3, 4]) > 0).sum("kind") > 1  # two outcomes among a cell's replicas
     assert mixed.values.any()  # tiny.toml: theta 0, lam 6 mills in one replica and stays bound in the other
     assert isinstance(_plot(ds, an, tmp_path, ["outcome_map"])["outcome_map"], list)
