@@ -65,7 +65,12 @@ def _run(name: str, tmp_path: Path):
     # per (C, l, alpha, N): the small-angle lam_min and the minimum over theta, each with its theta
     cells = [line for line in text.splitlines() if line.startswith("  C=")]
     assert len(cells) == an["lam_min_all"].size
-    assert all("theta<=0.1:" in line and "min over theta:" in line and line.count(" @ ") == 2 for line in cells)
+    assert all("theta<=0.1:" in line and "min over theta:" in line for line in cells)
+    # each a value "@ theta", or (a full store) why there is none: the crossing lies off the lam grid
+    for line in cells:
+        parts = line.split(": ", 1)[1].split(" (theory ")[0].split("; ")
+        off_grid = ("below the grid", "above the grid")
+        assert len(parts) == 2 and all(" @ " in q or q.split(": ", 1)[1].startswith(off_grid) for q in parts), line
     # every analysis variable says what it is and in which units
     for var_name, var in an.data_vars.items():
         assert var.attrs.get("units") and var.attrs.get("long_name"), var_name
