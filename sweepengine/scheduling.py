@@ -72,7 +72,7 @@ class Pipelined(InProcess):
             raise ValueError(f"depth must be >= 1, got {depth}")
         self.depth = depth
         self.grace = grace
-        self.description = f"in-process, compute overlapped with writes ({depth} batches queued)"
+        self.description = f"in-process, compute overlapped with writes (up to {depth} batches in flight)"
         self.intervals: list[tuple[float, float]] = []
         self.write_seconds = 0.0
 
