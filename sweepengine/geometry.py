@@ -51,3 +51,12 @@ def place_swarms(
     v = np.where(in_a[..., None], v_a[:, None], 0.0)
     v = np.where(in_b[..., None], v_b[:, None], v)
     return x, v
+
+
+def overlapping_start(separation0: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Bool [S]: the two relaxed flocks overlap where they start, their centre distance at t = 0
+    (the ``separation`` feature of record 0: D cos(theta/2)) below the sum of their equivalent disk
+    radii [S, 2] (``features.flock_radius``). Such a system does not collide from apart: its
+    swarms are mixed from the first step, whatever D was meant to do."""
+    radius = np.asarray(radius, dtype=np.float64)
+    return np.asarray(separation0, dtype=np.float64) < radius[..., 0] + radius[..., 1]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import functools
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -28,8 +29,8 @@ import numpy as np
 
 from sweepengine.campaign import CampaignSpec
 from sweepengine.claims import Claims, describe_claims
-from sweepengine.features import FEATURE_NAMES
-from sweepengine.geometry import GEOMETRY_CONVENTION
+from sweepengine.features import FEATURE_NAMES, INDEX
+from sweepengine.geometry import GEOMETRY_CONVENTION, overlapping_start
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.progress import (
     Progress,
@@ -337,7 +338,7 @@ def run_campaign(
     if in_process:  # progress inside a batch, and a way to abandon it
         fn = functools.partial(_compute_reporting, bar=bar, stop=stop, segment_seconds=segment_seconds)
     tasks = _claimed_tasks(spec, grid, pending, seeds, writer, claims, max_units, stop)
-    units_written = cells_written = 0
+    units_written = cells_written = overlapping = 0
     try:
         # in process, the first Ctrl-C asks the compute thread to stop (see Pipelined); on Dask it
         # stays a KeyboardInterrupt (closing the client cancels the cluster's work)
@@ -353,6 +354,9 @@ def run_campaign(
                     units_written += 1
                     cells_written += int(unit_cells[unit])
                 bar.finish(task.units, sum(task.counts))
+                overlapping += int(
+                    overlapping_start(result["series"][:, 0, INDEX["separation"]], result["flock_radius"]).sum()
+                )
     finally:
         bar.close()
         claims.close()  # releases the claims of units not written (cancelled, abandoned, failed)
@@ -362,6 +366,11 @@ def run_campaign(
     seconds = time.time() - t0
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
     log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
+    if overlapping:
+        logging.getLogger("sweepengine").warning(
+            f"{store}: {overlapping} of the {cells_written} cells written started with the two flocks overlapping "
+            "(centre distance below the sum of their radii): no collision from apart there; raise [fixed].D"
+        )
     if held:
         log(f"{store}: {held} pending units are being computed by other drivers (sweepengine status {store})")
     return RunReport(units_written, cells_written, cells_done, grid.n_cells, seconds, False, interrupted, held)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sweepengine.campaign import load_campaign
@@ -220,3 +221,27 @@ def test_running_a_finished_search_again_says_it_is_complete(search_store, capsy
 def test_replay_of_a_missing_log_names_the_log_not_its_sidecar(tmp_path, capsys):
     assert main(["replay", str(tmp_path / "nonexist.csv")]) == 2
     one_line_error(capsys, "nonexist.csv: no such log file or folder")
+
+
+def test_a_start_with_overlapping_flocks_is_warned_about(tmp_path, capsys):
+    """D below the two flocks' radii: every swarm pair is mixed from the first step. The run warns
+    with the count, which the stored t = 0 separation and flock radii confirm; the default D
+    (12, radii ~1) gives no warning."""
+    import xarray as xr
+
+    from sweepengine.features import INDEX
+
+    close = tmp_path / "close.toml"
+    close.write_text(TINY.read_text().replace("D = 12.0", "D = 1.0"))
+    for campaign, store in ((TINY, tmp_path / "far.zarr"), (close, tmp_path / "close.zarr")):
+        capsys.readouterr()
+        assert main(["run", str(campaign), "--store", str(store), "--no-progress"]) == 0
+        err = capsys.readouterr().err
+        ds = xr.open_zarr(store)
+        sep0 = ds["series"].isel(time=0, feature=INDEX["separation"]).values
+        radii = ds["flock_radius"].values
+        n = int(np.sum(sep0 < radii[..., 0] + radii[..., 1]))
+        if campaign == TINY:
+            assert n == 0 and "flocks overlapping" not in err
+        else:
+            assert n == sep0.size and f"{n} of the {n} cells written started with the two flocks overlapping" in err
