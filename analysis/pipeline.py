@@ -410,12 +410,18 @@ def add_collapse(out: xr.Dataset, beta: float, interval: str = "68 % interval") 
     out["collapse_y_lo"] = _attrs(out["lam_min_best_lo"] * scale, "1", f"N lam_min / v^2, {interval} low")
     out["collapse_y_hi"] = _attrs(out["lam_min_best_hi"] * scale, "1", f"N lam_min / v^2, {interval} high")
     out["collapse_y_theory"] = _attrs(out["lam_min_theory"] * scale, "1", "theory N lam_min / v^2")
-    out.attrs["collapse_spread"] = fits.collapse_spread(xb.values, yb.values)
-    notes = []
+    # the theory (so the collapse) has no delay or noise: spread and fit over tau = noise = 0 only
+    plain = [d for d in ("tau", "noise") if d in dims]
+    keep = xr.ones_like(xb, dtype=bool)
+    for d in plain:
+        keep = keep & (out[d] == 0.0)
+    xs, ys = xb.where(keep), yb.where(keep)  # NaN elsewhere: left out of spread and fit
+    notes = [f"spread and fit over {' and '.join(f'{d} = 0' for d in plain)} only (the theory's case)"] if plain else []
+    out.attrs["collapse_spread"] = fits.collapse_spread(xs.values, ys.values)
     if not np.isfinite(out.attrs["collapse_spread"]):
         notes.append("no spread: it needs two finite lam_min at one C/l (several N or alpha)")
     try:
-        fit = fits.fit_power_law(xb.values, yb.values)
+        fit = fits.fit_power_law(xs.values, ys.values)
         out.attrs["collapse_fit"] = json.dumps(fit.__dict__)
         if fit.n_points <= 2:
             notes.append("fit through two points: no error estimate (a_err, b_err NaN)")

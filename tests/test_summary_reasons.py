@@ -10,6 +10,7 @@ the transition at lam ~ 0.7, one below it), 2 replicas; a few seconds each on on
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -19,7 +20,7 @@ import numpy as np
 import pytest
 from analysis_fixtures import SMALL_CAMPAIGN, make_store
 
-from sweepengine.analysis import pipeline
+from sweepengine.analysis import fits, pipeline
 from sweepengine.campaign import parse_campaign
 from sweepengine.runner import open_or_create
 
@@ -103,3 +104,31 @@ def test_reasons_of_partly_counted_grids():
     )
     assert reason(lam, np.array([[0.0, 0.0, nan]])).startswith("not determined (mill fraction < 1/2 wherever counted")
     assert reason(lam, np.full((2, 3), nan)).startswith("no counted replica")
+
+
+def test_the_collapse_of_a_delay_store_is_taken_at_tau_0():
+    """The constant-density theory has no delay, so the collapse spread and fit use tau = 0 only.
+    Built: two C, two N, tau in {0, 2}; at tau = 0, N lam / v^2 depends on C/l alone (a perfect
+    collapse, spread 0), at tau = 2 the N = 20 cells need twice the coupling (spread 1/3 if pooled)."""
+    import xarray as xr
+
+    C, N, tau = np.array([1.0, 1.3]), np.array([10, 20]), np.array([0.0, 2.0])
+    beta, alpha, l = 5.0, 1.0, 0.75  # noqa: E741
+    x = C / l - 1.0
+    y = 2.0 * x**1.5  # the collapsed N lam / v^2 at tau = 0
+    lam = y[:, None, None] / N[None, :, None] * (alpha / beta) * np.ones((1, 1, 2))
+    lam[:, 1, 1] *= 2.0  # tau = 2, N = 20
+    dims = ("C", "l", "alpha", "N", "tau")
+    shape = (2, 1, 1, 2, 2)
+    coords = {"C": C, "l": [l], "alpha": [alpha], "N": N, "tau": tau}
+    var = lambda a: xr.DataArray(np.asarray(a, dtype=np.float64).reshape(shape), dims=dims, coords=coords)  # noqa: E731
+    out = xr.Dataset({"lam_min_best": var(lam), "lam_min_best_err": var(0.01 * lam), "lam_min_best_lo": var(0.9 * lam),
+                      "lam_min_best_hi": var(1.1 * lam), "lam_min_theory": var(lam)})  # fmt: skip
+    pipeline.add_collapse(out, beta)
+    assert out.attrs["collapse_spread"] == pytest.approx(0.0, abs=1e-12)
+    fit = json.loads(out.attrs["collapse_fit"])
+    assert fit["b"] == pytest.approx(1.5) and fit["n_points"] == 4  # 2 C x 2 N at tau = 0
+    assert "over tau = 0 only" in out.attrs["collapse_note"]
+    pooled = fits.collapse_spread(out["collapse_x"].values, out["collapse_y"].values)
+    assert pooled > 0.1  # what mixing in tau = 2 gave before
+    assert out["collapse_y"].sel(tau=2.0).notnull().all()  # the delayed points are kept, only left out of the fit
