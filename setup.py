@@ -6,7 +6,7 @@ The repository keeps ``kernels/`` and ``analysis/`` beside ``sweepengine/``; the
 under the three roots is found automatically (``tests/test_packaging.py`` checks the wheel).
 """
 
-import subprocess
+import importlib.util
 from pathlib import Path
 
 from setuptools import find_packages, setup
@@ -23,33 +23,23 @@ packages = [
 ]
 
 
-def checkout_commit(root: Path) -> str:
-    """git sha of the checkout at ``root`` ('+dirty' with local changes), or 'unknown' (not a
-    checkout of its own, e.g. a copy inside another repository, or no git)."""
-    try:
-        top, sha = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
-            capture_output=True, text=True, timeout=10, check=True,
-        ).stdout.splitlines()  # fmt: skip
-        if Path(top).resolve() != root.resolve():
-            return "unknown"
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=10,
-        ).stdout.strip()  # fmt: skip
-    except (OSError, ValueError, subprocess.SubprocessError):
-        return "unknown"
-    return sha + ("+dirty" if dirty else "")
+def _provenance():
+    """sweepengine/provenance.py loaded on its own (standard library only): the package itself
+    cannot be imported here, before its dependencies are installed."""
+    spec = importlib.util.spec_from_file_location("_sweepengine_provenance", HERE / "sweepengine" / "provenance.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def build_commit() -> str:
     """The commit this source tree is: its checkout's, or, in an unpacked sdist (no checkout), the
     BUILD_COMMIT the sdist was made with."""
-    commit = checkout_commit(HERE)
+    commit = _provenance().checkout_commit(HERE)
     recorded = HERE / "sweepengine" / "BUILD_COMMIT"
-    if commit == "unknown" and recorded.is_file():
-        commit = recorded.read_text().strip() or "unknown"
-    return commit
+    if commit is None and recorded.is_file():
+        commit = recorded.read_text().strip() or None
+    return commit or "unknown"
 
 
 class BuildPyWithCommit(build_py):

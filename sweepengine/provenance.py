@@ -13,11 +13,12 @@ import subprocess
 from pathlib import Path
 
 
-def code_version() -> str:
-    """git sha of the code ('+dirty' with local changes), or 'unknown': the checkout holding this
-    package, or, for a plain install (no checkout of its own), the commit it was built from
-    (``BUILD_COMMIT``, written by setup.py)."""
-    root = Path(__file__).resolve().parent.parent
+def checkout_commit(root: Path) -> str | None:
+    """git sha of the checkout whose top folder is ``root`` ('+dirty' with local changes), or None
+    where ``root`` is no checkout of its own (no git, a copy, or a folder inside some other
+    repository, such as a venv in the user's project). Standard library only: setup.py and
+    bench/gpu_env.sh run this file on its own (``python3 -P provenance.py ROOT``)."""
+    root = Path(root).resolve()
     try:
         top, sha = subprocess.run(
             ["git", "-C", str(root), "rev-parse", "--show-toplevel", "HEAD"],
@@ -26,8 +27,8 @@ def code_version() -> str:
             timeout=10,
             check=True,
         ).stdout.splitlines()  # lines: a path may hold spaces
-        if Path(top).resolve() != root:  # a venv inside some other repository: not our checkout
-            raise ValueError(top)
+        if Path(top).resolve() != root:
+            return None
         dirty = subprocess.run(
             ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
             capture_output=True,
@@ -35,9 +36,19 @@ def code_version() -> str:
             timeout=10,
         ).stdout.strip()
     except (OSError, ValueError, subprocess.SubprocessError):
-        built = Path(__file__).resolve().parent / "BUILD_COMMIT"
-        return (built.read_text().strip() or "unknown") if built.is_file() else "unknown"
+        return None
     return sha + ("+dirty" if dirty else "")
+
+
+def code_version() -> str:
+    """git sha of the code ('+dirty' with local changes), or 'unknown': the checkout holding this
+    package, or, for a plain install (no checkout of its own), the commit it was built from
+    (``BUILD_COMMIT``, written by setup.py)."""
+    commit = checkout_commit(Path(__file__).resolve().parent.parent)
+    if commit is not None:
+        return commit
+    built = Path(__file__).resolve().parent / "BUILD_COMMIT"
+    return (built.read_text().strip() or "unknown") if built.is_file() else "unknown"
 
 
 SOURCE_PACKAGES = ("kernels", "sweepengine")  # the code that produces a store's numbers (not analysis/)
@@ -81,3 +92,9 @@ def package_version(dist: str) -> str:
         return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
         return "unknown"
+
+
+if __name__ == "__main__":  # the commit of a checkout, for setup.py-free callers: bench/gpu_env.sh
+    import sys
+
+    print(checkout_commit(Path(sys.argv[1])) or "")
