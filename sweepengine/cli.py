@@ -20,7 +20,6 @@ fills an ``argparse`` sub-parser, ``handler(args) -> int`` returns the exit stat
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import os
 import shlex
@@ -206,9 +205,7 @@ def _run_search(args: argparse.Namespace) -> int:
         return _error(f"{', '.join(unsupported)}: not available for a search campaign (it runs in-process)")
     if args.dry_run:
         try:
-            spec = search.load_search(args.campaign)
-            if args.device is not None:
-                spec = dataclasses.replace(spec, base=spec.base.with_device(check_device(args.device)))
+            spec = search.load_search(args.campaign, args.device)
         except (CampaignError, ValueError) as exc:
             return _error(str(exc))
         print(search_text.format_estimate(spec))

@@ -43,7 +43,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -114,12 +114,15 @@ def is_search_campaign(path: str | Path) -> bool:
         return False
 
 
-def load_search(path: str | Path) -> SearchSpec:
+def load_search(path: str | Path, device: str | None = None) -> SearchSpec:
+    """The search campaign in the file at ``path``, run on ``device`` where given (``--device``;
+    CampaignError or ValueError, one line)."""
     try:
         text = Path(path).read_text()
     except (OSError, UnicodeDecodeError) as exc:
         raise CampaignError(f"{path}: cannot read campaign file ({exc})") from None
-    return parse_search(text, source=str(path))
+    spec = parse_search(text, source=str(path))
+    return spec if device is None else replace(spec, base=spec.base.with_device(device))
 
 
 def parse_search(text: str, source: str = "campaign.toml") -> SearchSpec:
@@ -376,6 +379,21 @@ def store_attrs(spec: SearchSpec, device: str) -> dict:
     }
 
 
+def check_search_store(spec: SearchSpec, store: str | Path) -> dict | None:
+    """The attributes of the existing store at ``store`` if it is a store of ``spec``, None if
+    there is none yet and one can be made there; else StoreError (one line). Changes nothing."""
+    from sweepengine.store import StoreError, check_creatable, read_attrs
+
+    store = Path(store)
+    if not store.exists():
+        check_creatable(store)
+        return None
+    attrs = read_attrs(store)
+    if attrs.get("kind") != "search" or attrs.get("campaign_hash") != spec.campaign_hash:
+        raise StoreError(f"{store}: not a store of this search campaign; refusing to touch it - use another --store")
+    return attrs
+
+
 def run_search(
     spec: SearchSpec,
     store: str | Path,
@@ -392,17 +410,12 @@ def run_search(
     """
     import xarray as xr
 
-    from sweepengine.store import StoreError, create_search_store, read_attrs, read_search_rounds, write_search_round
+    from sweepengine.store import create_search_store, read_search_rounds, write_search_round
 
     store = Path(store)
     t0 = time.time()
-    if store.exists():
-        attrs = read_attrs(store)
-        if attrs.get("kind") != "search" or attrs.get("campaign_hash") != spec.campaign_hash:
-            raise StoreError(
-                f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
-            )
-    else:
+    attrs = check_search_store(spec, store)
+    if attrs is None:
         attrs = store_attrs(spec, spec.base.device)
         create_search_store(store, attrs)
     seed_rule = attrs.get("engine_seed")
@@ -517,24 +530,11 @@ def run_search_file(
     """``sweepengine run SEARCH.toml``: validate everything, then run or resume (CampaignError,
     StoreError or ValueError, one line, before anything is stored). Returns the campaign (with
     ``device`` applied) and its report, which the caller prints (``search_text.format_report``)."""
-    from dataclasses import replace
-
     from sweepengine.engine import resolve_device
-    from sweepengine.store import StoreError, check_creatable, read_attrs
 
-    spec = load_search(path)
-    if device is not None:
-        spec = replace(spec, base=spec.base.with_device(device))
+    spec = load_search(path, device)
     resolve_device(spec.base.device)
-    store = Path(store)
-    if store.exists():
-        attrs = read_attrs(store)
-        if attrs.get("kind") != "search" or attrs.get("campaign_hash") != spec.campaign_hash:
-            raise StoreError(
-                f"{store}: not a store of this search campaign; refusing to touch it - use another --store"
-            )
-    else:
-        check_creatable(store)
+    check_search_store(spec, store)  # before the theory seeds relax any flock
     seed = theory_seeds(spec, threshold) if spec.theory_seed and threshold is not None else None
     return spec, run_search(spec, store, classify, seed_bracket=seed, log=print)
 
