@@ -514,7 +514,10 @@ def status(path: str | Path) -> dict[str, float]:
     more; both are NaN until a unit has finished.
     """
     writer = CampaignWriter(path, mode="r")
-    done = writer.done()
+    return _status(writer, writer.done())
+
+
+def _status(writer: CampaignWriter, done: np.ndarray) -> dict[str, float]:
     cells = np.asarray(writer.array("unit_cells")[:])
     started = np.asarray(writer.array("unit_started")[:])[done]
     finished = np.asarray(writer.array("unit_finished")[:])[done]
@@ -545,9 +548,10 @@ def status(path: str | Path) -> dict[str, float]:
 
 
 def format_status(path: str | Path) -> str:
-    """Human-readable ``status`` (the ``sweepengine status`` output)."""
-    s = status(path)
-    attrs = read_attrs(path)
+    """Human-readable ``status`` (the ``sweepengine status`` output), from one read of the store."""
+    writer = CampaignWriter(path, mode="r")
+    done = writer.done()
+    s, attrs = _status(writer, done), writer.attrs
     pct = 100.0 * s["pairs_done"] / max(1.0, s["pairs_total"])
     if s["cells_done"] == s["cells_total"]:
         eta = "done"
@@ -573,13 +577,9 @@ def format_status(path: str | Path) -> str:
             f"work {pct:.1f} % of {s['pairs_total']:.3g} directed pair-force evaluations, diverged {s['diverged']}",
             f"elapsed (active): {format_duration(s['active_seconds'])}, {speed}, ETA: {eta}, last write {last}",
         ]
-        + _claims_line(path)
+        # units being computed now, and stale claims of stopped drivers (not those on written units)
+        + describe_claims(path, done=np.flatnonzero(done).tolist())
     )
-
-
-def _claims_line(path: str | Path) -> list[str]:
-    """Units being computed now and stale claims of stopped drivers (``claims.describe_claims``)."""
-    return describe_claims(path, done=np.flatnonzero(CampaignWriter(path, mode="r").done()).tolist())
 
 
 def _union_length(start: np.ndarray, end: np.ndarray) -> float:
