@@ -38,6 +38,8 @@ from collections.abc import Collection, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from sweepengine.progress import format_duration
+
 log = logging.getLogger("sweepengine")
 
 CLAIMS_DIR = "_claims"
@@ -105,12 +107,8 @@ def _who(content: dict) -> str:
 
 
 def _ago(seconds: float) -> str:
-    seconds = max(0.0, seconds)
-    if seconds < 120:
-        return f"{seconds:.0f} s"
-    if seconds < 7200:
-        return f"{seconds / 60:.0f} min"
-    return f"{seconds / 3600:.1f} h"
+    """A claim's age ("60 min"); an mtime ahead of this host's clock (another host's) counts as 0."""
+    return format_duration(max(0.0, seconds), minute_digits=0)
 
 
 def _units(n: int, word: str = "unit") -> str:

@@ -47,12 +47,12 @@ def relaxation_pair_evaluations(n, iterations: int):
     return n * (n - 1) * float(iterations)
 
 
-def format_duration(s: float) -> str:
-    """Seconds as "42 s", "3.5 min" or "2.0 h" (estimates, ETAs)."""
+def format_duration(s: float, minute_digits: int = 1) -> str:
+    """Seconds as "42 s", "3.5 min" (``minute_digits`` decimals) or "2.0 h" (estimates, ETAs, ages)."""
     if s < 120:
         return f"{s:.0f} s"
     if s < 7200:
-        return f"{s / 60:.1f} min"
+        return f"{s / 60:.{minute_digits}f} min"
     return f"{s / 3600:.1f} h"
 
 
