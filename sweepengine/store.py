@@ -169,7 +169,7 @@ def _quiet():
         warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
         # the claims folder (sweepengine.claims) is a plain folder inside the store, not a Zarr node
         warnings.filterwarnings("ignore", message=f".*{CLAIMS_DIR} is not recognized as a component of a Zarr.*")
-        # nor is a search round being written (``write_search_round``'s staging folder)
+        # nor a search round's staging folder that versions before 2026-12-15 kept inside rounds/
         warnings.filterwarnings("ignore", message=r".*\.creating is not recognized as a component of a Zarr.*")
         yield
 
