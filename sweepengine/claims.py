@@ -1,8 +1,9 @@
 """Several drivers, one store: who computes which work unit (core layer; files only, no zarr).
 
 Drivers on one or many machines fill one store when each computes only the units it has claimed.
-A claim is a file ``OUT.zarr/_claims/unit-<u>.json`` created with ``O_CREAT | O_EXCL`` (exactly
-one creator wins) holding its owner: pid, host, token (unique per driver) and time. The owner
+A claim is a file ``OUT.zarr/_claims/unit-<u>.json`` holding its owner: pid, host, token (unique
+per driver) and time, written whole under a draft name and hard-linked to its own (the link fails
+if the name exists: exactly one creator wins, and no claim is ever seen half-written). The owner
 refreshes the file's mtime every ``HEARTBEAT_SECONDS`` while it holds it (the heartbeat), and
 removes it once the unit's ``unit_done`` flag is written. A joining driver takes a unit only if it
 is pending and unclaimed, and reads ``unit_done`` again after winning the claim (the unit may
@@ -193,19 +194,26 @@ class Claims:
     def try_claim(self, unit: int) -> bool:
         """Claim ``unit`` if nobody (alive) holds it; True if this driver holds it now."""
         p = self.path(unit)
-        for _ in range(3):
-            try:
-                fd = os.open(p, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                if not self._break_if_expired(unit):
-                    return False
-                continue
-            with os.fdopen(fd, "w") as f:
-                json.dump(self.owner | {"unit": int(unit), "time": time.time()}, f)
-            with self._lock:
-                self.held.add(int(unit))
-            return True
-        return False
+        # the claim appears whole or not at all: written beside its name, then hard-linked to it
+        # (link fails if the name exists, as O_EXCL would). A driver killed between an O_EXCL
+        # create and its write left an empty claim, which has no pid to find dead and so blocked
+        # the unit until its heartbeat went stale: a resume then ended with the unit missing.
+        draft = p.with_name(f".{p.name}.{self.token}")
+        draft.write_text(json.dumps(self.owner | {"unit": int(unit), "time": time.time()}))
+        try:
+            for _ in range(3):
+                try:
+                    os.link(draft, p)
+                except FileExistsError:
+                    if not self._break_if_expired(unit):
+                        return False
+                    continue
+                with self._lock:
+                    self.held.add(int(unit))
+                return True
+            return False
+        finally:
+            draft.unlink(missing_ok=True)
 
     def _break_if_expired(self, unit: int) -> bool:
         """Remove ``unit``'s claim if it has expired; True if it may be gone now (claim again).

@@ -152,6 +152,35 @@ def test_claims_are_exclusive_and_break_only_when_expired(tmp_path):
     assert not list(claims_dir(store).glob("unit-*"))
 
 
+def test_a_driver_dying_while_it_writes_a_claim_leaves_no_claim(tmp_path, monkeypatch):
+    """Death in the middle of writing a claim (simulated: the content's serialisation raises) leaves
+    no claim file: another driver takes the unit at once. Claims were once created empty (O_EXCL)
+    and then filled; one killed in between stayed as an empty claim with no pid to find dead, held
+    the unit until its heartbeat went stale (120 s), and a resume ended with that unit missing."""
+    import json
+    import types
+
+    import sweepengine.claims as claims_module
+
+    def dying(*args, **kwargs):
+        raise KeyboardInterrupt("killed while writing the claim")
+
+    store = tmp_path / "s.zarr"
+    store.mkdir()
+    a, b = Claims(store), Claims(store)
+    try:
+        fake = types.SimpleNamespace(dump=dying, dumps=dying, loads=json.loads)
+        monkeypatch.setattr(claims_module, "json", fake)
+        with pytest.raises(KeyboardInterrupt):
+            a.try_claim(5)
+        monkeypatch.undo()
+        assert not list(claims_dir(store).glob("unit-*"))
+        assert b.try_claim(5) and b.holder(5)["token"] == b.token
+    finally:
+        a.close()
+        b.close()
+
+
 def test_concurrent_creation_agrees_on_one_store(tmp_path):
     spec = load_campaign(CAMPAIGN)
     path = tmp_path / "race.zarr"
