@@ -60,3 +60,12 @@ def overlapping_start(separation0: np.ndarray, radius: np.ndarray) -> np.ndarray
     swarms are mixed from the first step, whatever D was meant to do."""
     radius = np.asarray(radius, dtype=np.float64)
     return np.asarray(separation0, dtype=np.float64) < radius[..., 0] + radius[..., 1]
+
+
+def overlap_warning(store: object, overlapping: int, written: int, what: str = "cells written") -> str:
+    """The one-line warning for ``overlapping`` of ``written`` systems that started overlapping
+    (``overlapping_start``); the grid runner and the search log it."""
+    return (
+        f"{store}: {overlapping} of the {written} {what} started with the two flocks overlapping "
+        "(centre distance below the sum of their radii): no collision from apart there; raise [fixed].D"
+    )

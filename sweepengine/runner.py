@@ -30,7 +30,7 @@ import numpy as np
 from sweepengine.campaign import CampaignSpec
 from sweepengine.claims import Claims, describe_claims
 from sweepengine.features import FEATURE_NAMES, INDEX
-from sweepengine.geometry import GEOMETRY_CONVENTION, overlapping_start
+from sweepengine.geometry import GEOMETRY_CONVENTION, overlap_warning, overlapping_start
 from sweepengine.grid import Grid, batch_kwargs, cell_seeds, make_grid
 from sweepengine.progress import (
     Progress,
@@ -367,10 +367,7 @@ def run_campaign(
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
     log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
     if overlapping:
-        logging.getLogger("sweepengine").warning(
-            f"{store}: {overlapping} of the {cells_written} cells written started with the two flocks overlapping "
-            "(centre distance below the sum of their radii): no collision from apart there; raise [fixed].D"
-        )
+        logging.getLogger("sweepengine").warning(overlap_warning(store, overlapping, cells_written))
     if held:
         log(f"{store}: {held} pending units are being computed by other drivers (sweepengine status {store})")
     return RunReport(units_written, cells_written, cells_done, grid.n_cells, seconds, False, interrupted, held)

@@ -40,6 +40,7 @@ the analysis layer (``sweepengine.analysis.search_pipeline``) adds the theory an
 from __future__ import annotations
 
 import functools
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -49,6 +50,8 @@ from pathlib import Path
 import numpy as np
 
 from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc, load_toml
+from sweepengine.features import INDEX
+from sweepengine.geometry import overlap_warning, overlapping_start
 from sweepengine.grid import batch_kwargs, cell_seeds
 from sweepengine.outcomes import lam_min_counts
 from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
@@ -421,7 +424,7 @@ def run_search(
     seed_rule = attrs.get("engine_seed")
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
     stored = len(rounds)
-    new = 0
+    new = overlapping = collisions = 0
     while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
         states = cell_states(spec, rounds)
         k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket if not rounds else None)
@@ -433,9 +436,14 @@ def run_search(
         write_search_round(store, len(rounds), out["data"], out["attrs"])
         rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
         new += 1
+        series, radius = out["data"]["series"][1], out["data"]["flock_radius"][1]
+        overlapping += int(overlapping_start(series[:, 0, INDEX["separation"]], radius).sum())
+        collisions += series.shape[0]
         log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k}")
     if stored and not new and max_new_rounds != 0:
         log(f"{store}: search already complete ({stored} rounds stored); nothing to run")
+    if overlapping:
+        logging.getLogger("sweepengine").warning(overlap_warning(store, overlapping, collisions, "collisions run"))
     report = search_result(spec, rounds)
     return SearchReport(**{**report.__dict__, "seconds": time.time() - t0})
 

@@ -245,3 +245,32 @@ def test_a_start_with_overlapping_flocks_is_warned_about(tmp_path, capsys):
             assert n == 0 and "flocks overlapping" not in err
         else:
             assert n == sep0.size and f"{n} of the {n} cells written started with the two flocks overlapping" in err
+
+
+def test_a_search_with_overlapping_flocks_is_warned_about(tmp_path, caplog):
+    """The search warns like a grid run: D = 1 puts the two N = 10 flocks (radii ~1) on top of
+    each other, and the warning counts every collision of the round, as the stored t = 0
+    separations and flock radii say."""
+    import xarray as xr
+
+    from sweepengine.analysis.classify import classify
+    from sweepengine.features import INDEX
+    from sweepengine.search import load_search, run_search
+
+    for D, expect in ((25.0, False), (1.0, True)):
+        campaign = tmp_path / f"search-{D}.toml"
+        campaign.write_text(SEARCH.replace("D = 25.0", f"D = {D}").replace("T = 100.0", "T = 2.0"))
+        store = tmp_path / f"s-{D}.zarr"
+        caplog.clear()
+        run_search(load_search(campaign), store, classify, max_new_rounds=1, log=lambda s: None)
+        r0 = xr.open_zarr(store, group="rounds/0000", consolidated=False)
+        sep0 = r0["series"].isel(time=0, feature=INDEX["separation"]).values
+        radii = r0["flock_radius"].values
+        n = int(np.sum(sep0 < radii[..., 0] + radii[..., 1]))
+        warned = [r.getMessage() for r in caplog.records if "flocks overlapping" in r.getMessage()]
+        if expect:
+            assert n == sep0.size and warned == [f"{store}: {n} of the {n} collisions run started with the two "
+                                                 "flocks overlapping (centre distance below the sum of their radii): "
+                                                 "no collision from apart there; raise [fixed].D"]  # fmt: skip
+        else:
+            assert n == 0 and not warned
