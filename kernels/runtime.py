@@ -1,10 +1,10 @@
-"""Warp start-up: ``init_warp`` initialises Warp once, without a CUDA-driver warning on CPU hosts.
+"""Warp start-up: ``init_warp`` initialises Warp once, without its CUDA-driver warning.
 
 Warp's native loader prints ``Warp CUDA warning: Could not find or load the NVIDIA CUDA driver``
 on stderr whenever it initialises on a machine without a GPU, even for a CPU-only run. The
-engine calls ``init_warp(cuda=...)`` before it touches a device: the line is kept only when a
-CUDA device was asked for (where it explains the failure that follows); every other line the
-loader prints is passed on unchanged.
+engine calls ``init_warp()`` before it touches a device. That line is held back and remembered
+(``cuda_driver_missing``), so that a refusal of a CUDA device can say why in its own one line;
+every other line the loader prints is passed on unchanged.
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ CUDA_DRIVER_WARNING = "Could not find or load the NVIDIA CUDA driver"
 
 
 _initialised = False
+_driver_missing = False
 
 
-def init_warp(*, cuda: bool) -> None:
-    """Initialise Warp (idempotent). ``cuda``: a CUDA device was asked for, so keep its warning."""
-    global _initialised
+def init_warp() -> None:
+    """Initialise Warp (idempotent), holding back its missing-CUDA-driver line."""
+    global _initialised, _driver_missing
     if _initialised:
         return
     _initialised = True
@@ -39,6 +40,13 @@ def init_warp(*, cuda: bool) -> None:
         captured.seek(0)
         lines = captured.read().decode(errors="replace").splitlines(keepends=True)
     for line in lines:
-        if cuda or CUDA_DRIVER_WARNING not in line:
+        if CUDA_DRIVER_WARNING in line:
+            _driver_missing = True
+        else:
             sys.stderr.write(line)
     sys.stderr.flush()
+
+
+def cuda_driver_missing() -> bool:
+    """Whether Warp's start-up found no NVIDIA CUDA driver (after ``init_warp``)."""
+    return _driver_missing

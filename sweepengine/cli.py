@@ -150,14 +150,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(runner.format_estimate(spec, workers=args.workers or 1))
         return 0
-    from sweepengine.engine import resolve_device
     from sweepengine.scheduling import make_scheduler
 
     if args.scheduler is None:  # with --scheduler the device is resolved on a worker
-        try:
-            resolve_device(spec.device)
-        except ValueError as exc:
-            return _error(f"--device: {exc}")
+        unavailable = _unavailable_device(spec.device, args)
+        if unavailable:
+            return _error(unavailable)
     gpus = bool(args.workers) and spec.device.startswith("cuda")
     if gpus:  # one worker process per GPU; each sees only its own, as cuda:0
         from sweepengine.engine import cuda_device_count
@@ -214,6 +212,12 @@ def _run_search(args: argparse.Namespace) -> int:
     from sweepengine.analysis.theory import symmetric_threshold
 
     try:
+        unavailable = _unavailable_device(search.load_search(args.campaign, args.device).base.device, args)
+    except (CampaignError, ValueError) as exc:
+        return _error(str(exc))
+    if unavailable:
+        return _error(unavailable)
+    try:
         spec, report = search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
     except (CampaignError, StoreError, ValueError) as exc:
         return _error(str(exc))
@@ -224,6 +228,18 @@ def _run_search(args: argparse.Namespace) -> int:
         return EXIT_INTERRUPTED
     print(search_text.format_report(spec, report))
     return 0
+
+
+def _unavailable_device(device: str, args: argparse.Namespace) -> str | None:
+    """The one-line refusal of a device Warp does not have here, naming where it was asked for
+    (--device or the campaign's [run] device); None if it is there."""
+    from sweepengine.engine import resolve_device
+
+    try:
+        resolve_device(device)
+    except ValueError as exc:
+        return f"{'--device' if args.device is not None else '[run] device'}: {exc}"
+    return None
 
 
 def _resume_command(args: argparse.Namespace) -> str:

@@ -43,11 +43,11 @@ HISTORY_MEMORY_FRACTION = 0.5
 
 
 @functools.cache
-def _kernels(cuda: bool = False):
+def _kernels():
     import sweepengine.kernels.collide as collide
     from sweepengine.kernels.runtime import init_warp
 
-    init_warp(cuda=cuda)
+    init_warp()
     if tuple(collide.FEATURE_NAMES) != FEATURE_NAMES:
         raise RuntimeError("sweepengine.kernels.collide.FEATURE_NAMES no longer mirrors sweepengine.features")
     return collide
@@ -65,12 +65,15 @@ def resolve_device(device: str) -> str:
     check_device(device)
     import warp as wp
 
-    _kernels(cuda=device.startswith("cuda"))
+    from sweepengine.kernels.runtime import cuda_driver_missing
+
+    _kernels()
     known = {d.alias for d in wp.get_devices()}
     if device == "cuda":
         device = "cuda:0"
     if device not in known:
-        raise ValueError(f"device={device!r} is not available here (Warp sees: {', '.join(sorted(known))})")
+        why = "; no NVIDIA CUDA driver could be loaded" if device.startswith("cuda") and cuda_driver_missing() else ""
+        raise ValueError(f"device={device!r} is not available here (Warp sees: {', '.join(sorted(known))}{why})")
     return device
 
 
@@ -78,7 +81,7 @@ def cuda_device_count() -> int:
     """How many CUDA devices Warp sees here."""
     import warp as wp
 
-    _kernels(cuda=True)
+    _kernels()
     return int(wp.get_cuda_device_count())
 
 

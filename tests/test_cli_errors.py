@@ -274,3 +274,26 @@ def test_a_search_with_overlapping_flocks_is_warned_about(tmp_path, caplog):
                                                  "no collision from apart there; raise [fixed].D"]  # fmt: skip
         else:
             assert n == 0 and not warned
+
+
+@pytest.mark.parametrize("kind", ["grid", "search"])
+def test_a_cuda_device_on_a_machine_without_one_is_one_line(kind, tmp_path, capsys):
+    """--device cuda:0 without a GPU: exit 2 before a store exists, one line naming the flag and
+    why (Warp's own driver warning held back); from the campaign file it names [run] device."""
+    from sweepengine.engine import cuda_device_count
+
+    if cuda_device_count() > 0:
+        pytest.skip("Warp sees a CUDA device here")
+    campaign = tmp_path / "c.toml"
+    campaign.write_text(TINY.read_text() if kind == "grid" else SEARCH)
+    store = tmp_path / "s.zarr"
+    capsys.readouterr()
+    assert main(["run", str(campaign), "--store", str(store), "--device", "cuda:0"]) == 2
+    err = one_line_error(capsys, "--device: device='cuda:0' is not available here (Warp sees: cpu")
+    assert "CUDA warning" not in err and not store.exists()
+    text = campaign.read_text()
+    cuda = 'device = "cuda:0"'
+    campaign.write_text(text.replace('device = "cpu"', cuda) if "device =" in text else f"{text}{cuda}\n")
+    assert main(["run", str(campaign), "--store", str(store)]) == 2
+    one_line_error(capsys, "[run] device: device='cuda:0' is not available here")
+    assert not store.exists()
