@@ -349,10 +349,13 @@ def live_claims(store: str | os.PathLike, stale_seconds: float = STALE_SECONDS) 
     return scan_claims(store, stale_seconds)[0]
 
 
-def describe_claims(store: str | os.PathLike, done: Collection[int] = ()) -> list[str]:
+def describe_claims(
+    store: str | os.PathLike, done: Collection[int] = (), scanned: tuple[list[dict], list[dict]] | None = None
+) -> list[str]:
     """Lines for ``sweepengine status``: units being computed now (live claims) and stale claims
-    of stopped drivers, not counting units in ``done`` (a claim left on a written unit); reads only."""
-    live, stale = scan_claims(store, skip=done)
+    of stopped drivers, not counting units in ``done`` (a claim left on a written unit); reads only.
+    ``scanned``: the (live, stale) of ``scan_claims(store, skip=done)`` if already read."""
+    live, stale = scanned if scanned is not None else scan_claims(store, skip=done)
     lines = []
     if live:
         drivers = sorted({_who(c) for c in live})

@@ -259,13 +259,12 @@ def _status_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _status(args: argparse.Namespace) -> int:
-    from sweepengine import runner, search_text
+    from sweepengine import search_text, status
     from sweepengine.store import is_search_store
 
     try:
-        print(
-            search_text.format_status(args.store) if is_search_store(args.store) else runner.format_status(args.store)
-        )
+        text = search_text.format_status if is_search_store(args.store) else status.format_status
+        print(text(args.store))
     except StoreError as exc:
         return _error(str(exc))
     return 0

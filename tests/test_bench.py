@@ -275,7 +275,7 @@ def test_fast_math_switch_reaches_the_kernel(device):
 def test_fig4_timing_script_smoke(tmp_path):
     """The campaign-level timing script (shrunk grid) runs the real runner with compute
     overlapped with writes and leaves a complete store."""
-    from sweepengine.runner import status
+    from sweepengine.status import status
 
     store, out = tmp_path / "s.zarr", tmp_path / "t.json"
     cmd = [sys.executable, "bench/fig4_timing.py", "--smoke", "--device", warp_devices()[0]]

@@ -23,7 +23,8 @@ import xarray as xr
 
 from sweepengine.campaign import load_campaign
 from sweepengine.claims import claims_dir, describe_claims
-from sweepengine.runner import format_status, run_campaign
+from sweepengine.runner import run_campaign
+from sweepengine.status import format_status
 from tests.test_resume import assert_same_store
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -24,7 +24,8 @@ import xarray as xr
 
 from sweepengine.campaign import load_campaign
 from sweepengine.claims import Claims, claims_dir, read_writes
-from sweepengine.runner import format_status, open_or_create, run_campaign
+from sweepengine.runner import open_or_create, run_campaign
+from sweepengine.status import format_status
 from sweepengine.store import StoreExists, create_campaign
 from tests.test_resume import assert_same_store
 
@@ -120,13 +121,16 @@ def test_claims_of_dead_drivers_expire_and_live_ones_are_respected(reference, tm
     writes = _writes_per_unit(path)
     assert writes == collections.Counter(u for u in range(12) if u != 2)
     assert not bool(xr.open_zarr(path).unit_done.values[2]) and live.exists()
-    assert "being computed now: 1 units by 1 driver(s) (pid 1 on elsewhere)" in format_status(path)
+    running = format_status(path)
+    assert "being computed now: 1 units by 1 driver(s) (pid 1 on elsewhere)" in running
+    assert "ETA: about " in running or "ETA: any moment" in running, running
     # the other host's driver dies: its heartbeat stops, the claim expires, the unit is taken
     old = time.time() - 3600.0
     os.utime(live, (old, old))
     status = format_status(path)
     assert "being computed now" not in status
     assert "1 stale claim of a stopped driver (pid 1 on elsewhere, no heartbeat for 60 min)" in status
+    assert "of computing left (no driver running now)" in status
     again = _start(path)
     out, err = again.communicate(timeout=600)
     assert again.returncode == 0, err

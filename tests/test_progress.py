@@ -19,8 +19,9 @@ from sweepengine.cli import main
 from sweepengine.engine import simulate
 from sweepengine.grid import batch_kwargs, cell_seeds, make_grid
 from sweepengine.progress import cell_costs, unit_costs
-from sweepengine.runner import open_or_create, run_campaign, status
+from sweepengine.runner import open_or_create, run_campaign
 from sweepengine.specs import CollisionBatch
+from sweepengine.status import status
 
 DATA = Path(__file__).parent / "data" / "campaigns"
 TINY = DATA / "tiny.toml"
@@ -87,7 +88,22 @@ def test_status_before_the_first_unit_and_after(tmp_path, capsys):
     s = status(path)
     assert s["pairs_done"] == pytest.approx(s["pairs_total"] * 2 / 6) and np.isfinite(s["eta_seconds"])
     assert main(["status", str(path)]) == 0
-    assert "pair-force evaluations/s" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "pair-force evaluations/s" in out and "of computing left (no driver running now)" in out
+
+
+def test_the_eta_of_a_running_store_counts_down_between_writes():
+    """With a driver running, status's ETA is the work left at the measured rate less the time
+    since the last write; once that is spent it says so instead of a negative time."""
+    from sweepengine.progress import format_duration
+    from sweepengine.status import _eta
+
+    s = {"cells_done": 2, "cells_total": 6, "eta_seconds": 600.0, "last_write": 1000.0}
+    assert _eta(s, running=True, now=1000.0) == f"about {format_duration(600.0)}"
+    assert _eta(s, running=True, now=1240.0) == f"about {format_duration(360.0)}"
+    assert _eta(s, running=True, now=1700.0).startswith("any moment")
+    assert _eta(s, running=False, now=1700.0) == f"{format_duration(600.0)} of computing left (no driver running now)"
+    assert _eta(s | {"cells_done": 6}, running=True, now=0.0) == "done"
 
 
 def test_the_bar_stays_within_its_total_when_the_fractions_round_past_it(capsys):

@@ -21,7 +21,8 @@ import xarray as xr
 
 from sweepengine.campaign import load_campaign
 from sweepengine.cli import main
-from sweepengine.runner import format_status, run_campaign
+from sweepengine.runner import run_campaign
+from sweepengine.status import format_status
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).parent / "data" / "campaigns"
