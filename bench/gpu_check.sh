@@ -47,7 +47,7 @@ for stage in "$@"; do
     delay)
       # delay/noise throughput: --agents per swarm, i.e. 20 and 200 agents per system
       timeout "${DELAY_S:-200}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --delay 0.5 2.0 \
-        --out "$OUT/delay-gpu.json" 2>&1 | grep -v "^Module" | tail -20 ;;
+        --no-plot --out "$OUT/delay-gpu.json" 2>&1 | grep -v "^Module" | tail -20 ;;
     newton)
       timeout "${NEWTON_S:-150}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 20 200 \
         --systems 16384 65536 --seconds 0.3 --no-tune --no-plot --budget 120 \
