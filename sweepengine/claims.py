@@ -274,6 +274,32 @@ class Claims:
         aside.unlink(missing_ok=True)
         return "kept"
 
+    def tidy(self, done: Collection[int]) -> int:
+        """Remove what stopped drivers left behind; returns how many files went.
+
+        Expired claims on units already written (``done``: a driver killed between writing a unit
+        and releasing it) and draft or set-aside claim files (``try_claim``, ``_break``: each lives
+        for milliseconds) older than ``stale_seconds``. Live claims are never touched."""
+        n, now, done = 0, time.time(), {int(u) for u in done}
+        for p in self.folder.glob("unit-*.json"):
+            try:
+                unit = int(p.stem.split("-")[1])
+            except ValueError:
+                continue
+            claim = _read_claim(p)
+            if unit in done and claim is not None and self.expired(*claim) and self._break(p, claim[0]) == "broken":
+                n += 1
+        for p in [*self.folder.glob(".unit-*.json.*"), *self.folder.glob("unit-*.json.expired-*")]:
+            try:
+                if now - p.stat().st_mtime > self.stale_seconds:
+                    p.unlink()
+                    n += 1
+            except FileNotFoundError:
+                pass
+        if n:
+            log.debug(f"{self.folder}: removed {n} claim files left by stopped drivers")
+        return n
+
     def release(self, unit: int) -> None:
         """Give ``unit`` back (after writing it, or when not computing it after all)."""
         with self._lock:

@@ -318,6 +318,7 @@ def run_campaign(
     claims = Claims(store)
     writer.clean_partials(older_than=60.0 if claims.others_active() else 0.0)
     done = writer.done()
+    claims.tidy(np.flatnonzero(done).tolist())
     unit_cells = np.asarray(writer.array("unit_cells")[:])
     cells_done = int(unit_cells[done].sum())
     pending = [int(u) for u in np.flatnonzero(~done)]

@@ -114,6 +114,14 @@ def test_status_tells_stale_claims_from_live_ones_and_the_next_run_takes_them_ov
             _claim_file(path, u, dead, "d" * 32)
         _claim_file(path, pending[8], alive.pid, "a" * 32)
         _claim_file(path, min(done), _reaped_pid(), "w" * 32)  # left on a written unit: not counted
+        # a killed driver's draft and set-aside claim files (hours old), and a fresh draft
+        folder, hour_ago = claims_dir(path), time.time() - 3600.0
+        old = [folder / f".unit-{pending[9]}.json.{'o' * 32}", folder / f"unit-{pending[10]}.json.expired-{'x' * 32}"]
+        fresh = folder / f".unit-{pending[11]}.json.{'f' * 32}"
+        for f in [*old, fresh]:
+            f.write_text("{}")
+        for f in old:
+            os.utime(f, (hour_ago, hour_ago))
         before = _claim_files(path)
         status = format_status(path)
         print(status)
@@ -132,6 +140,9 @@ def test_status_tells_stale_claims_from_live_ones_and_the_next_run_takes_them_ov
         ), first.stderr
         assert "1 pending units are being computed by other drivers" in first.stderr
         assert _done(path) == set(range(24)) - {pending[8]}
+        # the run tidied what stopped drivers left: the dead claim on a written unit, the old
+        # drafts; the fresh draft (a driver may be linking it now) stays
+        assert min(done) not in _claimed_units(path) and not any(f.exists() for f in old) and fresh.exists()
         assert describe_claims(path, done=_done(path)) == [
             f"being computed now: 1 units by 1 driver(s) (pid {alive.pid} on {HOST})"
         ]
@@ -149,7 +160,7 @@ def test_status_tells_stale_claims_from_live_ones_and_the_next_run_takes_them_ov
         f"sweepengine: taking over 1 unit claimed by pid {alive.pid} on {HOST}, which is no longer running"
     ]
     assert "complete" in second.stderr and _done(path) == set(range(24))
-    assert _claimed_units(path) == {min(done)}  # only the claim left on a written unit remains
+    assert _claimed_units(path) == set()
     assert_same_store(path, reference)
 
 
