@@ -363,9 +363,11 @@ def run_round(
 
 
 def store_attrs(spec: SearchSpec, device: str) -> dict:
+    from sweepengine.engine import device_name, resolve_device
     from sweepengine.features import FEATURE_NAMES
     from sweepengine.provenance import code_version, source_digest
 
+    device = resolve_device(device)
     return {
         "campaign": spec.canonical,
         "campaign_hash": spec.campaign_hash,
@@ -375,6 +377,7 @@ def store_attrs(spec: SearchSpec, device: str) -> dict:
         "cell_coords": {a: [float(v) for v in spec.base.axes[a]] for a in spec.cell_axes},
         "fixed": spec.base.fixed,
         "device": device,
+        "device_name": device_name(device),
         "code_version": code_version(),
         "source_digest": source_digest(),
         "feature_names": list(FEATURE_NAMES),

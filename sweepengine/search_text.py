@@ -60,12 +60,12 @@ def format_status(path: str | Path) -> str:
         if math.isfinite(stamp):
             last = datetime.datetime.fromtimestamp(stamp, datetime.UTC).isoformat(timespec="seconds")
     state = "finished" if counts["open"] == 0 and rounds else "not finished (run the same command again to go on)"
+    device = f"{attrs.get('device')}" + (f" ({attrs['device_name']})" if "device_name" in attrs else "")
     return "\n".join(
         [
             f"store {path}: search campaign {attrs.get('campaign_name') or '(unnamed)'} "
             f"hash {attrs['campaign_hash'][:12]}",
-            f"device {attrs.get('device')}, code {attrs.get('code_version')} "
-            f"(source {attrs.get('source_digest', 'unknown')})",
+            f"device {device}, code {attrs.get('code_version')} (source {attrs.get('source_digest', 'unknown')})",
             f"rounds: {len(rounds)} of at most {spec.max_rounds}, {report.collisions} collisions stored; "
             f"cells ({spec.n_cells}): {cells}",
             f"elapsed (active): {format_duration(active)}, last round written {last}; {state}",

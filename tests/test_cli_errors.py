@@ -124,6 +124,9 @@ def test_status_of_a_search_store(search_store, capsys):
     out = capsys.readouterr().out
     assert "search campaign search-test" in out and "rounds: " in out and "collisions stored" in out
     assert "finished" in out and "not finished" not in out
+    from sweepengine.engine import device_name
+
+    assert f"device cpu ({device_name('cpu')})," in out  # the store records the device's name
 
 
 def test_a_round_in_the_making_is_outside_the_store(tmp_path):
