@@ -1,6 +1,6 @@
 """Delay and noise analysis: outcome/polarization maps over (tau, lam) and (D_xi, lam), mill escapes.
 
-docs/delay-noise.md §4-§5. The classifier and lam_min are used unchanged: ``tau`` and ``noise`` are
+docs/delay-noise.md §6. The classifier and lam_min are used unchanged: ``tau`` and ``noise`` are
 parameter dims like C or N, so ``pipeline.classify_dataset`` already gives outcome fractions and
 late polarizations per (..., tau, noise) cell, and ``pipeline.lam_min_dataset`` lam_min per tau
 and noise level. This module adds
@@ -17,7 +17,7 @@ and noise level. This module adds
   Replicas in a mill at a start time past the collision's transient are followed; one *escapes*
   at the first later point where it has left the basin. A spell of the merged swarms with low
   |L| and low P (rotation lost for a while, not translating) is not an escape: at N = 10 most
-  such spells turn back into a mill (docs/delay-noise.md §5). Per noise level: the fraction of
+  such spells turn back into a mill (docs/delay-noise.md §6). Per noise level: the fraction of
   the followed replicas that escape within the run (Wilson 95 % interval) and the mean time to
   escape, estimated for a constant escape rate (exponential waiting times, right-censored at the
   end of the run): mean = total time at risk / escapes, with the exact chi-square 95 % interval

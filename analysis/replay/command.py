@@ -47,26 +47,28 @@ class Replay:
 
 #: gamma(r) is averaged over the last quarter of the record (the classifier's default late window)
 LATE_FRACTION = 0.25
-BOUND = ("mill", "flock")
+#: the outcomes with one merged, settled region of both swarms, where gamma(r) has an inertial range
+SLOPE_OUTCOMES = ("mill", "flock")
 
 
 def gamma_slope(traj: Trajectory, outcome: str | None = None, late_fraction: float = LATE_FRACTION,
                 n_frames: int = 25, n_r: int = 40) -> dict:  # fmt: skip
     """Mixing metric gamma(r) and its log-log slope mu (docs/physics.md §5) over the late window.
 
-    Defined only for bound outcomes (mill, flock: the swarms share one region and gamma(r) has an
-    inertial range); for scatter or diverged the slope is "not defined" (``defined`` False, slope
-    None) and gamma is not computed. Uses ``sweepengine.analysis.mixing`` (the same definition as
-    for simulations): mu is the mean of ``fit_slope`` over up to ``n_frames`` frames of the last
-    ``late_fraction`` of the record (their spread is the uncertainty); gamma is averaged over the
-    same frames on a common log-spaced r grid. ``window`` states the frames used.
+    Defined only for mill and flock (``SLOPE_OUTCOMES``: the swarms share one settled region and
+    gamma(r) has an inertial range); for scatter, bound (unsettled), unrelaxed or diverged the
+    slope is "not defined" (``defined`` False, slope None) and gamma is not computed. Uses
+    ``sweepengine.analysis.mixing`` (the same definition as for simulations): mu is the mean of
+    ``fit_slope`` over up to ``n_frames`` frames of the last ``late_fraction`` of the record
+    (their spread is the uncertainty); gamma is averaged over the same frames on a common
+    log-spaced r grid. ``window`` states the frames used.
     """
     from sweepengine.analysis.mixing import cross_distances, fit_slope, gamma
 
     k0 = int((1 - late_fraction) * len(traj.times))
     window = {"t_start": float(traj.times[k0]), "t_end": float(traj.times[-1]), "late_fraction": late_fraction}
-    if outcome is not None and outcome not in BOUND:
-        return {"defined": False, "reason": f"not defined for {outcome}: the swarms are not bound",
+    if outcome is not None and outcome not in SLOPE_OUTCOMES:
+        return {"defined": False, "reason": f"not defined for {outcome}: not a merged, settled mill or flock",
                 "slope": None, "slope_error": None, "frames": 0, "window": window, "r": [], "gamma": []}  # fmt: skip
     frames = np.unique(np.linspace(k0, len(traj.times) - 1, n_frames).astype(int))
     fits = [fit_slope(traj.x[k], traj.swarm[k]) for k in frames]
