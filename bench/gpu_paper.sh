@@ -43,11 +43,13 @@ say() { echo "== $* (t = $(since) s)" >> "$S"; }
 source "$(dirname "$0")/gpu_env.sh"
 # the FIRE relaxation on this device, accurate and fast-math builds (one row each per N; residuals
 # re-checked in float64, cost vs a collision; ~40 s, inside the same 90 s cap and BUDGET)
-# and the committed CPU trajectory against this device (tests/test_cross_device.py)
+# and the committed CPU trajectory against this device (tests/test_cross_device.py; CROSS=0 leaves
+# it out where the caller runs the CUDA tests beside this script)
 if [ "${FIRE:-1}" = 1 ]; then
   say "FIRE relaxation check"
   timeout 90 python3 -P bench/relax_cost.py --device "$DEV" --agents 100 200 400 --steps 200 --fast-math 2>&1 | grep -v "^Module" >> "$S"
-  if python3 -c "import pytest" 2> /dev/null; then
+  if [ "${CROSS:-1}" != 1 ]; then echo "tests/test_cross_device.py left to the caller (CROSS=0)" >> "$S"
+  elif python3 -c "import pytest" 2> /dev/null; then
     timeout 90 python3 -P -m pytest -q -rs -p no:cacheprovider tests/test_cross_device.py 2>&1 | tail -3 >> "$S"
   else echo "tests/test_cross_device.py not run: no pytest here (pip install -e '.[test]')" >> "$S"; fi
 fi
