@@ -56,6 +56,7 @@ fi
 # headline first (Fig. 4: lam_min(theta <= 0.1) at N = 100), then the larger ones
 pack() {
   tar -czf "$OUT/figures.tgz" -C "$W" figures
+  [ "${ANALYSIS_TGZ:-1}" = 1 ] || return 0  # ANALYSIS_TGZ=0: figures and summaries only (fewer files back)
   tar -czf "$OUT/analysis.tgz" -C "$W" $(cd "$W" && for s in *.zarr; do echo "$s/analysis $s/zarr.json"; done) 2>> "$S"
 }
 declare -A FIGS=(
