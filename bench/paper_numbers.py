@@ -13,13 +13,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 import numpy as np
 import xarray as xr
 
 from sweepengine.analysis.classify import Outcome
 from sweepengine.features import INDEX
-from sweepengine.store import open_analysis, open_campaign, read_attrs
+from sweepengine.store import StoreError, open_analysis, open_campaign, read_attrs
 
 
 def _fmt(values, digits: int = 3) -> str:
@@ -139,7 +140,10 @@ def main() -> None:
     p.add_argument("stores", nargs="+")
     args = p.parse_args()
     for path in args.stores:
-        name = read_attrs(path).get("campaign_name", "")
+        try:
+            name = read_attrs(path).get("campaign_name", "")
+        except StoreError as exc:  # e.g. an unexpanded glob: the stores are elsewhere (WORK)
+            sys.exit(f"paper_numbers: error: {exc}")
         ds, an = open_campaign(path), open_analysis(path)
         an = an.load() if an.nbytes < 2e9 else an
         print(f"## {name} ({path}; device {read_attrs(path).get('device_name')})")

@@ -98,7 +98,10 @@ def _out_folder_problem(out: str | None) -> str | None:
 
 
 def _os_error(exc: OSError) -> int:
-    """A file-system failure as one line naming the path (the traceback under -v)."""
+    """A file-system failure as one line naming the path (the traceback under -v). A closed pipe
+    on stdout is no failure of the command: it goes on to ``main``, which stops quietly."""
+    if isinstance(exc, BrokenPipeError):
+        raise exc
     log.debug("file-system error", exc_info=exc)
     where = exc.filename if exc.filename is not None else "error"
     return _error(f"{where}: {exc.strerror or exc}")
@@ -180,6 +183,8 @@ def _run(args: argparse.Namespace) -> int:
             )
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
+    except BrokenPipeError:
+        raise
     except OSError as exc:
         return _error(f"--scheduler {args.scheduler}: {exc}" if args.scheduler else str(exc))
     except KeyboardInterrupt:
@@ -403,6 +408,8 @@ def _replay(args: argparse.Namespace) -> int:
     single = len(args.log) == 1 and not args.table and (not Path(args.log[0]).is_dir() or is_bag(Path(args.log[0])))
     if problem := _out_folder_problem(args.out):
         return _error(problem)
+    if args.table and Path(args.table).is_dir():
+        return _error(f"--table {args.table}: is a folder (give the path of the CSV file to write)")
     missing = [log for log in args.log if not Path(log).exists()]
     if missing:
         return _error(f"{missing[0]}: no such log file or folder")

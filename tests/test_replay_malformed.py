@@ -6,6 +6,7 @@ Each case edits a copy of a real fixture (tests/data/replay) in one way and runs
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from sweepengine.cli import main
+from sweepengine.cli import EXIT_BROKEN_PIPE, main
 
 DATA = Path(__file__).parent / "data" / "replay"
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,7 +111,7 @@ CASES = [
     (
         "vicon: wrong units",
         vicon(lambda ls: ls.__setitem__(4, ls[4].replace("mm", "in", 1))),
-        r"line 5, column 'cf1 TX'",
+        r"line 5, column 'cf1 TX': unknown length unit 'in' \(expected m, cm, mm\)",
     ),
     (
         "vicon: missing columns",
@@ -124,6 +125,7 @@ CASES = [
     ("sidecar: missing l_a", sidecar("l_a = 0.5\n", ""), r"params\.l_a is missing"),
     ("sidecar: bad beta", sidecar("beta = 10.0", "beta = -10.0"), r"params\.beta must be > 0"),
     ("sidecar: bad swarm", sidecar('[agents.vb1]\nswarm = "B"', '[agents.vb1]\nswarm = "Z"'), r"agents\.vb1\.swarm"),
+    ("sidecar: alpha 0, no tau", sidecar("alpha = 2.0", "alpha = 0.0"), r"params\.alpha = 0 needs replay\.tau"),
     ("sidecar: bad toml", sidecar("[params]", "[params"), r"meta\.toml: not valid TOML"),
     (
         "bag: unknown agent",
@@ -169,3 +171,36 @@ def test_subprocess_exit_status(tmp_path):
     )  # fmt: skip
     assert proc.returncode == 2
     assert re.fullmatch(r"sweepengine: error: log\.csv: agent 'cf4', line \d+: time .*\n", proc.stderr)
+
+
+def test_alpha_zero_with_a_time_scale_is_accepted(tmp_path, capsys):
+    """alpha = 0 is refused only for want of a time scale: with replay.tau it replays."""
+    edit = sidecar("sample_interval = 0.1", "sample_interval = 0.1\ntau = 0.5")
+    log, meta = edit(tmp_path)
+    meta.write_text(meta.read_text().replace("alpha = 2.0", "alpha = 0.0", 1))
+    assert _run(log, meta) == 0, capsys.readouterr().err
+    assert "observed outcome:" in capsys.readouterr().out
+
+
+def test_a_table_path_that_is_a_folder_names_the_flag(tmp_path, capsys):
+    log, meta = long_csv(lambda lines: None)(tmp_path)
+    (tmp_path / "rb").mkdir()
+    assert _run(log, meta, "--table", str(tmp_path / "rb")) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"sweepengine: error: --table {tmp_path / 'rb'}: is a folder (give the path of the CSV file to write)"
+
+
+def test_replay_into_a_closed_pipe_ends_quietly(tmp_path):
+    """Unbuffered, replay's report is written inside the command (not at the final flush): EPIPE
+    there is the reader leaving, not a file error (exit 141, nothing on stderr)."""
+    log, meta = long_csv(lambda lines: None)(tmp_path)
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        env = {"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"}
+        cmd = [sys.executable, "-m", "sweepengine", "replay", str(log), "--meta", str(meta)]
+        done = subprocess.run(cmd, cwd=ROOT, stdout=write, stderr=subprocess.PIPE, text=True, env=env, timeout=120)
+    finally:
+        os.close(write)
+    assert done.returncode == EXIT_BROKEN_PIPE, done.stderr
+    assert done.stderr == ""

@@ -231,7 +231,8 @@ def read_vicon_csv(path: Path, sidecar: Sidecar) -> dict[str, AgentTrack]:
         for a, k in zip(axes, idx, strict=True):
             unit = units[k] if k < len(units) else ""
             if unit not in LENGTH_UNITS:
-                raise ReplayError(f"{file} line 5, column '{obj} {a}': unknown length unit {unit!r} (expected mm)")
+                known = ", ".join(LENGTH_UNITS)
+                raise ReplayError(f"{file} line 5, column '{obj} {a}': unknown length unit {unit!r} (expected {known})")
             scale.append(LENGTH_UNITS[unit])
         if obj in sidecar.ignore:
             continue

@@ -167,6 +167,9 @@ def load_sidecar(path: str | Path) -> Sidecar:
             kw[key] = _number(f"{name}: replay.{key}", rep[key], positive=True, allow_zero=False)
     if "theta" in rep:
         kw["theta"] = _number(f"{name}: replay.theta", rep["theta"])
+    if params.alpha == 0 and "tau" not in kw:  # the default time scale is 1/alpha (sweepengine.units)
+        why = "the time scale in s; the default 1/alpha is undefined"
+        raise ReplayError(f"{name}: params.alpha = 0 needs replay.tau ({why})")
 
     agents = {}
     for agent, info in _table(f"{name} [agents]", raw.get("agents", {})).items():
