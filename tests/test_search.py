@@ -230,6 +230,10 @@ def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
     assert spec.n_cells == 64 and spec.replicas == 4 and spec.rel_tol == 0.01
     lam_th = theory_seeds(spec, symmetric_threshold)(0)
     assert spec.low < lam_th < spec.high  # docs/physics.md §4: about 0.07 for N = 100
+    # its CPU-sized stand-in: the same cell at N = 10, with the theory's seed inside its bracket too
+    small = load_search(Path(__file__).parent.parent / "campaigns" / "cpu" / "fig4_search.toml")
+    assert small.base.device == "cpu" and small.n_cells == 4
+    assert small.low < theory_seeds(small, symmetric_threshold)(0) < small.high
 
 
 def test_search_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_path):
