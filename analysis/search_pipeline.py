@@ -3,8 +3,9 @@
 The search gives, per cell (a point of the campaign's axes other than lam: ``theta, C, l, alpha,
 N, ...``), lam_min with its final bracket and a replica confidence interval, or no crossing in
 [low, high] (``captures_at_low`` / ``scatters_at_high``: NaN and ``lam_min_found`` False, never
-clipped to the range; docs/search.md). This module sets that beside the constant-density theory
-and the scaling collapse with the grid pipeline's own functions (``pipeline.theory_from_radii``,
+clipped to the range; docs/search.md), or none determined (``unrelaxed``: no replica's flocks
+relaxed). This module sets that beside the constant-density theory and the scaling collapse
+with the grid pipeline's own functions (``pipeline.theory_from_radii``,
 ``pipeline.add_theta_extremes``, ``pipeline.add_collapse``; docs/physics.md §3-§4), so a search
 store's ``analysis`` group has the variables the ``lam_min_curve`` and ``collapse`` figures read
 from a grid store's. ``run`` writes it through ``sweepengine.store.write_analysis`` (which
@@ -141,8 +142,12 @@ def summary(an: xr.Dataset) -> str:
     """Per parameter cell: the small-theta lam_min against the theory, the collapse point; the fit."""
     params = [d for d in an["lam_min_theory"].dims]
     small = float(an.attrs.get("small_theta_max", pipeline.SMALL_THETA))
-    missing = int((~an["lam_min_found"].values).sum())
+    meanings = str(an["status"].attrs.get("flag_meanings", "")).split()  # older analyses lack "unrelaxed"
+    unrelaxed = an["status"].values == (meanings.index("unrelaxed") if "unrelaxed" in meanings else -1)
+    missing = int((~an["lam_min_found"].values & ~unrelaxed).sum())
     lines = [f"cells without a crossing in [{an.attrs['low']:g}, {an.attrs['high']:g}]: {missing} (NaN, not clipped)"]
+    if unrelaxed.any():
+        lines.append(f"cells left out, no replica's flocks relaxed: {int(unrelaxed.sum())} (NaN)")
     for idx in np.ndindex(*[an.sizes[d] for d in params]):
         sel = {d: an[d].values[i] for d, i in zip(params, idx, strict=True)}
         th = float(an["lam_min_theory"].sel(sel).values)

@@ -19,6 +19,8 @@ in round 0 the bracket ends themselves); the new bracket is the pair of neighbou
 lam around the first f >= 1/2. A cell closes when (hi - lo) / sqrt(lo hi) <= rel_tol
 (``converged``), when the whole range lies on one side (``captures_at_low`` /
 ``scatters_at_high``: reported, never clipped to the range), or at ``max_rounds`` (``round_limit``).
+A cell none of whose replicas counts (all with unrelaxed flocks, which does not depend on lam) is
+``unrelaxed``: no lam_min, and closed after its first round.
 Brackets may be seeded by a ``seed_bracket`` callable (the CLI passes the constant-density theory
 lower bound, analysis/theory.py): round 0 then evaluates [lam_th, 2 lam_th] within the range, and a
 seed on the wrong side widens to the range's end in the next round.
@@ -28,11 +30,14 @@ random numbers: flock shapes do not depend on lam, docs/physics.md §2): f(lam) 
 a replica's outcome does, which makes the 1/2 crossing sharp with few replicas. The seeds are the
 grid campaign's ``cell_seeds`` of the cell at its lam index 0.
 
-Layering: this is core (no analysis import). The outcome comes from a ``classify(series, times)``
-callable (the CLI passes ``sweepengine.analysis.classify.classify``). Every collision is stored
-(``store.write_search_round``: lam, round, replica, seed, outcome, exit_time, exit_kind, flock_radius,
-series) and the state of every cell is recomputed from the stored rounds, so a killed search
-resumes at its last whole round. The result, lam_min with the final bracket as its interval, is
+Layering: this is core (no analysis import). The outcome comes from a ``classify(series, times,
+flock_radius=, relax_residual=)`` callable (the CLI passes ``sweepengine.analysis.classify.classify``),
+given each collision's relaxed flock radii and residuals as a grid campaign's analysis gives them,
+so a replica whose flocks did not relax is UNRELAXED and left out of the mill fraction
+(``outcomes.lam_min_counts``). Every collision is stored (``store.write_search_round``: lam, round,
+replica, seed, outcome, exit_time, exit_kind, flock_radius, relax_residual, series) and the state
+of every cell is recomputed from the stored rounds, so a killed search resumes at its last whole
+round. The result, lam_min with the final bracket as its interval, is
 ``search_result`` (``stored_result`` of a store, with each cell's flock radii ``cell_radii``);
 the analysis layer (``sweepengine.analysis.search_pipeline``) adds the theory and the collapse.
 """
@@ -60,10 +65,11 @@ from sweepengine.specs import CollisionBatch
 SEARCH_KEYS = ("lam", "replicas", "max_rounds", "points_per_round", "theory_seed")
 LAM_KEYS = ("low", "high", "rel_tol")
 MAX_ROUNDS = 12
-STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit")
+STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit", "unrelaxed")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
-Classify = Callable[[np.ndarray, np.ndarray], np.ndarray]
+#: outcome codes [S] of series [S, K, F] at times [K], keywords flock_radius and relax_residual [S, 2]
+Classify = Callable[..., np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -239,6 +245,10 @@ class CellState:
 
 def bracket(state: CellState, spec: SearchSpec) -> tuple[str, float, float, list[float]]:
     """(status, lo, hi, lam to evaluate next) of a cell from its evaluated points."""
+    if not any(counted for _, counted in state.points.values()):
+        # no replica counted: every one's flocks unrelaxed, which holds at every lam (replica r has
+        # the same flocks at every lam), so no f(lam) exists and nothing more is run for the cell
+        return "unrelaxed", math.nan, math.nan, []
     lam, f = state.fractions()
     up = np.flatnonzero(f >= 0.5)
     if up.size and up[0] > 0:
@@ -344,7 +354,9 @@ def run_round(
         kwargs["fast_math"] = base.fast_math
     started = time.time()
     result = simulate(CollisionBatch(**kwargs))
-    outcome = np.asarray(classify(result.features, result.times), dtype=np.int8)
+    radius, residual = result.flock_radius, result.relax_residual
+    outcome = np.asarray(classify(result.features, result.times, flock_radius=radius, relax_residual=residual))
+    outcome = outcome.astype(np.int8)
     data = {
         "cell": (("run",), cells),
         "lam": (("run",), lam),
@@ -356,6 +368,7 @@ def run_round(
         "exit_time": (("run",), result.exit_time.astype(np.float32)),
         "exit_kind": (("run",), result.exit_kind.astype(np.int8)),
         "flock_radius": (("run", "swarm"), result.flock_radius.astype(np.float32)),  # the theory's R
+        "relax_residual": (("run", "swarm"), result.relax_residual.astype(np.float32)),
         "series": (("run", "time", "feature"), result.features.astype(np.float32)),
         "time": (("time",), result.times),
     }

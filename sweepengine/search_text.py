@@ -29,7 +29,9 @@ def format_report(spec: SearchSpec, report: SearchReport) -> str:
             f"lam_min = {report.lam_min[idx]:.4g} in [{lo:.4g}, {hi:.4g}], "
             f"{100 * report.ci_level:.1f} % CI [{report.ci_lo[idx]:.4g}, {report.ci_hi[idx]:.4g}]"
             if np.isfinite(report.lam_min[idx])
-            else (f"no crossing in [{spec.low:g}, {spec.high:g}]")
+            else "not determined: no replica's flocks relaxed"
+            if status == "unrelaxed"
+            else f"no crossing in [{spec.low:g}, {spec.high:g}]"
         )
         lines.append(f"{where}: {value} ({status}, {report.collisions_per_cell[idx]} collisions)")
     lines.append(f"{report.collisions} collisions in {report.rounds} rounds")

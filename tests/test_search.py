@@ -107,7 +107,7 @@ def test_search_finds_the_dense_grid_lam_min_from_5x_fewer_collisions(tmp_path):
 def test_cells_without_a_crossing_are_reported_not_clipped(tmp_path, outcome, status):
     spec = parse_search(SEARCH.replace("T = 100.0", "T = 2.0"))
 
-    def always(series, times):
+    def always(series, times, **context):
         return np.full(series.shape[0], outcome, dtype=np.int8)
 
     report = run_search(spec, tmp_path / "s.zarr", always, log=quiet)
@@ -325,3 +325,35 @@ def test_the_search_plan_brackets_a_sharp_threshold_in_every_cell(tmp_path):
     assert out["collisions"] == sum(x["collisions"] for x in rounds) and all(x["collisions"] % 4 == 0 for x in rounds)
     assert out["waves"] == sum(-(-x["collisions"] // 528) for x in rounds)
     assert rounds[0]["k"] == 528 // 256 and out["fixed_k"]["1"]["collisions"] < out["fixed_k"]["8"]["collisions"]
+
+
+def test_a_search_classifies_with_the_flocks_it_relaxed_and_leaves_unrelaxed_cells_out(tmp_path):
+    """Each round's outcome is the analysis classifier's with the collisions' own flock radii and
+    relaxation residuals (stored beside them). With the relaxation cut to 5 iterations every flock
+    keeps a residual far above tolerance: every replica is UNRELAXED, so the cell has no mill
+    fraction at any lam and ends 'unrelaxed' after one round, with no lam_min (not 'scatters_at_high')."""
+    for name, iterations in (("relaxed", 3000), ("cut", 5)):
+        text = SEARCH.replace("T = 100.0", f"T = 100.0\nrelax_iterations = {iterations}")
+        report = run_search(parse_search(text), tmp_path / f"{name}.zarr", classify, log=quiet)
+        rounds = read_search_rounds(tmp_path / f"{name}.zarr", ("outcome", "relax_residual", "flock_radius", "series"))
+        for ds in rounds:
+            again = classify(
+                ds["series"].values, ds["time"].values,
+                flock_radius=ds["flock_radius"].values, relax_residual=ds["relax_residual"].values,
+            )  # fmt: skip
+            np.testing.assert_array_equal(ds["outcome"].values, again)
+        residual = np.concatenate([ds["relax_residual"].values for ds in rounds])
+        outcomes = np.concatenate([ds["outcome"].values for ds in rounds])
+        if name == "relaxed":
+            assert residual.max() < 1e-3 and not np.any(outcomes == Outcome.UNRELAXED)
+            assert report.status.ravel()[0] == "converged" and np.isfinite(report.lam_min).all()
+        else:
+            assert residual.min() > 1e-3 and np.all(outcomes == Outcome.UNRELAXED)
+            assert report.status.ravel()[0] == "unrelaxed" and report.rounds == 1
+            assert np.isnan(report.lam_min).all()
+            from sweepengine.analysis import search_pipeline
+
+            text = search_pipeline.run(tmp_path / f"{name}.zarr")
+            assert "not determined: no replica's flocks relaxed (unrelaxed" in text
+            assert "cells without a crossing in [0.1, 3]: 0" in text
+            assert "cells left out, no replica's flocks relaxed: 1 (NaN)" in text
