@@ -78,7 +78,7 @@ def cpu_batch(device: str, repeats: int = 2, lam_range: tuple[float, float] = CP
             t0 = time.perf_counter()
             r = simulate(CollisionBatch(**kw, early_exit=ee))
             walls[ee].append(time.perf_counter() - t0)
-            outcomes[ee] = classify(r.features, r.times)
+            outcomes[ee] = classify(r.features, r.times, flock_radius=r.flock_radius, relax_residual=r.relax_residual)
             if ee:
                 exit_time, exit_kind = r.exit_time, r.exit_kind
     for ee in (False, True):
@@ -140,7 +140,9 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         key = "dense_early_exit" if ee else "dense_no_early_exit"
         out[f"{key}_seconds"] = time.perf_counter() - t0
         ds = open_campaign(store)
-        outcomes[ee] = classify(ds.series.values, ds.time.values)
+        # the classifier as `analyze` and the search apply it: with the cells' relaxed flock radii and residuals
+        radius, residual = ds.flock_radius.values, ds.relax_residual.values
+        outcomes[ee] = classify(ds.series.values, ds.time.values, flock_radius=radius, relax_residual=residual)
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())
