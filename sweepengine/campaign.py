@@ -48,7 +48,10 @@ OPTIONAL_AXES = ("N_B", "alpha_B", "tau", "noise")
 AXIS_ORDER = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "tau", "noise")
 #: value of an optional axis that a campaign leaves out (N_B, alpha_B: swarm A's)
 AXIS_DEFAULTS = {"tau": 0.0, "noise": 0.0}
-MAX_AGENTS = 1024  # agents per system (one thread block per system)
+MAX_AGENTS = 1024  # agents per system with pair_loop = "serial" (a thread per system, CPU)
+#: agents per system of the block kernels (pair_loop "all" / "newton", the delay and noise kernel):
+#: one thread per agent in one block, kernels/launch.py MAX_BLOCK (tests/test_campaign.py checks)
+BLOCK_AGENTS = 512
 
 FIXED_KEYS = {
     "beta": "required",
@@ -331,6 +334,13 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
         except ValueError as exc:
             raise fail("[run].pair_loop", str(exc)) from None
         r["pair_loop"] = run["pair_loop"]
+    pair_loop = r.get("pair_loop", "all")
+    if pair_loop != "serial" and n_max > BLOCK_AGENTS:  # refused here, before a store is made
+        raise fail(
+            "[grid].N",
+            f"{n_max} agents per system exceed {BLOCK_AGENTS}, the most that one thread block of "
+            f'pair_loop = "{pair_loop}" holds (pair_loop = "serial", CPU only, takes up to {MAX_AGENTS})',
+        )
     return CampaignSpec(
         axes=axes,
         seeds=seeds,

@@ -3,7 +3,8 @@
 A campaign's grid is the outer product of its axes (``CampaignSpec.grid_axes``, store order,
 ``seed`` = replica index last). It is cut into work units that are exactly the store's chunks:
 every non-seed axis has chunk length 1 except ``lam``, and a chunk holds up to ``cells_per_unit``
-cells (all replicas of a few lam values). Units are numbered in C order over the chunk grid; a
+cells (all replicas of a few lam values; with more replicas than ``cells_per_unit``, that many
+replicas of one lam). Units are numbered in C order over the chunk grid; a
 unit holds a single (N, N_B), so one padded agent count M.
 
 Seeds (docs/physics.md §2: each seed draws new flock shapes): a cell's engine seed is splitmix64

@@ -208,3 +208,17 @@ def test_delay_and_noise_axes_go_last_and_default_to_zero():
         TINY.read_text().replace("relax_iterations = 500", 'relax_iterations = 500\ndelay_scope = "all"')
     )
     assert explicit.campaign_hash == plain.campaign_hash
+
+
+def test_the_block_kernels_agent_limit_is_the_launch_limit_and_serial_takes_more():
+    """Campaign validation refuses what the block kernels' launch would refuse mid-run (bad file 43),
+    with the launch's own limit; pair_loop = "serial" (a thread per system) takes the same campaign."""
+    from sweepengine.campaign import BLOCK_AGENTS, MAX_AGENTS
+    from sweepengine.kernels.launch import MAX_BLOCK
+
+    assert BLOCK_AGENTS == MAX_BLOCK < MAX_AGENTS
+    text = (DATA / "bad" / "43_block_kernel_too_many_agents.toml").read_text()
+    with pytest.raises(CampaignError, match='pair_loop = "newton" holds'):
+        parse_campaign(text.replace("[run]", '[run]\npair_loop = "newton"'))
+    spec = parse_campaign(text.replace("[run]", '[run]\npair_loop = "serial"'))
+    assert spec.pair_loop == "serial" and max(spec.axes["N"]) == 300
