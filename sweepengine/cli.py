@@ -206,25 +206,22 @@ def _run_search(args: argparse.Namespace) -> int:
     unsupported = [f"--{k.replace('_', '-')}" for k in ("workers", "scheduler", "max_units") if getattr(args, k)]
     if unsupported:
         return _error(f"{', '.join(unsupported)}: not available for a search campaign (it runs in-process)")
+    try:
+        spec = search.load_search(args.campaign, args.device)
+    except (CampaignError, ValueError) as exc:
+        return _error(str(exc))
     if args.dry_run:
-        try:
-            spec = search.load_search(args.campaign, args.device)
-        except (CampaignError, ValueError) as exc:
-            return _error(str(exc))
         print(search_text.format_estimate(spec))
         return 0
+    unavailable = _unavailable_device(spec.base.device, args)
+    if unavailable:
+        return _error(unavailable)
     from sweepengine.analysis.classify import classify  # the search classifies every round as it runs
     from sweepengine.analysis.theory import symmetric_threshold
 
     try:
-        unavailable = _unavailable_device(search.load_search(args.campaign, args.device).base.device, args)
-    except (CampaignError, ValueError) as exc:
-        return _error(str(exc))
-    if unavailable:
-        return _error(unavailable)
-    try:
-        spec, report = search.run_search_file(args.campaign, args.store, classify, symmetric_threshold, args.device)
-    except (CampaignError, StoreError, ValueError) as exc:
+        report = search.start_search(spec, args.store, classify, symmetric_threshold)
+    except (StoreError, ValueError) as exc:
         return _error(str(exc))
     except OSError as exc:
         return _os_error(exc)

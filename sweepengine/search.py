@@ -548,19 +548,16 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
     return seed
 
 
-def run_search_file(
-    path: str | Path, store: str | Path, classify: Classify, threshold: Callable | None, device: str | None = None
-) -> tuple[SearchSpec, SearchReport]:
-    """``sweepengine run SEARCH.toml``: validate everything, then run or resume (CampaignError,
-    StoreError or ValueError, one line, before anything is stored). Returns the campaign (with
-    ``device`` applied) and its report, which the caller prints (``search_text.format_report``)."""
+def start_search(spec: SearchSpec, store: str | Path, classify: Classify, threshold: Callable | None) -> SearchReport:
+    """``sweepengine run SEARCH.toml`` of the loaded campaign ``spec`` (``load_search``): validate
+    the device and the store, then run or resume (StoreError or ValueError, one line, before
+    anything is stored). Returns the report, which the caller prints (``search_text.format_report``)."""
     from sweepengine.engine import resolve_device
 
-    spec = load_search(path, device)
     resolve_device(spec.base.device)
     check_search_store(spec, store)  # before the theory seeds relax any flock
     seed = theory_seeds(spec, threshold) if spec.theory_seed and threshold is not None else None
-    return spec, run_search(spec, store, classify, seed_bracket=seed, log=print)
+    return run_search(spec, store, classify, seed_bracket=seed, log=print)
 
 
 def cell_radii(spec: SearchSpec, rounds: list) -> np.ndarray:
