@@ -121,7 +121,7 @@ def search_text(dense: str, rel_tol: float, replicas: int) -> str:
 
 
 def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False) -> dict:
-    from sweepengine.analysis.classify import classify
+    from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
     from sweepengine.scheduling import Pipelined
     from sweepengine.store import open_campaign
@@ -140,9 +140,8 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         key = "dense_early_exit" if ee else "dense_no_early_exit"
         out[f"{key}_seconds"] = time.perf_counter() - t0
         ds = open_campaign(store)
-        # the classifier as `analyze` and the search apply it: with the cells' relaxed flock radii and residuals
-        radius, residual = ds.flock_radius.values, ds.relax_residual.values
-        outcomes[ee] = classify(ds.series.values, ds.time.values, flock_radius=radius, relax_residual=residual)
+        # the store classified as `analyze` classifies it (the cells' flock radii and residuals included)
+        outcomes[ee] = pipeline.classify_dataset(ds)["outcome"].values
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())

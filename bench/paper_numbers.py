@@ -141,12 +141,13 @@ def main() -> None:
     args = p.parse_args()
     for path in args.stores:
         try:
-            name = read_attrs(path).get("campaign_name", "")
+            attrs = read_attrs(path)
         except StoreError as exc:  # e.g. an unexpanded glob: the stores are elsewhere (WORK)
             sys.exit(f"paper_numbers: error: {exc}")
+        name = attrs.get("campaign_name", "")
         ds, an = open_campaign(path), open_analysis(path)
         an = an.load() if an.nbytes < 2e9 else an
-        print(f"## {name} ({path}; device {read_attrs(path).get('device_name')})")
+        print(f"## {name} ({path}; device {attrs.get('device_name')})")
         lines: list[str] = []
         try:
             if "lam_min_best" in an:
