@@ -128,6 +128,15 @@ def _read(path: Path) -> dict | None:
         return {}
 
 
+def _claim_files(folder: Path) -> Iterator[tuple[int, Path]]:
+    """(unit, path) of every claim file ``unit-<u>.json`` in ``folder``, in name order (other names skipped)."""
+    for p in sorted(folder.glob("unit-*.json")):
+        try:
+            yield int(p.stem.split("-")[1]), p
+        except ValueError:
+            continue
+
+
 def _read_claim(p: Path) -> tuple[dict, float] | None:
     """A claim file's content and mtime, or None if it is gone (or unreadable)."""
     content = _read(p)
@@ -185,8 +194,8 @@ class Claims:
     def others_active(self) -> int:
         """How many units other live drivers hold now."""
         n = 0
-        for p in self.folder.glob("unit-*.json"):
-            content = self.holder(int(p.stem.split("-")[1]))
+        for unit, _ in _claim_files(self.folder):
+            content = self.holder(unit)
             if content is not None and content.get("token") != self.token:
                 n += 1
         return n
@@ -281,11 +290,7 @@ class Claims:
         and releasing it) and draft or set-aside claim files (``try_claim``, ``_break``: each lives
         for milliseconds) older than ``stale_seconds``. Live claims are never touched."""
         n, now, done = 0, time.time(), {int(u) for u in done}
-        for p in self.folder.glob("unit-*.json"):
-            try:
-                unit = int(p.stem.split("-")[1])
-            except ValueError:
-                continue
+        for unit, p in _claim_files(self.folder):
             claim = _read_claim(p)
             if unit in done and claim is not None and self.expired(*claim) and self._break(p, claim[0]) == "broken":
                 n += 1
@@ -352,11 +357,7 @@ def scan_claims(
     """
     host, live, stale = socket.gethostname(), [], []
     skip = {int(u) for u in skip}
-    for p in sorted(claims_dir(store).glob("unit-*.json")):
-        try:
-            unit = int(p.stem.split("-")[1])
-        except ValueError:
-            continue
+    for unit, p in _claim_files(claims_dir(store)):
         claim = _read_claim(p)
         if claim is None or unit in skip:
             continue
