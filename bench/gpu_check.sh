@@ -7,7 +7,8 @@
 #     bash bench/gpu_check.sh tests paper               # the figure campaigns (bench/gpu_paper.sh)
 #     bash bench/gpu_check.sh tests newton              # pair_loop "newton" vs "all", same run
 #
-# Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log, and per stage
+# Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log (LOG=name.log
+# renames it; PYTEST_K="cuda" passes -k, e.g. to run only the CUDA parametrisations), and per stage
 # its JSON or log. Stages: tests, early_exit, paper, delay, newton. TESTS="..." overrides the test
 # files. newton: the benchmark's four fused builds (accurate / fast math, pair_loop all / newton)
 # interleaved per configuration, at 20, 200, 40 and 400 agents per system (--agents counts per
@@ -17,6 +18,7 @@ set -u
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/gpu_env.sh"
 OUT=${OUT:-bench/results}
+LOG=${LOG:-cuda-tests.log}
 mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
@@ -29,16 +31,16 @@ for stage in "$@"; do
       files=${TESTS:-$(for f in tests/test_engine.py tests/test_buffers.py tests/test_cross_device.py tests/test_early_exit.py tests/test_pair_loop.py tests/test_relax.py tests/test_delay*.py; do [ -e "$f" ] && echo "$f"; done)}
       # one pytest per file, verbose with short tracebacks: a cap that ends one file still leaves
       # every earlier file's names and failures in the log
-      : > "$OUT/cuda-tests.log"; t_end=$(( $(date +%s) + ${TESTS_S:-300} ))
+      : > "$OUT/$LOG"; t_end=$(( $(date +%s) + ${TESTS_S:-300} ))
       for f in $files; do
-        left=$(( t_end - $(date +%s) )); [ "$left" -gt 5 ] || { echo "SKIPPED $f: over TESTS_S" >> "$OUT/cuda-tests.log"; continue; }
-        echo "== $f $(date -u +%T)" >> "$OUT/cuda-tests.log"
-        timeout "$left" python3 -P -m pytest -v --tb=short -rs -p no:cacheprovider "$f" 2>&1 \
-          | grep -v "^Module" >> "$OUT/cuda-tests.log"
+        left=$(( t_end - $(date +%s) )); [ "$left" -gt 5 ] || { echo "SKIPPED $f: over TESTS_S" >> "$OUT/$LOG"; continue; }
+        echo "== $f $(date -u +%T)" >> "$OUT/$LOG"
+        timeout "$left" python3 -P -m pytest -v --tb=short -rs -p no:cacheprovider ${PYTEST_K:+-k "$PYTEST_K"} "$f" 2>&1 \
+          | grep -v "^Module" >> "$OUT/$LOG"
         echo "$f rc=${PIPESTATUS[0]}"
       done
-      grep -E "PASSED|FAILED|ERROR|SKIPPED" "$OUT/cuda-tests.log" | grep -c PASSED | sed 's/^/passed: /'
-      grep -E "FAILED|ERROR" "$OUT/cuda-tests.log" | head -10 ;;
+      grep -E "PASSED|FAILED|ERROR|SKIPPED" "$OUT/$LOG" | grep -c PASSED | sed 's/^/passed: /'
+      grep -E "FAILED|ERROR" "$OUT/$LOG" | head -10 ;;
     early_exit)
       timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math \
         --out "$OUT/early-exit-gpu.json" 2>&1 | grep -v "^Module" | tail -25 ;;

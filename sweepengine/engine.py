@@ -252,7 +252,12 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
     n_saves = int(launch["n_saves"])
     total = n_saves - 1  # save intervals to integrate
     x, v = args[0], args[1]
-    feats, snap_x, snap_v = [], [], []
+    # the records go straight into arrays of the whole run's length (features: a record per save
+    # point; snapshots: one per stride, every segment but the last spanning whole strides), so that
+    # no copy of the whole run is made at the end (bench/README.md "Segmenting the time loop")
+    lengths = {"features": total + 1, "snap_x": total // stride + 1, "snap_v": total // stride + 1}
+    records: dict[str, np.ndarray] = {}
+    filled = dict.fromkeys(lengths, 0)
     out = None
     done, length = 0, stride
     while done < total:
@@ -261,18 +266,20 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
         out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}), resume=out, k_start=done)
         elapsed = time.perf_counter() - t0
         first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
-        feats.append(out["features"][:, first:])
-        snap_x.append(out["snap_x"][:, first:])
-        snap_v.append(out["snap_v"][:, first:])
+        for key, n in lengths.items():
+            part = out[key][:, first:]
+            if key not in records:
+                records[key] = np.empty((part.shape[0], n, *part.shape[2:]), part.dtype)
+            records[key][:, filled[key] : filled[key] + part.shape[1]] = part
+            filled[key] += part.shape[1]
         x, v = out["x"], out["v"]
         done += m
         per_interval = max(elapsed / m, 1e-9)
         length = max(stride, int(segment_seconds / per_interval) // stride * stride)
         on_segment(done, total)
+    assert filled == lengths, (filled, lengths)
     return {
-        "features": np.concatenate(feats, axis=1),
-        "snap_x": np.concatenate(snap_x, axis=1),
-        "snap_v": np.concatenate(snap_v, axis=1),
+        **records,
         "x": x,
         "v": v,
         "exit_index": out["exit_index"],

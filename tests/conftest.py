@@ -34,6 +34,15 @@ def device_params() -> list:
     ]
 
 
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """``@pytest.mark.warp_cpu``: the test runs on Warp's CPU device by design (a campaign file
+    with ``device = "cpu"``, a CPU-only launch shape); skipped where Warp has no CPU backend (the
+    GPU kit), as the CPU parametrisations of ``device_params`` are. Checked lazily: tests that
+    never touch Warp do not initialise it."""
+    if item.get_closest_marker("warp_cpu") is not None and "cpu" not in warp_devices():
+        pytest.skip("Warp sees no cpu device (this test runs on the CPU by design)")
+
+
 #: a two-cell CPU campaign that runs in seconds (tests of the command line)
 TINY_CAMPAIGN = """\
 name = "packaging"

@@ -179,11 +179,12 @@ def test_lone_agent_speed_variance_and_heading_diffusion_match_linear_theory(dev
           f"Var dtheta = {var_t:.6g} +- {se_t:.2g} (2 D T / v0^2 = {predicted_t:.6g})")  # fmt: skip
 
 
-def test_history_budget_splits_the_batch_with_identical_results():
+@pytest.mark.parametrize("device", DEVICES)
+def test_history_budget_splits_the_batch_with_identical_results(device):
     rng = np.random.default_rng(5)
     x0, v0, alpha, lam, n_a, n_b, beta, C, l = random_systems(rng, [(5, 5)] * 6, M=10)
     tau = np.array([0.5, 1.0, 0.2, 0.0, 2.0, 0.5])
-    kw = dict(dt=0.05, n_steps=60, save_every=20, tau=tau, delay_scope="all")
+    kw = dict(dt=0.05, n_steps=60, save_every=20, tau=tau, delay_scope="all", device=device)
     whole = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, **kw)
     # one system at tau = 2: (40 + 1) entries x 10 agents x 16 bytes = 6560 bytes
     split = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C, l, history_budget=7000, **kw)
@@ -210,6 +211,7 @@ def test_collision_batch_refuses_bad_delay_and_noise(kw, problem):
         CollisionBatch(**base, **kw)
 
 
+@pytest.mark.warp_cpu
 def test_campaign_with_tau_and_noise_axes_stores_them_and_reruns_bit_identically(tmp_path):
     from pathlib import Path
 
@@ -241,6 +243,7 @@ def test_campaign_with_tau_and_noise_axes_stores_them_and_reruns_bit_identically
     assert np.abs(a["final"].sel(tau=0.0, noise=0.01).values - plain).max() > 1e-3
 
 
+@pytest.mark.warp_cpu
 def test_campaign_whose_history_cannot_fit_is_refused_before_anything_runs(tmp_path, capsys):
     from pathlib import Path
 

@@ -59,12 +59,17 @@ def test_outcomes_and_late_window_features_agree_with_and_without_early_exit(dev
     off, on = runs[False], runs[True]
     outcome_off, outcome_on = classify(off.features, off.times), classify(on.features, on.times)
     np.testing.assert_array_equal(outcome_on, outcome_off)
-    # the batch spans scatter, mill and a merged flock: the scatters exit apart well before T, the
-    # flock (system 8) exits as a merged flock, the mills never (kernels/exit.py)
-    assert set(outcome_off[:6]) == {Outcome.SCATTER} and outcome_off[8] == Outcome.FLOCK
-    assert set(outcome_off[[6, 7, 9]]) == {Outcome.MILL}
+    # the batch spans scatter, mill and a merged flock: the six weakest couplings scatter and exit
+    # apart well before T; each merged flock exits as one, the mills never (kernels/exit.py). Which
+    # of the four captured collisions (lam 1.5 and 3 at N = 10, theta 0.1 / 0.3) mill and which
+    # translate is decided near the mill/flock boundary, to round-off: on the CPU systems 6, 7 and 9
+    # mill and 8 flocks, on an H200 (2026-12-15) one more of them flocks. Both must occur.
+    assert set(outcome_off[:6]) == {Outcome.SCATTER}
+    captured = outcome_off[6:]
+    assert set(captured.tolist()) == {Outcome.MILL, Outcome.FLOCK}
     exited = np.isfinite(on.exit_time)
-    np.testing.assert_array_equal(on.exit_kind, [EXIT_APART] * 6 + [EXIT_NONE, EXIT_NONE, EXIT_FLOCK, EXIT_NONE])
+    kinds = [EXIT_APART] * 6 + [EXIT_FLOCK if o == Outcome.FLOCK else EXIT_NONE for o in captured]
+    np.testing.assert_array_equal(on.exit_kind, kinds)
     np.testing.assert_array_equal(exited, on.exit_kind != EXIT_NONE)
     assert np.all(off.exit_kind == EXIT_NONE)
     assert np.all(on.exit_time[exited] < T_LONG) and np.all(on.exit_time[exited] > 0)
@@ -104,9 +109,10 @@ def test_continued_records_equal_the_rigid_translation_of_the_exit_state(device)
         expected = feature_record(x_cont, v_cont, labels)
         np.testing.assert_allclose(on.features[s, k:], expected, rtol=1e-4, atol=1e-4)
         checked[int(on.exit_kind[s])] += 1
-    assert checked[EXIT_APART] >= 4 and checked[EXIT_FLOCK] == 1
+    assert checked[EXIT_APART] >= 4 and checked[EXIT_FLOCK] >= 1
 
 
+@pytest.mark.warp_cpu
 def test_a_block_of_several_systems_exits_with_its_last_system():
     """CPU, four systems per block: the same exits and records as one system per block."""
     import sweepengine.kernels.collide as collide
@@ -156,6 +162,7 @@ systems_per_batch = 12
 """
 
 
+@pytest.mark.warp_cpu
 def test_a_campaign_with_and_without_early_exit_stores_the_same_outcomes(tmp_path):
     """CPU campaign spanning scatter and mill: [run] early_exit (default) against early_exit = false."""
     from sweepengine.campaign import parse_campaign
@@ -191,10 +198,11 @@ def test_a_campaign_with_and_without_early_exit_stores_the_same_outcomes(tmp_pat
     np.testing.assert_allclose(late_on["separation_trend"], late_off["separation_trend"], rtol=1e-2, atol=1e-3)
 
 
-def test_a_segmented_run_resumes_early_exit_bit_for_bit():
+@pytest.mark.parametrize("device", DEVICES)
+def test_a_segmented_run_resumes_early_exit_bit_for_bit(device):
     """The progress path (several resuming launches) gives the single launch's exits and
-    continued records exactly, whatever the segment lengths (CPU)."""
-    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
+    continued records exactly, whatever the segment lengths."""
+    batch = CollisionBatch(**scatter_and_mill_kwargs(device, T=150.0))
     one = simulate(batch)
     calls = []
     seg = simulate(batch, on_segment=lambda done, total: calls.append(done), segment_seconds=0.0)
@@ -238,6 +246,7 @@ def test_a_segmented_run_keeps_the_merged_flock_streak(device, pair_loop):
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")  # zarr's own, from editing the store by hand
+@pytest.mark.warp_cpu
 def test_a_store_made_before_exit_kind_resumes_without_it(tmp_path):
     """An older store has no exit_kind array (nor, older still, exit_time or flock_radius): its
     remaining units are written without them, nothing stored changes, and it opens as before."""

@@ -53,12 +53,14 @@ def test_unconverged_relaxation_says_so(device):
                                rtol=0.02)  # fmt: skip
 
 
+@pytest.mark.parametrize("device", device_params())
 @pytest.mark.parametrize("C", [1.0, 1.3])
-def test_engine_records_the_radius_of_the_flocks_it_used(C):
+def test_engine_records_the_radius_of_the_flocks_it_used(C, device):
     """BatchResult.flock_radius is features.flock_radius of the swarms at t = 0 (translation-free)."""
     batch = CollisionBatch(
         n_a=12, n_b=20, alpha_a=1.0, alpha_b=1.0, lam_a=0.5, lam_b=0.5, beta=5.0, C=C, l=0.75, theta=[0.1, 0.2],
         D=25.0, seed=[1, 2], T=2.0, dt=0.05, save_interval=1.0, snapshot_systems=(0, 1), snapshot_interval=2.0,
+        device=device,
     )  # fmt: skip
     r = simulate(batch)
     x0 = r.snapshot_x[:, 0]
