@@ -40,10 +40,10 @@ def table(store: str) -> list[str]:
             if n == 0:
                 rows.append(f"| {noise:g} | {lam:g} | 0 | – | – | – |")
                 continue
-            f = {key: float(s[key]) for key in stats.data_vars}
-            frac = f"{f['escape_fraction']:.2f} ({f['escape_fraction_lo']:.2f}–{f['escape_fraction_hi']:.2f})"
-            mean_lo, mean_hi = _time(f["mean_escape_time_lo"]), _time(f["mean_escape_time_hi"])
-            mean = f"{_time(f['mean_escape_time'])} ({mean_lo}–{mean_hi})"
+            v = {key: float(s[key]) for key in stats.data_vars}
+            frac = f"{v['escape_fraction']:.2f} ({v['escape_fraction_lo']:.2f}–{v['escape_fraction_hi']:.2f})"
+            mean_lo, mean_hi = _time(v["mean_escape_time_lo"]), _time(v["mean_escape_time_hi"])
+            mean = f"{_time(v['mean_escape_time'])} ({mean_lo}–{mean_hi})"
             rows.append(f"| {noise:g} | {lam:g} | {n} | {k} | {frac} | {mean} |")
     return rows
 
