@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         print("\n".join(table(args.store)))
     except (StoreError, ValueError, FileNotFoundError) as err:
-        print(f"escape_table: {args.store}: {err}", file=sys.stderr)
+        print(f"escape_table: {err}", file=sys.stderr)
         return 2
     return 0
 
