@@ -42,14 +42,15 @@ REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself 
 PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
-def warm_up(device: str, N: int, fast_math: bool = False) -> float:
+def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all") -> float:
     """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
     for ee in (False, True):
-        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math)
+        kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
+                          pair_loop=pair_loop)  # fmt: skip
         simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -99,11 +100,13 @@ def cpu_batch(device: str, repeats: int = 2, lam_range: tuple[float, float] = CP
     return out
 
 
-def fig4_text(smoke: bool, device: str, early_exit: bool, fast_math: bool = False) -> str:
+def fig4_text(smoke: bool, device: str, early_exit: bool, fast_math: bool = False, pair_loop: str = "all") -> str:
     text = (REPO / "campaigns" / "fig4_timing.toml").read_text()
     text = re.sub(r'device = "[^"]*"', f'device = "{device}"', text)
     if fast_math:
         text = text.replace("[run]\n", "[run]\nfast_math = true\n")
+    if pair_loop != "all":
+        text = text.replace("[run]\n", f'[run]\npair_loop = "{pair_loop}"\n')
     if smoke:
         text = text.replace("num = 64", "num = 4").replace("N = [100]", "N = [10]").replace("seeds = 4", "seeds = 1")
         text = text.replace("T = 400.0", "T = 100.0").replace("stop = 1.0, num = 4", "stop = 3.0, num = 4")
@@ -120,7 +123,9 @@ def search_text(dense: str, rel_tol: float, replicas: int) -> str:
     return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n"
 
 
-def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False) -> dict:
+def fig4(
+    device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False, pair_loop: str = "all"
+) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
     from sweepengine.scheduling import Pipelined
@@ -128,10 +133,11 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
 
     work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
     N = 10 if smoke else 100
-    out: dict = {"compile_seconds": warm_up(device, N, fast_math), "smoke": smoke, "fast_math": fast_math}
+    out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop), "smoke": smoke, "fast_math": fast_math}
+    out["pair_loop"] = pair_loop
     outcomes = {}
     for ee in (False, True):
-        spec = parse_campaign(fig4_text(smoke, device, ee, fast_math), source="fig4_timing.toml")
+        spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}.zarr"
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
@@ -169,7 +175,8 @@ def fig4(device: str, smoke: bool, search: bool, keep: Path | None, fast_math: b
         from sweepengine.analysis.theory import symmetric_threshold
         from sweepengine.search import load_search, run_search, theory_seeds
 
-        text = search_text(fig4_text(smoke, device, True, fast_math), rel_tol=0.01, replicas=1 if smoke else 4)
+        dense = fig4_text(smoke, device, True, fast_math, pair_loop)
+        text = search_text(dense, rel_tol=0.01, replicas=1 if smoke else 4)
         path = work / "search.toml"
         path.write_text(text)
         sspec = load_search(path)
@@ -209,13 +216,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
     )
+    p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("newton": Newton\'s third law)')
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
     if args.what in CPU_LAM:
         result = cpu_batch(args.device, args.repeats, CPU_LAM[args.what])
     else:
-        result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math)
+        result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop)
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
