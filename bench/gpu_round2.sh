@@ -1,21 +1,22 @@
 #!/usr/bin/env bash
 # The second lent-GPU call's worth of evidence (issues 11, 12, 13, 15), after
-# `source .gpu/b/gpu-second.sh`: the segment cost again (records written in place), the Newton
-# experiment alone on the card, then the remaining paper campaigns beside the CUDA tests (their
-# wall times therefore share the card with the tests). Results under $OUT (8 files at most).
+# `source .gpu/b/gpu-second.sh`: the segment cost again (records written in place), the remaining
+# paper campaigns beside the CUDA tests and the GPU noise campaign's escape table (their wall
+# times therefore share the card), then the Newton experiment alone on the card, last, so that a
+# call cut short still brings back the rest. Results under $OUT (8 files at most).
 export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 ( SWEEPENGINE_SRC=/tmp/se-seg source bench/gpu_env.sh && timeout 75 python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1 ); e segment
 tail -3 "$OUT/segment-cost-gpu.jsonl" | cut -c1-300
-SWEEPENGINE_SRC=/tmp/se-nt NEWTON_S=${NEWTON_S:-150} bash bench/gpu_check.sh newton 2>&1 | tail -22; e newton
 ( export SWEEPENGINE_SRC=/tmp/se-paper
-  CROSS=0 BUDGET=${PAPER_BUDGET:-210} LIST="fig_collapse fig_limitcycle fig_asymmetric fig_polarization" timeout 330 bash bench/gpu_paper.sh > /dev/null 2>&1
+  CROSS=0 BUDGET=${PAPER_BUDGET:-200} LIST="fig_collapse fig_limitcycle fig_asymmetric fig_polarization" timeout 300 bash bench/gpu_paper.sh > /dev/null 2>&1 ) &
+( export SWEEPENGINE_SRC=/tmp/se-tests TESTS_S=150
+  TESTS="tests/test_early_exit.py tests/test_delay.py tests/test_relax.py tests/test_buffers.py" bash bench/gpu_check.sh tests 2>&1 | tail -12; e tests
+  LOG=cuda-tests-k.log PYTEST_K="cuda and not without_one and not no_cuda_driver" TESTS="tests/test_runner.py tests/test_search.py tests/test_bench.py" TESTS_S=80 bash bench/gpu_check.sh tests 2>&1 | tail -8; e tests-k
   source bench/gpu_env.sh  # the escape table of docs/delay-noise.md: noise_escape again (bit for bit on one device)
   timeout 60 python3 -P -m sweepengine run campaigns/noise_escape.toml --store /tmp/ne.zarr --no-progress > /dev/null 2>&1 \
-    && timeout 60 python3 -P bench/escape_table.py /tmp/ne.zarr >> "$OUT/summaries.txt" 2>&1 ) &
-( export SWEEPENGINE_SRC=/tmp/se-tests TESTS_S=170
-  TESTS="tests/test_delay.py tests/test_early_exit.py tests/test_relax.py tests/test_buffers.py" bash bench/gpu_check.sh tests 2>&1 | tail -12; e tests
-  LOG=cuda-tests-k.log PYTEST_K="cuda and not without_one and not no_cuda_driver" TESTS="tests/test_runner.py tests/test_search.py tests/test_bench.py" TESTS_S=100 bash bench/gpu_check.sh tests 2>&1 | tail -8; e tests-k )
-wait; e all
-grep "^==" "$OUT/summaries.txt"; grep -A30 "^escape from the mill" "$OUT/summaries.txt" | head -30
+    && timeout 60 python3 -P bench/escape_table.py /tmp/ne.zarr > "$OUT/escape-table.txt" 2>&1; e escape ) &
+wait; e paper
+grep "^==" "$OUT/summaries.txt"; head -30 "$OUT/escape-table.txt"
+SWEEPENGINE_SRC=/tmp/se-nt NEWTON_S=${NEWTON_S:-120} bash bench/gpu_check.sh newton 2>&1 | tail -22; e newton
