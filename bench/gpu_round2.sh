@@ -4,7 +4,7 @@
 # paper campaigns beside the CUDA tests and the GPU noise campaign's escape table (their wall
 # times therefore share the card), then the Newton experiment alone on the card, last, so that a
 # call cut short still brings back the rest. Results under $OUT (8 files at most).
-export OUT PYTHONUNBUFFERED=1
+export OUT PYTHONUNBUFFERED=1 ANALYSIS_TGZ=0
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 ( SWEEPENGINE_SRC=/tmp/se-seg source bench/gpu_env.sh && timeout 75 python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1 ); e segment
