@@ -254,7 +254,8 @@ def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_s
     x, v = args[0], args[1]
     # the records go straight into arrays of the whole run's length (features: a record per save
     # point; snapshots: one per stride, every segment but the last spanning whole strides), so that
-    # no copy of the whole run is made at the end (bench/README.md "Segmenting the time loop")
+    # the host holds one copy of the run's records and one segment's, not every segment's and then
+    # their concatenation (bench/README.md "Segmenting the time loop")
     lengths = {"features": total + 1, "snap_x": total // stride + 1, "snap_v": total // stride + 1}
     records: dict[str, np.ndarray] = {}
     filled = dict.fromkeys(lengths, 0)
