@@ -10,7 +10,7 @@ T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 ( SWEEPENGINE_SRC=/tmp/se-seg source bench/gpu_env.sh && timeout 75 python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1 ); e segment
 tail -3 "$OUT/segment-cost-gpu.jsonl" | cut -c1-300
 ( export SWEEPENGINE_SRC=/tmp/se-paper
-  CROSS=0 BUDGET=${PAPER_BUDGET:-200} LIST="fig_collapse fig_limitcycle fig_asymmetric fig_polarization" timeout 300 bash bench/gpu_paper.sh > /dev/null 2>&1 ) &
+  CROSS=0 BUDGET=${PAPER_BUDGET:-200} LIST="fig_collapse fig_limitcycle fig_asymmetric fig_polarization" timeout ${PAPER_S:-300} bash bench/gpu_paper.sh > /dev/null 2>&1 ) &
 ( export SWEEPENGINE_SRC=/tmp/se-tests TESTS_S=150
   TESTS="tests/test_early_exit.py tests/test_delay.py tests/test_relax.py tests/test_buffers.py" bash bench/gpu_check.sh tests 2>&1 | tail -12; e tests
   LOG=cuda-tests-k.log PYTEST_K="cuda and not without_one and not no_cuda_driver" TESTS="tests/test_runner.py tests/test_search.py tests/test_bench.py" TESTS_S=80 bash bench/gpu_check.sh tests 2>&1 | tail -8; e tests-k
