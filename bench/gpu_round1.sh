@@ -5,8 +5,7 @@
 export OUT PYTHONUNBUFFERED=1 ANALYSIS_TGZ=0
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
-( SWEEPENGINE_SRC=/tmp/se-seg source bench/gpu_env.sh && timeout 75 python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1 ); e segment
-tail -3 "$OUT/segment-cost-gpu.jsonl" | cut -c1-400
+SWEEPENGINE_SRC=/tmp/se-seg bash bench/gpu_check.sh segment 2>&1 | tail -4; e segment
 SWEEPENGINE_SRC=/tmp/se-dl DELAY_S=75 bash bench/gpu_check.sh delay 2>&1 | tail -8; e delay
 ( export SWEEPENGINE_SRC=/tmp/se-paper
   OUT=$OUT/dd WORK=/tmp/gpu_delay FIRE=0 BUDGET=70 LIST="delay_lam_min noise_escape" timeout 200 bash bench/gpu_paper.sh > /dev/null 2>&1

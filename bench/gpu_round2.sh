@@ -7,8 +7,7 @@
 export OUT PYTHONUNBUFFERED=1 ANALYSIS_TGZ=0
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
-[ "${SEGMENT:-1}" = 1 ] && ( SWEEPENGINE_SRC=/tmp/se-seg source bench/gpu_env.sh && timeout 75 python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1 ); e segment
-tail -3 "$OUT/segment-cost-gpu.jsonl" | cut -c1-300
+[ "${SEGMENT:-1}" = 1 ] && { SWEEPENGINE_SRC=/tmp/se-seg bash bench/gpu_check.sh segment 2>&1 | tail -4; e segment; }
 ( export SWEEPENGINE_SRC=/tmp/se-paper
   CROSS=0 BUDGET=${PAPER_BUDGET:-200} LIST="fig_collapse fig_limitcycle fig_asymmetric fig_polarization" timeout ${PAPER_S:-300} bash bench/gpu_paper.sh > /dev/null 2>&1 ) &
 ( export SWEEPENGINE_SRC=/tmp/se-tests TESTS_S=150
