@@ -527,23 +527,34 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
     # build without its CPU compiler, as on a bare GPU machine)
     device = "cpu" if wp.is_cpu_available() else spec.base.device
 
+    fast = bool(spec.base.fast_math)  # the engine relaxes with the batch's build: the same flocks
+
     @functools.cache
     def radius(N: int, C: float, l: float) -> float:  # noqa: E741
         n = np.array([N])
         shapes, _, _ = relax_flocks(
-            n, np.array([C]), np.array([l]), np.array([0]), iterations=spec.base.relax_iterations, device=device
+            n,
+            np.array([C]),
+            np.array([l]),
+            np.array([0]),
+            iterations=spec.base.relax_iterations,
+            device=device,
+            fast_math=fast,
         )
         return float(flock_radius(shapes, n)[0])
+
+    @functools.cache  # cells that differ only in theta share it (~0.1 s of quadrature each)
+    def lam_th(N: int, alpha: float, C: float, l: float) -> float | None:  # noqa: E741
+        try:
+            return float(threshold(N, alpha, spec.base.beta, C, l, R=radius(N, C, l)).lam_min)
+        except (ValueError, RuntimeError):
+            return None
 
     def seed(cell: int) -> float | None:
         p = {a: coords[a][i] for a, i in zip(spec.cell_axes, np.unravel_index(cell, spec.cell_shape), strict=True)}
         if p.get("N_B", p["N"]) != p["N"] or p.get("alpha_B", p["alpha"]) != p["alpha"]:
             return None
-        N, C, l = int(p["N"]), float(p["C"]), float(p["l"])  # noqa: E741
-        try:
-            return float(threshold(N, float(p["alpha"]), spec.base.beta, C, l, R=radius(N, C, l)).lam_min)
-        except (ValueError, RuntimeError):
-            return None
+        return lam_th(int(p["N"]), float(p["alpha"]), float(p["C"]), float(p["l"]))
 
     return seed
 
