@@ -206,11 +206,14 @@ def escape_statistics(
 
 
 def wilson(k: np.ndarray, n: np.ndarray, z: float = 1.959964) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fraction k/n and its Wilson score interval (NaN where n = 0)."""
+    """Fraction k/n and its Wilson score interval (NaN where n = 0), inside [0, 1]: at k = 0 and
+    k = n the bound is 0 or 1 exactly, which float round-off would otherwise print as -0.00."""
     k = np.asarray(k, dtype=np.float64)
     n = np.asarray(n, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         p = k / n
         centre = (p + z * z / (2 * n)) / (1 + z * z / n)
         half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return p, centre - half, centre + half
+    lo = np.where(k == 0, 0.0, np.clip(centre - half, 0.0, 1.0))
+    hi = np.where(k == n, 1.0, np.clip(centre + half, 0.0, 1.0))
+    return p, np.where(n > 0, lo, np.nan), np.where(n > 0, hi, np.nan)

@@ -108,7 +108,10 @@ def test_escape_statistics_of_a_chunked_series_equal_the_loaded_ones():
 
 def test_wilson_interval_covers_and_parameter_maps_select_a_plane():
     p, lo, hi = wilson(np.array([0, 5, 10]), np.array([10, 10, 10]))
-    assert abs(lo[0]) < 1e-12 and abs(hi[2] - 1) < 1e-12 and lo[1] < 0.5 < hi[1]
+    assert lo[0] == 0.0 and hi[2] == 1.0 and lo[1] < 0.5 < hi[1]
+    # against the closed form: centre (k + z^2/2) / (n + z^2), half-width z sqrt(k (n - k)/n + z^2/4) / (n + z^2)
+    z = 1.959964
+    assert abs(lo[1] - (5 + z * z / 2 - z * np.sqrt(2.5 + z * z / 4)) / (10 + z * z)) < 1e-12
     frac = xr.DataArray(
         np.random.default_rng(0).random((3, 2, 4, 2, 4)),
         dims=("tau", "lam", "N", "seed", "kind"),
