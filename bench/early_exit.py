@@ -216,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
     )
-    p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("newton": Newton\'s third law)')
+    p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("serial": the CPU path)')
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)

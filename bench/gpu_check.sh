@@ -5,17 +5,13 @@
 #
 #     bash bench/gpu_check.sh tests early_exit          # CUDA tests, Fig.-4 early exit off/on + search
 #     bash bench/gpu_check.sh tests paper               # the figure campaigns (bench/gpu_paper.sh)
-#     bash bench/gpu_check.sh tests newton              # pair_loop "newton" vs "all", same run
 #     bash bench/gpu_check.sh segment                   # what segmenting the time loop costs
 #
 # Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log (LOG=name.log
 # renames it; PYTEST_K="cuda" passes -k, e.g. to run only the CUDA parametrisations), and per stage
-# its JSON or log. Stages: tests, early_exit (PAIR_LOOP=newton: with Newton's third law, into
-# early-exit-gpu-newton.json), paper, delay, newton, segment. TESTS="..." overrides the test
-# files. newton: the benchmark's four fused builds (accurate / fast math, pair_loop all / newton)
-# interleaved per configuration, at 20, 200, 40 and 400 agents per system (--agents counts per
-# swarm: 10 100 20 200), S = 16384, 65536, no tuning sweep; keep "newton" only if faster at both
-# 20 and 200 agents per system (the issue's sizes; 40 and 400 are the paper's N = 20, 200 per swarm).
+# its JSON or log. Stages: tests, early_exit, paper, delay, segment. TESTS="..." overrides the
+# test files. (A "newton" stage timed pair_loop "newton" against "all" on 2026-12-15,
+# bench/results/bench-gpu-newton-h100.json; that loop was then removed, bench/README.md.)
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/gpu_env.sh"
@@ -44,24 +40,18 @@ for stage in "$@"; do
       grep -E "PASSED|FAILED|ERROR|SKIPPED" "$OUT/$LOG" | grep -c PASSED | sed 's/^/passed: /'
       grep -E "FAILED|ERROR" "$OUT/$LOG" | head -10 ;;
     early_exit)
-      pl=${PAIR_LOOP:-all}
-      timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math --pair-loop "$pl" \
-        --out "$OUT/early-exit-gpu$([ "$pl" = all ] || echo "-$pl").json" 2>&1 | grep -v "^Module" | tail -25 ;;
+      timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math \
+        --out "$OUT/early-exit-gpu.json" 2>&1 | grep -v "^Module" | tail -25 ;;
     paper)
       OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;
     delay)
       # delay/noise throughput: --agents per swarm, i.e. 20 and 200 agents per system
       timeout "${DELAY_S:-200}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --delay 0.5 2.0 \
         --no-plot --out "$OUT/delay-gpu.json" 2>&1 | grep -v "^Module" | tail -20 ;;
-    newton)
-      timeout "${NEWTON_S:-150}" python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 20 200 \
-        --systems 16384 65536 --seconds 0.3 --no-tune --no-plot --budget 120 \
-        --impls warp_fused warp_fused_newton warp_fused_fastmath warp_fused_fastmath_newton \
-        --out "$OUT/bench-gpu-newton.json" 2>&1 | grep -v "^Module" | tail -50 ;;
     segment)
       timeout "${SEGMENT_S:-75}" python3 -P bench/segment_cost.py --device cuda:0 > "$OUT/segment-cost-gpu.jsonl" 2>&1
       tail -3 "$OUT/segment-cost-gpu.jsonl" | cut -c1-300 ;;
-    *) echo "unknown stage $stage (tests, early_exit, paper, delay, newton, segment)"; exit 2 ;;
+    *) echo "unknown stage $stage (tests, early_exit, paper, delay, segment)"; exit 2 ;;
   esac
 done
 stamp done

@@ -2,8 +2,9 @@
 # The second lent-GPU call's worth of evidence (issues 11, 12, 13, 15), after
 # `source .gpu/b/gpu-second.sh`: the segment cost again (records written in place), the remaining
 # paper campaigns beside the CUDA tests and the GPU noise campaign's escape table (their wall
-# times therefore share the card), then the Newton experiment alone on the card, last, so that a
-# call cut short still brings back the rest. Results under $OUT (8 files at most).
+# times therefore share the card). Results under $OUT (8 files at most). As run on 2026-12-15
+# (commit 86a074a) it ended with the Newton experiment (`gpu_check.sh newton`), since removed
+# with pair_loop "newton" (bench/README.md).
 export OUT PYTHONUNBUFFERED=1 ANALYSIS_TGZ=0
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
@@ -18,4 +19,3 @@ T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
     && timeout 60 python3 -P bench/escape_table.py /tmp/ne.zarr > "$OUT/escape-table.txt" 2>&1; e escape ) &
 wait; e paper
 grep "^==" "$OUT/summaries.txt"; head -30 "$OUT/escape-table.txt"
-SWEEPENGINE_SRC=/tmp/se-nt NEWTON_S=${NEWTON_S:-120} bash bench/gpu_check.sh newton 2>&1 | tail -22; e newton

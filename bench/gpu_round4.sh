@@ -2,8 +2,9 @@
 # One lent-GPU call (after `source .gpu/b/gpu-second.sh`): the Fig.-4 targets of issue 13 again
 # (dense grid off/on and the lam_min search, bench/early_exit.py via gpu_check.sh, now that the
 # search's theory seeds cost one quadrature per cell type instead of one per cell), then the two
-# ratios of docs/reproduction.md rows 2 and 4 by search (campaigns/paper_ratios_search.toml).
-# Results under $OUT: early-exit-gpu.json, gpu.txt, ratios-search.txt.
+# ratios of docs/reproduction.md rows 2 and 4 by search (campaigns/paper_ratios_search.toml), and
+# the capture-window probe bench/fig4_window.toml. Results under $OUT: early-exit-gpu.json,
+# gpu.txt, ratios-search.txt, window.txt.
 export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
@@ -16,3 +17,7 @@ e early_exit
   timeout ${RATIOS_S:-120} python3 -P -m sweepengine run campaigns/paper_ratios_search.toml --store /tmp/ratios.zarr --no-progress
   timeout 60 python3 -P -m sweepengine analyze /tmp/ratios.zarr ) > "$OUT/ratios-search.txt" 2>&1
 tail -25 "$OUT/ratios-search.txt"; e ratios
+( export SWEEPENGINE_SRC=/tmp/se-window; source bench/gpu_env.sh
+  timeout ${WINDOW_S:-90} python3 -P -m sweepengine run bench/fig4_window.toml --store /tmp/window.zarr --no-progress \
+    && timeout 60 python3 -P bench/mill_fraction_table.py /tmp/window.zarr ) > "$OUT/window.txt" 2>&1
+tail -22 "$OUT/window.txt"; e window

@@ -66,7 +66,7 @@ def main() -> None:
             n_a=N, n_b=N, alpha_a=alpha, alpha_b=alpha, lam_a=lam, lam_b=lam, beta=beta, C=10 / 9, l=0.75,
             theta=0.05, D=25.0, seed=np.arange(lam.size) + 1, T=args.T, dt=0.02, save_interval=1.0,
             snapshot_systems=tuple(range(lam.size)), snapshot_interval=50.0, device=args.device,
-            early_exit=True, pair_loop="newton",
+            early_exit=True, pair_loop="serial",
         )  # fmt: skip
         t0 = time.perf_counter()
         r = simulate(batch)

@@ -49,9 +49,9 @@ def bytes_per_system(M: int, n_saves: int, pair_loop: str = "all") -> int:
     vec2, and alpha, lam (float); fourteen per-system scalars (n_a, n_b, beta, C, l, speed_limit,
     snapshot_slot, exit_distance, exit_start, exit_kind and exit_streak in and out, exit_index); features
     [S, n_saves, N_FEATURES] float32. Nothing scales with M^2 (pairs live in registers).
-    pair_loop "newton" adds the reaction scratch [S, M] vec2, "serial" its scratch [S, 5 M] vec2.
+    pair_loop "serial" adds its scratch [S, 5 M] vec2.
     """
-    scratch = {"newton": 2, "serial": 10}.get(pair_loop, 0)  # floats per agent
+    scratch = 10 if pair_loop == "serial" else 0  # floats per agent
     return 4 * (M * (8 * 2 + 2 + scratch) + 14 + n_saves * N_FEATURES)
 
 

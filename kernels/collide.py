@@ -13,9 +13,10 @@
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
 # finite flag) is reduced from the gathered state at every save point (kernels/record.py), where
 # early exit also stops systems that are decided (kernels/exit.py). Two builds of the same
-# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2);
-# either with pair_loop "newton": each unordered pair evaluated once per stage (Newton's third law,
-# the reaction scattered to the partner through a per-system scratch array, one more barrier).
+# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2).
+# Every ordered pair is evaluated by its receiving agent: a Newton's-third-law variant (each pair
+# once, the reaction scattered through atomics) ran at 0.25-0.7x of this loop on an H100 and was
+# removed (bench/README.md); on the CPU, kernels/serial.py applies the third law per thread.
 #
 # Reference publications
 #   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
@@ -128,16 +129,8 @@ def rk4_coefficients(stage: int):
     return weight, c
 
 
-@wp.func_native("WP_TILE_SYNC();")
-def block_barrier():
-    """Barrier of the thread block (``__syncthreads`` on CUDA, a fiber switch of the CPU block):
-    every lane of the block must reach it. Global writes before it are visible to the block after."""
-    ...
-
-
-def _make_integrate(fast: bool, newton: bool = False):
-    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
-    ``newton`` the once-per-pair loop (pair_loop "newton")."""
+def _make_integrate(fast: bool):
+    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math)."""
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -177,7 +170,7 @@ def _make_integrate(fast: bool, newton: bool = False):
         exit_streak_out: wp.array(dtype=int),
         x_exit_out: wp.array2d(dtype=wp.vec2),
         v_swarm_out: wp.array2d(dtype=wp.vec2),
-        react: wp.array2d(dtype=wp.vec2),
+        react: wp.array2d(dtype=wp.vec2),  # the serial kernel's scratch slot (kernels/serial.py); unused here
     ):
         """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
@@ -195,16 +188,6 @@ def _make_integrate(fast: bool, newton: bool = False):
         continues its merged-flock streak from exit_streak_in (the previous exit_streak_out), so
         that resumed launches give the single launch's records and exits bit for bit; exit_index
         is then the run's save point too.
-
-        newton: lane i of a system of n agents evaluates the pairs (i, i + k mod n), k = 1 .. n/2
-        (the n/2-apart pair, n even, only from i < n/2): every unordered pair once, n(n-1)/2, the
-        same count per lane to within one. It adds f_ij to its own force and -f_ij to react[s, j]
-        (zero between stages); after a barrier each lane adds and clears its own entry. Only the
-        order of the sums differs from the default loop (float32 round-off), and the order in which
-        react[s, j] gathers its terms follows the lanes' schedule: CUDA atomics in any order, and on
-        the CPU the fibers' order, which differs after a launch boundary (measured: a segmented
-        run's records differ from one launch's in round-off), so newton repeats itself only to
-        round-off.
         """
         b, lane = wp.tid()
         g = lane / slot_size
@@ -237,9 +220,6 @@ def _make_integrate(fast: bool, newton: bool = False):
         slot = int(-1)
         if valid:
             slot = snapshot_slot[sr]
-        n_pairs = wp.where(i < n, (n - 1) / 2, 0)  # newton: this lane's pairs per stage
-        if n % 2 == 0 and i < n / 2:
-            n_pairs = n / 2
         alive = int(1)
         has_exited = int(0)  # early exit: this system stopped integrating
         exited = int(0)  # this launch's save point of the exit (< 0: in an earlier launch)
@@ -275,30 +255,13 @@ def _make_integrate(fast: bool, newton: bool = False):
                     for stage in range(4):
                         xt = wp.tile(xk, preserve_type=True)
                         f = wp.vec2(0.0, 0.0)
-                        if wp.static(newton):
-                            for off in range(1, n_pairs + 1):
-                                p = i + off  # the partner, i + off mod n
-                                if p >= n:
-                                    p -= n
-                                d = wp.tile_extract(xt, base + p) - xk
-                                if wp.static(fast):
-                                    fij = morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                                else:
-                                    fij = morse_force(d, Cl, inv_l)
-                                f += fij
-                                wp.atomic_add(react, sr, p, -fij)  # a plain add on CPU (fibers don't interleave)
-                            block_barrier()
-                            if i < n:
-                                f += react[sr, i]
-                                react[sr, i] = wp.vec2(0.0, 0.0)
-                        else:
-                            for j in range(n):
-                                # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
-                                d = wp.tile_extract(xt, base + j) - xk
-                                if wp.static(fast):
-                                    f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                                else:
-                                    f += morse_force(d, Cl, inv_l)
+                        for j in range(n):
+                            # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
+                            d = wp.tile_extract(xt, base + j) - xk
+                            if wp.static(fast):
+                                f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
+                            else:
+                                f += morse_force(d, Cl, inv_l)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight, c = rk4_coefficients(stage)
@@ -380,29 +343,29 @@ integrate_collisions_fast = wp.kernel(
     module="unique",
     module_options={"fast_math": True},
 )
-_VARIANTS: dict[tuple[bool, int | None, bool], wp.Kernel] = {
-    (False, None, False): integrate_collisions,
-    (True, None, False): integrate_collisions_fast,
+_VARIANTS: dict[tuple[bool, int | None], wp.Kernel] = {
+    (False, None): integrate_collisions,
+    (True, None): integrate_collisions_fast,
 }
 
 
 def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, pair_loop: str = "all") -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
     (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
-    pair loop ``pair_loop`` (``PAIR_LOOPS``; the "newton" builds are compiled on first use)."""
+    pair loop ``pair_loop`` (``PAIR_LOOPS``)."""
     if pair_loop not in PAIR_LOOPS:
         raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
     if pair_loop == "serial":  # one build, CPU only (kernels/serial.py)
         from sweepengine.kernels.serial import integrate_serial
 
         return integrate_serial
-    fast, newton = bool(fast_math), pair_loop == "newton"
-    key = (fast, max_registers, newton)
+    fast = bool(fast_math)
+    key = (fast, max_registers)
     if key not in _VARIANTS:
         cap = CUDA_MAX_REGISTERS[fast] if max_registers is None else int(max_registers)
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(fast, newton),
-            name=f"integrate_collisions_f{int(fast)}_r{cap}" + ("_newton" if newton else ""),
+            _make_integrate(fast),
+            name=f"integrate_collisions_f{int(fast)}_r{cap}",
             enable_backward=False,
             cuda_max_registers=cap,
             module="unique",
@@ -465,7 +428,6 @@ def integrate(
     save point of this launch's first record) continue a longer run in several launches, bit for
     bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] and ``exit_streak`` [S] (save points in a
     row as a merged flock) are returned for that. ``pair_loop``
-    "newton" evaluates each pair once per stage (``PAIR_LOOPS``; the kernel's docstring);
     "serial" integrates each system in one CPU thread (kernels/serial.py; ``fast_math`` and the
     launch-shape arguments do not apply to it).
     """
@@ -486,8 +448,8 @@ def integrate(
         out["exit_streak"] = wp.zeros(S, dtype=int)
         out["x_exit"] = wp.zeros((S, M), dtype=wp.vec2)
         out["v_swarm"] = wp.zeros((S, M), dtype=wp.vec2)
-        scratch = {"newton": (S, M), "serial": (S, M * SCRATCH_ROWS if pair_loop == "serial" else 0)}
-        react = wp.zeros(scratch.get(pair_loop, (1, 1)), dtype=wp.vec2)  # newton: zero between stages
+        # the serial kernel's scratch; the block kernel takes a (1, 1) placeholder in that slot
+        react = wp.zeros((S, M * SCRATCH_ROWS) if pair_loop == "serial" else (1, 1), dtype=wp.vec2)
         start = np.full(S, -1, np.int32) if resume is None else np.asarray(resume["exit_index"], np.int32)
         kind_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_kind"], np.int32)
         streak_in = np.zeros(S, np.int32) if resume is None else np.asarray(resume["exit_streak"], np.int32)

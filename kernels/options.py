@@ -10,10 +10,10 @@ import numpy as np
 
 __all__ = ["PAIR_LOOPS", "history_bytes_per_system", "history_length", "lag_steps"]
 
-#: the integrator's pair loop (kernels/collide.py): "all", every ordered pair i != j; "newton",
-#: each unordered pair once per stage with Newton's third law (results equal to float32 round-off);
-#: "serial", the CPU path: a thread per system, Newton's third law (kernels/serial.py, CPU only)
-PAIR_LOOPS: tuple[str, ...] = ("all", "newton", "serial")
+#: the integrator's pair loop (kernels/collide.py): "all", every ordered pair i != j summed by its
+#: receiving agent; "serial", the CPU path: a thread per system, Newton's third law
+#: (kernels/serial.py, CPU only). A block "newton" loop was measured slower on the GPU and removed.
+PAIR_LOOPS: tuple[str, ...] = ("all", "serial")
 
 
 def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -7,10 +7,9 @@
 Measures, on one device, directed pair interactions per second (one per ordered pair i != j of a
 system per force evaluation, four evaluations per RK4 step) and system-steps per second, for the
 fused kernel (``sweepengine.kernels.collide``: one launch for the whole run, several systems per
-block; ``warp_fused_newton`` / ``warp_fused_fastmath_newton``: its pair_loop "newton" builds, which
-evaluate each unordered pair once and apply it to both agents, and ``warp_fused_serial``, the CPU
-path of a thread per system, also once per pair: their pairs/s count the M(M-1)
-directed pairs as done, half of them not computed, ``pairs_computed_per_s`` the computed ones; every
+block; ``warp_fused_serial``, the CPU path of a thread per system, evaluates each unordered pair
+once and applies it to both agents: its pairs/s count the M(M-1) directed pairs as done, half of
+them not computed, ``pairs_computed_per_s`` the computed ones; every
 other implementation computes every pair it counts) and the baselines of
 ``sweepengine.kernels.baselines`` (batched NumPy over the (S, M, M) pair tensor, a naive
 thread-per-agent Warp kernel with one launch per RK4 stage, and batched PyTorch eager /
@@ -143,14 +142,11 @@ class FusedWarp:
         return bool(np.all(self.out["features"].numpy()[:, -1, -1] == 1.0))
 
 
-#: the fused kernel's builds by implementation name ("_newton": pair_loop "newton", each pair
-#: evaluated once per stage; its pairs/s still count all M(M-1) directed pairs, half of them not
-#: computed but applied as the reaction)
+#: the fused kernel's builds by implementation name ("_serial": its pairs/s still count all M(M-1)
+#: directed pairs, half of them not computed but applied as the reaction)
 FUSED = {
     "warp_fused": {},
     "warp_fused_fastmath": {"fast_math": True},
-    "warp_fused_newton": {"pair_loop": "newton"},
-    "warp_fused_fastmath_newton": {"fast_math": True, "pair_loop": "newton"},
     "warp_fused_serial": {"pair_loop": "serial"},  # CPU only: a thread per system (kernels/serial.py)
 }
 
@@ -235,8 +231,7 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
 
 
 def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)) -> list[dict]:
-    """Max |x - x_ref| (float64 NumPy reference) after 1 and 100 RK4 steps: accurate, fast math and
-    the accurate build with pair_loop "newton"."""
+    """Max |x - x_ref| (float64 NumPy reference) after 1 and 100 RK4 steps: accurate and fast math."""
     import sweepengine.kernels.collide as kc
     from sweepengine.kernels.reference import integrate_reference
 
@@ -249,7 +244,7 @@ def fast_math_accuracy(device: str, N_list=(10, 100), S: int = 8, steps=(1, 100)
                 dt=DT, n_steps=n_steps,
             )  # fmt: skip
             row = {"agents_per_swarm": N, "steps": n_steps, "systems": S}
-            for key, fm, pl in (("accurate", False, "all"), ("fast_math", True, "all"), ("newton", False, "newton")):
+            for key, fm, pl in (("accurate", False, "all"), ("fast_math", True, "all")):
                 out = kc.integrate(
                     st["x0"], st["v0"], st["alpha"], st["lam"], st["n_a"], st["n_b"], st["beta"], st["C"], st["l"],
                     np.full(S, np.inf, np.float32), dt=DT, n_saves=2, save_every=n_steps,
@@ -366,9 +361,11 @@ def plan(a: argparse.Namespace, cuda: bool, have_torch: bool) -> dict:
     cfg.setdefault("budget", None)
     if a.budget is not None:
         cfg["budget"] = a.budget
-    impls = ["warp_fused", "warp_fused_newton", "warp_naive", "numpy"]
+    impls = ["warp_fused", "warp_naive", "numpy"]
     if cuda:
-        impls.insert(2, "warp_fused_fastmath")
+        impls.insert(1, "warp_fused_fastmath")
+    else:  # the CPU path (kernels/serial.py)
+        impls.insert(1, "warp_fused_serial")
     if have_torch:
         impls += ["torch_eager", "torch_compile"]
     cfg["impls"] = impls

@@ -7,9 +7,7 @@ count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` 
 ``[fixed]`` holds what all cells share (friction beta, initial distance D, duration T, step dt,
 save_interval of the decimated series, optional snapshot_interval); ``[run]`` holds how to run it
 (device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
-decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, "newton":
-each pair evaluated once per stage, the same collisions to float32 round-off (a rerun or a resume
-repeats it only to round-off too: specs.CollisionBatch), or "serial": the
+decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, or "serial": the
 CPU path, a thread per system, the default's results bit for bit).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
@@ -49,7 +47,7 @@ AXIS_ORDER = ("theta", "lam", "C", "l", "alpha", "N", "N_B", "alpha_B", "tau", "
 #: value of an optional axis that a campaign leaves out (N_B, alpha_B: swarm A's)
 AXIS_DEFAULTS = {"tau": 0.0, "noise": 0.0}
 MAX_AGENTS = 1024  # agents per system with pair_loop = "serial" (a thread per system, CPU)
-#: agents per system of the block kernels (pair_loop "all" / "newton", the delay and noise kernel):
+#: agents per system of the block kernels (pair_loop "all", the delay and noise kernel):
 #: one thread per agent in one block, kernels/launch.py MAX_BLOCK (tests/test_campaign.py checks)
 BLOCK_AGENTS = 512
 
@@ -81,8 +79,8 @@ class CampaignSpec:
     agents; tau delay, noise D_xi, default [0.0]: docs/delay-noise.md); seeds: replicas per cell;
     beta, D, T, dt, save_interval, snapshot_interval, relax_iterations, speed_limit_factor,
     delay_scope ("all" | "inter"): the [fixed] table in model units; device,
-    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "newton" |
-    "serial", the last CPU only): the [run] table.
+    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "serial", the
+    last CPU only): the [run] table.
     """
 
     axes: dict[str, tuple]
@@ -328,7 +326,9 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
     if "pair_loop" in run:
         if run["pair_loop"] not in PAIR_LOOPS:
             shown = repr(run["pair_loop"]) if isinstance(run["pair_loop"], str) else _type(run["pair_loop"])
-            raise fail("[run].pair_loop", f"{shown} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
+            gone = ' ("newton" was removed: slower than "all" on the GPU, bench/README.md)'
+            gone = gone if shown == "'newton'" else ""
+            raise fail("[run].pair_loop", f"{shown} is not one of {', '.join(map(repr, PAIR_LOOPS))}{gone}")
         try:
             check_pair_loop(run["pair_loop"], r.get("device", "cpu"))
         except ValueError as exc:

@@ -12,8 +12,8 @@ the callback) every ``segment_seconds`` or so. A launch starts with the feature 
 initial state, which is the previous launch's last record recomputed from the same float32 state,
 so it is dropped; a diverged system is frozen and its record says so again at every launch start.
 The segmented result equals the single launch's bit for bit, early exit included (the kernel
-resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py),
-except with pair_loop "newton", whose reaction sums follow the lanes' schedule. Batches with a
+resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py).
+Batches with a
 delay or noise run in one launch per history chunk.
 """
 
@@ -323,9 +323,8 @@ def integrate(
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
-    with a delay or noise always run to the end. pair_loop: "all", "newton" (each pair evaluated
-    once per stage) or "serial" (CPU only, a thread per system; specs.PAIR_LOOPS); systems with a
-    delay or noise always use "all". tau (delay,
+    with a delay or noise always run to the end. pair_loop: "all" or "serial" (CPU only, a thread
+    per system; specs.PAIR_LOOPS); systems with a delay or noise always use "all". tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
     ``integrate_collisions`` (bit-identical to a batch without delay), the others in
     ``kernels/delay.py``, split into launches whose history fits ``history_budget`` bytes (default:

@@ -36,8 +36,8 @@ ProgressCallback = Callable[[float, float], None]
 
 def time_loop_pair_evaluations(M, n_steps: int):
     """Directed pair-force evaluations of one system of M agents over n_steps RK4 steps:
-    4 M (M - 1) per step (every ordered pair at each of the four stages; pair_loop "newton"
-    and "serial" compute each unordered pair once, half of them). M: int or array."""
+    4 M (M - 1) per step (every ordered pair at each of the four stages; pair_loop "serial"
+    computes each unordered pair once, half of them). M: int or array."""
     return 4.0 * M * (M - 1) * float(n_steps)
 
 

@@ -119,13 +119,8 @@ class CollisionBatch:
     delayed) or "inter" (only pairs across the two swarms); docs/delay-noise.md. relax_iterations
     caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
-    ordered pair summed by its receiving agent) or "newton" (each pair evaluated once and applied
-    to both agents; same results to float32 round-off, bench/README.md for the speed; the order in
-    which its reactions are summed follows the lanes' schedule, atomics on CUDA and cooperative
-    fibers on the CPU, whose order a segment boundary changes, so a rerun, a segmented run or a
-    resumed store repeats it only to round-off, and chaos can grow that into another exit_time), or
-    "serial" (CPU only: a thread per system, each pair once, the default's results bit for bit;
-    kernels/serial.py); systems with a delay or noise always use "all".
+    ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
+    pair once, the default's results bit for bit; kernels/serial.py); systems with a delay or noise always use "all".
     """
 
     n_a: np.ndarray

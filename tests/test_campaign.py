@@ -218,7 +218,7 @@ def test_the_block_kernels_agent_limit_is_the_launch_limit_and_serial_takes_more
 
     assert BLOCK_AGENTS == MAX_BLOCK < MAX_AGENTS
     text = (DATA / "bad" / "43_block_kernel_too_many_agents.toml").read_text()
-    with pytest.raises(CampaignError, match='pair_loop = "newton" holds'):
-        parse_campaign(text.replace("[run]", '[run]\npair_loop = "newton"'))
+    with pytest.raises(CampaignError, match='pair_loop = "all" holds'):
+        parse_campaign(text.replace("[run]", '[run]\npair_loop = "all"'))
     spec = parse_campaign(text.replace("[run]", '[run]\npair_loop = "serial"'))
     assert spec.pair_loop == "serial" and max(spec.axes["N"]) == 300

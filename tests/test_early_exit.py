@@ -228,8 +228,7 @@ def test_a_segmented_run_keeps_the_merged_flock_streak(device, pair_loop):
     """Merged flocks exit after MERGED_STREAK save points in a row, and that count is carried from
     launch to launch: with a launch per save interval every streak straddles a boundary. (It once
     restarted at each launch: segmented merged flocks then exited later or never, and a Ctrl-C'd
-    and resumed store differed from an uninterrupted run in exit_time.) Not "newton": its reaction
-    sums follow the lanes' schedule, so it repeats a run only to round-off (specs.CollisionBatch)."""
+    and resumed store differed from an uninterrupted run in exit_time.)"""
     from sweepengine.campaign import load_campaign
     from sweepengine.grid import batch_kwargs, cell_seeds
 

@@ -38,12 +38,12 @@ def random_systems(rng, pairs, M):
     return x0, v0, alpha, lam, n_a, n_b, beta, C, l
 
 
-@pytest.mark.parametrize("pair_loop", ["all", "newton", "serial"])
+@pytest.mark.parametrize("pair_loop", ["all", "serial"])
 @pytest.mark.parametrize("device", DEVICES)
 def test_kernel_matches_numpy_reference_500_steps(device, pair_loop):
     """2 x 20 agents, N_A != N_B, alpha_A != alpha_B: positions agree to float32 tolerance, with
-    every ordered pair summed, with each pair once (Newton's third law, tests/test_pair_loop.py)
-    and with a thread per system (the CPU path, tests/test_serial.py)."""
+    every ordered pair summed, and with a thread per system applying each pair once (Newton's
+    third law; the CPU path, tests/test_serial.py)."""
     if pair_loop == "serial" and device != "cpu":
         pytest.skip("pair_loop 'serial' is the CPU path")
     rng = np.random.default_rng(7)
