@@ -124,7 +124,13 @@ def search_text(dense: str, rel_tol: float, replicas: int) -> str:
 
 
 def fig4(
-    device: str, smoke: bool, search: bool, keep: Path | None, fast_math: bool = False, pair_loop: str = "all"
+    device: str,
+    smoke: bool,
+    search: bool,
+    keep: Path | None,
+    fast_math: bool = False,
+    pair_loop: str = "all",
+    with_dense: bool = True,
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -136,7 +142,7 @@ def fig4(
     out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop), "smoke": smoke, "fast_math": fast_math}
     out["pair_loop"] = pair_loop
     outcomes = {}
-    for ee in (False, True):
+    for ee in (False, True) if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}.zarr"
         shutil.rmtree(store, ignore_errors=True)
@@ -167,9 +173,10 @@ def fig4(
                 [float(lam[j - 1]), float(lam[j])] if j > 0 else None
                 for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
             ]
-    out["collisions_dense"] = int(outcomes[True].size)
-    out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
-    out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
+    if with_dense:
+        out["collisions_dense"] = int(outcomes[True].size)
+        out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
+        out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
     if search:
         from sweepengine.analysis.classify import classify as classify_fn
         from sweepengine.analysis.theory import symmetric_threshold
@@ -199,7 +206,8 @@ def fig4(
             [float(a), float(b)] for a, b in zip(report.lam_lo.ravel(), report.lam_hi.ravel(), strict=True)
         ]
         out["search_status"] = [str(x) for x in report.status.ravel()]
-        out["search_fewer_collisions"] = out["collisions_dense"] / max(report.collisions, 1)
+        if with_dense:
+            out["search_fewer_collisions"] = out["collisions_dense"] / max(report.collisions, 1)
     if keep is None:
         shutil.rmtree(work, ignore_errors=True)
     return out
@@ -212,6 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", default="cpu")
     p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
     p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
+    p.add_argument("--no-dense", action="store_true", help="fig4: the search only (no baseline in this run)")
     p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
     p.add_argument(
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
@@ -223,7 +232,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.what in CPU_LAM:
         result = cpu_batch(args.device, args.repeats, CPU_LAM[args.what])
     else:
-        result = fig4(args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop)
+        result = fig4(
+            args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop, not args.no_dense
+        )
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

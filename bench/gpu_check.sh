@@ -9,9 +9,10 @@
 #
 # Writes under $OUT (default bench/results): gpu.txt (the card), cuda-tests.log (LOG=name.log
 # renames it; PYTEST_K="cuda" passes -k, e.g. to run only the CUDA parametrisations), and per stage
-# its JSON or log. Stages: tests, early_exit, paper, delay, segment. TESTS="..." overrides the
-# test files. (A "newton" stage timed pair_loop "newton" against "all" on 2026-12-15,
-# bench/results/bench-gpu-newton-h100.json; that loop was then removed, bench/README.md.)
+# its JSON or log. Stages: tests, early_exit (EARLY_ARGS="--no-dense": the search alone), paper,
+# delay, segment. TESTS="..." overrides the test files. (A "newton" stage timed pair_loop
+# "newton" against "all" on 2026-12-15, bench/results/bench-gpu-newton-h100.json; that loop was
+# then removed, bench/README.md.)
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 source "$here/gpu_env.sh"
@@ -40,7 +41,7 @@ for stage in "$@"; do
       grep -E "PASSED|FAILED|ERROR|SKIPPED" "$OUT/$LOG" | grep -c PASSED | sed 's/^/passed: /'
       grep -E "FAILED|ERROR" "$OUT/$LOG" | head -10 ;;
     early_exit)
-      timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math \
+      timeout "${EARLY_S:-400}" python3 -P bench/early_exit.py fig4 --device cuda:0 --fast-math ${EARLY_ARGS:-} \
         --out "$OUT/early-exit-gpu.json" 2>&1 | grep -v "^Module" | tail -25 ;;
     paper)
       OUT="$OUT" timeout "${PAPER_S:-540}" bash "$here/gpu_paper.sh" 2>&1 | tail -25 ;;

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# One lent-GPU call (after `source .gpu/b/gpu-second.sh`): the Fig.-4 targets of issue 13 again
-# (dense grid off/on and the lam_min search, bench/early_exit.py via gpu_check.sh, now that the
-# search's theory seeds cost one quadrature per cell type instead of one per cell), then the two
+# One lent-GPU call (after `source .gpu/b/gpu-second.sh`): the Fig.-4 lam_min search of issue 13
+# again (bench/early_exit.py via gpu_check.sh; DENSE=1 adds the dense grid off/on), now that the
+# search's theory seeds cost one quadrature per cell type instead of one per cell, then the two
 # ratios of docs/reproduction.md rows 2 and 4 by search (campaigns/paper_ratios_search.toml), and
 # the capture-window probe bench/fig4_window.toml. Results under $OUT: early-exit-gpu.json,
 # gpu.txt, ratios-search.txt, window.txt.
@@ -9,7 +9,9 @@ export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 keys='dense_no_early_exit_seconds|dense_early_exit_seconds|dense_speedup|dense_exited_fraction|search_seconds|search_collisions|search_rounds'
-SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-280} bash bench/gpu_check.sh early_exit > /dev/null 2>&1
+# DENSE=1: the dense grid off/on as well (~100 s more), the baseline in the same run
+SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-280} EARLY_ARGS=$([ "${DENSE:-0}" = 1 ] || echo --no-dense) \
+  bash bench/gpu_check.sh early_exit > /dev/null 2>&1
 grep -hE "\"($keys)" "$OUT/early-exit-gpu.json"; grep -A6 search_round_log "$OUT/early-exit-gpu.json" | tr -d '\n '; echo
 e early_exit
 ( export SWEEPENGINE_SRC=/tmp/se-ratios; source bench/gpu_env.sh
