@@ -218,9 +218,11 @@ def _run_search(args: argparse.Namespace) -> int:
         return _error(unavailable)
     from sweepengine.analysis.classify import classify  # the search classifies every round as it runs
     from sweepengine.analysis.theory import symmetric_threshold
+    from sweepengine.progress import keyboard_interrupts
 
     try:
-        report = search.start_search(spec, args.store, classify, symmetric_threshold)
+        with keyboard_interrupts():
+            report = search.start_search(spec, args.store, classify, symmetric_threshold)
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
     except OSError as exc:

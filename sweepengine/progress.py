@@ -175,3 +175,19 @@ def interrupt_guard(stop: threading.Event) -> Iterator[threading.Event]:
         yield stop
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
+def keyboard_interrupts() -> Iterator[None]:
+    """While active (main thread only), SIGINT raises KeyboardInterrupt, even in a process that
+    started with SIGINT ignored (a background job of a shell script inherits SIG_IGN, and Python
+    then installs no handler): Ctrl-C or ``kill -INT`` stops a search as ``interrupt_guard`` stops
+    a grid campaign."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)

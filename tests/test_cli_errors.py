@@ -187,7 +187,10 @@ def test_plot_from_a_group_the_store_lacks_warns(grid_store, tmp_path, capsys):
 
 def test_ctrl_c_during_a_search_keeps_its_rounds_and_says_how_to_resume(tmp_path):
     """A real SIGINT to a real search process after its first round: exit 130, one warning line
-    with the resume command, the whole rounds kept; the same command then finishes the search."""
+    with the resume command, the whole rounds kept; the same command then finishes the search.
+    The process starts with SIGINT ignored, as a background job of a shell script does (it once
+    then ran to the end: Python installs no KeyboardInterrupt handler over an inherited SIG_IGN)."""
+    import functools
     import signal
     import time
 
@@ -196,7 +199,10 @@ def test_ctrl_c_during_a_search_keeps_its_rounds_and_says_how_to_resume(tmp_path
     store = tmp_path / "s.zarr"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "sweepengine", "run", str(campaign), "--store", str(store)]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    ignored = functools.partial(signal.signal, signal.SIGINT, signal.SIG_IGN)
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=ignored
+    )
     deadline = time.time() + 300
     while proc.poll() is None and not (store / "rounds" / "0000").exists() and time.time() < deadline:
         time.sleep(0.05)
