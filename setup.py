@@ -49,6 +49,8 @@ class BuildPyWithCommit(build_py):
 
     def run(self) -> None:
         super().run()
+        if getattr(self, "editable_mode", False):  # pip install -e: the checkout itself is imported,
+            return  # and provenance reads its git commit (nothing is built into build_lib)
         (Path(self.build_lib) / "sweepengine" / "BUILD_COMMIT").write_text(build_commit() + "\n")
 
 
