@@ -44,6 +44,17 @@ def test_every_paper_campaign_has_a_cpu_variant_on_the_same_axes():
         assert small.n_cells <= 300 and small.T <= big.T
 
 
+def test_every_committed_campaign_file_parses():
+    """campaigns/, campaigns/cpu/ and the probes under bench/: grid and search campaigns alike."""
+    from sweepengine.search import load_search
+
+    files = sorted([*CPU.parent.glob("*.toml"), *CPU.glob("*.toml"), *(CPU.parents[1] / "bench").glob("*.toml")])
+    assert {"paper_ratios_search.toml", "fig4_window.toml", "quickstart.toml"} <= {p.name for p in files}
+    for path in files:
+        spec = load_search(path) if "[search]" in path.read_text() else load_campaign(path)
+        assert spec is not None, path
+
+
 def test_delay_noise_demo_campaigns_are_cpu_variants_on_the_same_axes():
     """campaigns/cpu/delay_lam_min.toml and noise_escape.toml make the committed demo figures
     (docs/figures/cpu-delay-noise/, ~1-1.5 min each on one core): not run here, only checked."""
