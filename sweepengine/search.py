@@ -531,16 +531,8 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
 
     @functools.cache
     def radius(N: int, C: float, l: float) -> float:  # noqa: E741
-        n = np.array([N])
-        shapes, _, _ = relax_flocks(
-            n,
-            np.array([C]),
-            np.array([l]),
-            np.array([0]),
-            iterations=spec.base.relax_iterations,
-            device=device,
-            fast_math=fast,
-        )
+        n, iters = np.array([N]), spec.base.relax_iterations
+        shapes, _, _ = relax_flocks(n, *map(np.atleast_1d, (C, l, 0)), iterations=iters, device=device, fast_math=fast)
         return float(flock_radius(shapes, n)[0])
 
     @functools.cache  # cells that differ only in theta share it (~0.1 s of quadrature each)
