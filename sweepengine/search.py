@@ -1,15 +1,8 @@
 """Search campaigns: lam_min per cell by parallel k-section instead of a dense lam grid.
 
-A search campaign is a grid campaign whose ``lam`` axis is replaced by
-
-    [search]
-    lam = {low = 0.01, high = 1.0, rel_tol = 0.01}
-    replicas = 4          # collisions per (cell, lam), the grid's ``seeds``
-    max_rounds = 12       # optional
-    points_per_round = 3  # optional: k; default chosen for the device (``choose_points``)
-    theory_seed = true    # optional: seed round 0's brackets from the constant-density theory
-
-Every other axis, ``[fixed]`` and ``[run]`` are as in a grid campaign (sweepengine.campaign).
+A search campaign is a grid campaign whose ``lam`` axis is replaced by a ``[search]`` table (lam =
+{low, high, rel_tol}, replicas, and optionally max_rounds, points_per_round = k, theory_seed;
+docs/search.md); every other axis, ``[fixed]`` and ``[run]`` are as in a grid campaign.
 A cell is one point of the other axes; its mill fraction f(lam) is the fraction of its counted
 replicas that mill (``outcomes.lam_min_counts``, the rule of the grid analysis: unrelaxed
 replicas left out; scatter, flock, bound-but-unsettled and diverged count as not milling), and
@@ -58,7 +51,7 @@ from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc,
 from sweepengine.features import INDEX
 from sweepengine.geometry import overlap_warning, overlapping_start
 from sweepengine.grid import batch_kwargs, cell_seeds
-from sweepengine.outcomes import lam_min_counts
+from sweepengine.outcomes import Outcome, lam_min_counts
 from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch
 
@@ -228,14 +221,16 @@ def choose_points(
 
 @dataclass
 class CellState:
-    """Evaluated lam of one cell: lam -> (milled, counted) replica counts."""
+    """Evaluated lam of one cell: lam -> (milled, counted) replica counts; lam -> bound replicas."""
 
     points: dict[float, list[int]] = field(default_factory=dict)
+    bound: dict[float, int] = field(default_factory=dict)  # captured but not settled (Outcome.BOUND)
 
-    def add(self, lam: float, milled: bool, counted: bool) -> None:
+    def add(self, lam: float, milled: bool, counted: bool, bound: bool = False) -> None:
         c = self.points.setdefault(float(lam), [0, 0])
         c[0] += int(milled)
         c[1] += int(counted)
+        self.bound[float(lam)] = self.bound.get(float(lam), 0) + int(bound)
 
     def fractions(self) -> tuple[np.ndarray, np.ndarray]:
         lam = np.array(sorted(self.points))
@@ -285,6 +280,7 @@ class SearchReport:
     collisions: int
     rounds: int
     seconds: float
+    bound_at_lo: np.ndarray | None = None  # >= 1/2 bound at lam_lo: capture may set in lower (docs/search.md)
 
 
 def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
@@ -292,8 +288,9 @@ def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
     states = [CellState() for _ in range(spec.n_cells)]
     for ds in rounds:
         mills, counted = lam_min_counts(ds["outcome"].values)  # the grid analysis' rule, per run
-        for c, lam, m, k in zip(ds["cell"].values, ds["lam"].values, mills, counted, strict=True):
-            states[int(c)].add(lam, bool(m), bool(k))
+        bound = ds["outcome"].values == int(Outcome.BOUND)
+        for c, lam, m, k, b in zip(ds["cell"].values, ds["lam"].values, mills, counted, bound, strict=True):
+            states[int(c)].add(lam, bool(m), bool(k), bool(b))
     return states
 
 
@@ -480,9 +477,12 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
     status = np.full(spec.n_cells, "open", dtype=object)
     lo = np.full(spec.n_cells, np.nan)
     hi = np.full(spec.n_cells, np.nan)
+    bound_at_lo = np.zeros(spec.n_cells, dtype=bool)
     for c, st in enumerate(states):
         if st.points:
             status[c], lo[c], hi[c], _ = bracket(st, spec)
+        if lo[c] in st.points:  # an evaluated lower end (not the range's low)
+            bound_at_lo[c] = 2 * st.bound.get(lo[c], 0) >= max(st.points[lo[c]][1], 1)
     if len(rounds) >= spec.max_rounds:
         status[status == "open"] = "round_limit"
     crossing = np.isin(status, ["converged", "round_limit", "open"]) & np.isfinite(lo)
@@ -509,6 +509,7 @@ def search_result(spec: SearchSpec, rounds: list) -> SearchReport:
         collisions=int(counts.sum()),
         rounds=len(rounds),
         seconds=0.0,
+        bound_at_lo=bound_at_lo.reshape(shape),
     )
 
 

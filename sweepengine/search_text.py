@@ -33,7 +33,9 @@ def format_report(spec: SearchSpec, report: SearchReport) -> str:
             if status == "unrelaxed"
             else f"no crossing in [{spec.low:g}, {spec.high:g}]"
         )
-        lines.append(f"{where}: {value} ({status}, {report.collisions_per_cell[idx]} collisions)")
+        bound = report.bound_at_lo is not None and bool(report.bound_at_lo[idx])
+        note = f"; half or more bound (not settled) at {lo:.4g}: capture may set in lower" if bound else ""
+        lines.append(f"{where}: {value} ({status}, {report.collisions_per_cell[idx]} collisions{note})")
     lines.append(f"{report.collisions} collisions in {report.rounds} rounds")
     return "\n".join(lines)
 

@@ -214,6 +214,42 @@ def test_k_section_brackets_a_sharp_threshold_to_rel_tol(k, lam_star):
     assert rounds == int(np.ceil(np.log(np.log(30) / np.log1p(0.01)) / np.log(k + 1)))
 
 
+@pytest.mark.parametrize("band", [True, False], ids=["bound-band", "no-band"])
+def test_a_bound_band_below_the_mill_crossing_is_flagged_at_the_lower_end(band):
+    """The Fig.-4 cell at theta = 0.5 (bench/README.md): captured from lam = 0.086 up, but bound and
+    unsettled in [0.093, 0.1), mills on both sides. A k = 2 section seeded at [0.0742, 0.1484] (as
+    the GPU search of that cell ran) steps over the first crossing; the report says its lower end
+    is mostly bound. Without the band (those
+    replicas scatter) it says nothing."""
+    import xarray as xr
+
+    from sweepengine.search import search_result
+    from sweepengine.search_text import format_report
+
+    def outcome(lam: float) -> int:
+        if lam < 0.086 or (not band and lam < 0.1):
+            return int(Outcome.SCATTER)
+        return int(Outcome.BOUND if 0.093 <= lam < 0.1 else Outcome.MILL)
+
+    spec = parse_search(
+        SEARCH.replace("low = 0.1, high = 3.0, rel_tol = 0.1", "low = 0.01, high = 1.0, rel_tol = 0.01")
+    )
+    states, rounds = [CellState()], []
+    while plan := plan_round(spec, states, 2, (lambda c: 0.0742) if not rounds else None):
+        lam = np.repeat([x for _, x in plan], spec.replicas)
+        codes = np.array([outcome(x) for x in lam], dtype=np.int8)
+        rounds.append(
+            xr.Dataset({"cell": ("run", np.zeros(lam.size, int)), "lam": ("run", lam), "outcome": ("run", codes)})
+        )
+        for x, o in zip(lam, codes, strict=True):
+            states[0].add(x, o == Outcome.MILL, True, o == Outcome.BOUND)
+    report = search_result(spec, rounds)
+    lo, hi = report.lam_lo.ravel()[0], report.lam_hi.ravel()[0]
+    assert report.status.ravel()[0] == "converged" and lo < 0.1 <= hi  # the second crossing
+    assert bool(report.bound_at_lo.ravel()[0]) == band
+    assert ("capture may set in lower" in format_report(spec, report)) == band
+
+
 def test_round_limit_reports_the_open_bracket(tmp_path):
     spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0").replace("replicas = 4", "replicas = 2\nmax_rounds = 2"))
     report = run_search(spec, tmp_path / "s.zarr", classify, log=quiet)
