@@ -30,6 +30,7 @@ from pathlib import Path
 
 from sweepengine import __version__
 from sweepengine.campaign import CampaignError, default_campaign, load_campaign
+from sweepengine.progress import keyboard_interrupts
 from sweepengine.specs import check_device
 from sweepengine.store import StoreError
 
@@ -218,11 +219,9 @@ def _run_search(args: argparse.Namespace) -> int:
         return _error(unavailable)
     from sweepengine.analysis.classify import classify  # the search classifies every round as it runs
     from sweepengine.analysis.theory import symmetric_threshold
-    from sweepengine.progress import keyboard_interrupts
 
     try:
-        with keyboard_interrupts():
-            report = search.start_search(spec, args.store, classify, symmetric_threshold)
+        report = search.start_search(spec, args.store, classify, symmetric_threshold)
     except (StoreError, ValueError) as exc:
         return _error(str(exc))
     except OSError as exc:
@@ -474,7 +473,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     configure_logging(-1 if args.quiet else 1 if args.verbose else 0)
     try:
-        status = int(args.handler(args))
+        with keyboard_interrupts():  # also where the process started with SIGINT ignored
+            status = int(args.handler(args))
         sys.stdout.flush()  # a pipe is block-buffered: its write (and EPIPE) happen here, not at exit
         return status
     except BrokenPipeError:  # the reader left (``sweepengine analyze S | head -1``): stop quietly, as filters do

@@ -24,7 +24,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
 import numpy as np
 
@@ -157,12 +157,23 @@ class Progress:
 
 
 @contextmanager
+def _on_sigint(handler) -> Iterator[None]:
+    """``handler`` for SIGINT while active, in the main thread (the only one Python delivers signals
+    to); elsewhere nothing changes. The previous handler comes back on exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@contextmanager
 def interrupt_guard(stop: threading.Event) -> Iterator[threading.Event]:
     """While active (main thread only), the first SIGINT sets ``stop``; a second one raises
     KeyboardInterrupt. Elsewhere (a non-main thread) it does nothing. Yields ``stop``."""
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
 
     def handler(signum, frame) -> None:
         if stop.is_set():
@@ -170,24 +181,14 @@ def interrupt_guard(stop: threading.Event) -> Iterator[threading.Event]:
         stop.set()
         log.warning("interrupted: cancelling the batches not started, finishing the writes (Ctrl-C again to quit now)")
 
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
+    with _on_sigint(handler):
         yield stop
-    finally:
-        signal.signal(signal.SIGINT, previous)
 
 
-@contextmanager
-def keyboard_interrupts() -> Iterator[None]:
+def keyboard_interrupts() -> AbstractContextManager[None]:
     """While active (main thread only), SIGINT raises KeyboardInterrupt, even in a process that
     started with SIGINT ignored (a background job of a shell script inherits SIG_IGN, and Python
-    then installs no handler): Ctrl-C or ``kill -INT`` stops a search as ``interrupt_guard`` stops
-    a grid campaign."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    then installs no handler). The CLI runs every verb inside it, so Ctrl-C or ``kill -INT`` stops
+    a search, a replay or the set-up of a grid campaign as it does in a terminal
+    (``interrupt_guard`` then takes over inside the runner)."""
+    return _on_sigint(signal.default_int_handler)
