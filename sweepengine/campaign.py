@@ -326,8 +326,8 @@ def campaign_from_doc(doc: dict, text: str, source: str) -> CampaignSpec:
     if "pair_loop" in run:
         if run["pair_loop"] not in PAIR_LOOPS:
             shown = repr(run["pair_loop"]) if isinstance(run["pair_loop"], str) else _type(run["pair_loop"])
-            gone = ' ("newton" was removed: slower than "all" on the GPU, bench/README.md)'
-            gone = gone if shown == "'newton'" else ""
+            removed = run["pair_loop"] == "newton"
+            gone = ' ("newton" was removed: slower than "all" on the GPU, bench/README.md)' if removed else ""
             raise fail("[run].pair_loop", f"{shown} is not one of {', '.join(map(repr, PAIR_LOOPS))}{gone}")
         try:
             check_pair_loop(run["pair_loop"], r.get("device", "cpu"))

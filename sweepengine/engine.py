@@ -13,8 +13,7 @@ initial state, which is the previous launch's last record recomputed from the sa
 so it is dropped; a diverged system is frozen and its record says so again at every launch start.
 The segmented result equals the single launch's bit for bit, early exit included (the kernel
 resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py).
-Batches with a
-delay or noise run in one launch per history chunk.
+Batches with a delay or noise run in one launch per history chunk.
 """
 
 from __future__ import annotations

@@ -120,7 +120,8 @@ class CollisionBatch:
     caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
     ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
-    pair once, the default's results bit for bit; kernels/serial.py); systems with a delay or noise always use "all".
+    pair once, the default's results bit for bit; kernels/serial.py); systems with a delay or
+    noise always use "all".
     """
 
     n_a: np.ndarray

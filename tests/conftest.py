@@ -34,6 +34,19 @@ def device_params() -> list:
     ]
 
 
+def device_loop_params() -> list:
+    """pytest params (device, pair_loop): every pair loop on every device it runs on ("serial",
+    the thread-per-system path, on the CPU only), the missing devices skipped as in device_params."""
+    from sweepengine.kernels.options import PAIR_LOOPS
+
+    return [
+        pytest.param(d.values[0], pl, id=f"{d.id}-{pl}", marks=d.marks)
+        for d in device_params()
+        for pl in PAIR_LOOPS
+        if pl != "serial" or d.id == "cpu"
+    ]
+
+
 def pytest_runtest_setup(item: pytest.Item) -> None:
     """``@pytest.mark.warp_cpu``: the test runs on Warp's CPU device by design (a campaign file
     with ``device = "cpu"``, a CPU-only launch shape); skipped where Warp has no CPU backend (the

@@ -5,20 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import warp as wp
-from conftest import device_params
+from conftest import device_loop_params
 
 import sweepengine.kernels.collide as kc
 
-#: (device, pair_loop): every loop on the CPU; "serial" is CPU-only (kernels/serial.py)
-LOOPS = [
-    pytest.param(d.values[0], pl, id=f"{pl}-{d.id}", marks=d.marks)
-    for pl in kc.PAIR_LOOPS
-    for d in device_params()
-    if pl != "serial" or d.id == "cpu"
-]
 
-
-@pytest.mark.parametrize(("device", "pair_loop"), LOOPS)
+@pytest.mark.parametrize(("device", "pair_loop"), device_loop_params())
 def test_bytes_per_system_counts_every_per_system_array_integrate_allocates(pair_loop, device):
     S, n, n_saves = 6, 5, 4
     M = 2 * n

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import device_params
+from conftest import device_loop_params, device_params
 from early_exit_case import FIXTURE, integrate_kwargs, scatter_and_mill_kwargs
 
 from sweepengine.analysis.classify import Outcome, classify, window_statistics
@@ -215,12 +215,7 @@ def test_a_segmented_run_resumes_early_exit_bit_for_bit(device):
 
 
 #: (device, pair_loop): the default loop on every device, "serial" on the CPU (its only device)
-SEGMENT_LOOPS = [
-    pytest.param(d.values[0], pl, id=f"{d.id}-{pl}", marks=d.marks)
-    for d in DEVICES
-    for pl in ("all", "serial")
-    if pl == "all" or d.id == "cpu"
-]
+SEGMENT_LOOPS = device_loop_params()
 
 
 @pytest.mark.parametrize(("device", "pair_loop"), SEGMENT_LOOPS)
