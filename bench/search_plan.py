@@ -37,7 +37,7 @@ def plan(lam_true: np.ndarray, spec: SearchSpec, resident: int, seed: float | No
     states = [CellState() for _ in range(spec.n_cells)]
     rounds = []
     while len(rounds) < spec.max_rounds:
-        seed_bracket = (lambda c: seed) if seed is not None and not rounds else None
+        seed_bracket = (lambda c: seed) if seed is not None else None
         k, open_cells, points = next_round(spec, states, "cuda", seed_bracket, resident)
         if not points:
             break

@@ -7,16 +7,19 @@ A cell is one point of the other axes; its mill fraction f(lam) is the fraction 
 replicas that mill (``outcomes.lam_min_counts``, the rule of the grid analysis: unrelaxed
 replicas left out; scatter, flock, bound-but-unsettled and diverged count as not milling), and
 lam_min is where f first reaches 1/2 from below. Each round runs, for every open cell, k lam
-values x R replicas in one engine batch: k interior points log-spaced in the cell's bracket (and
-in round 0 the bracket ends themselves); the new bracket is the pair of neighbouring evaluated
-lam around the first f >= 1/2. A cell closes when (hi - lo) / sqrt(lo hi) <= rel_tol
+values x R replicas in one engine batch: k interior points log-spaced in the cell's bracket; the
+new bracket is the pair of neighbouring evaluated lam around the first f >= 1/2. Round 0 does not
+run its bracket's ends: an end is run in a later round only where every evaluated point lies on
+one side of the crossing (``bracket``), so a final bracket's ends are always evaluated points.
+A cell closes when (hi - lo) / sqrt(lo hi) <= rel_tol
 (``converged``), when the whole range lies on one side (``captures_at_low`` /
 ``scatters_at_high``: reported, never clipped to the range), or at ``max_rounds`` (``round_limit``).
 A cell none of whose replicas counts (all with unrelaxed flocks, which does not depend on lam) is
 ``unrelaxed``: no lam_min, and closed after its first round.
 Brackets may be seeded by a ``seed_bracket`` callable (the CLI passes the constant-density theory
-lower bound, analysis/theory.py): round 0 then evaluates [lam_th, 2 lam_th] within the range, and a
-seed on the wrong side widens to the range's end in the next round.
+lower bound, analysis/theory.py): round 0's bracket is then [lam_th, 2 lam_th] within the range
+(``first_bracket``), and a seed on the wrong side widens, past that end, to the range's end.
+The seed is not stored: a resumed search is given it again and recomputes it.
 
 Replica r of a cell has the same engine seed, so the same relaxed flocks, at every lam (common
 random numbers: flock shapes do not depend on lam, docs/physics.md §2): f(lam) changes only where
@@ -42,148 +45,32 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from sweepengine.campaign import CampaignError, CampaignSpec, campaign_from_doc, load_toml
 from sweepengine.features import INDEX
 from sweepengine.geometry import overlap_warning, overlapping_start
 from sweepengine.grid import batch_kwargs, cell_seeds
 from sweepengine.outcomes import Outcome, lam_min_counts
+from sweepengine.search_spec import (  # noqa: F401  (the campaign files' API, re-exported)
+    LAM_KEYS,
+    MAX_ROUNDS,
+    SEARCH_KEYS,
+    SearchSpec,
+    is_search_campaign,
+    load_search,
+    parse_search,
+)
 from sweepengine.seeds import ENGINE_SEED_RULE, engine_seeds
 from sweepengine.specs import CollisionBatch
 
-SEARCH_KEYS = ("lam", "replicas", "max_rounds", "points_per_round", "theory_seed")
-LAM_KEYS = ("low", "high", "rel_tol")
-MAX_ROUNDS = 12
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit", "unrelaxed")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
 #: outcome codes [S] of series [S, K, F] at times [K], keywords flock_radius and relax_residual [S, 2]
 Classify = Callable[..., np.ndarray]
-
-
-@dataclass(frozen=True)
-class SearchSpec:
-    """A validated search campaign: the grid campaign ``base`` (lam = (low,), seeds = replicas)
-    and the search over lam."""
-
-    base: CampaignSpec
-    low: float
-    high: float
-    rel_tol: float
-    replicas: int
-    max_rounds: int = MAX_ROUNDS
-    points_per_round: int | None = None
-    theory_seed: bool = True
-    source: str = field(default="", repr=False, compare=False)
-
-    @property
-    def cell_axes(self) -> tuple[str, ...]:
-        """The axes of a cell: the grid's, without lam and seed."""
-        return tuple(a for a in self.base.grid_axes if a not in ("lam", "seed"))
-
-    @property
-    def cell_shape(self) -> tuple[int, ...]:
-        return tuple(len(self.base.axes[a]) for a in self.cell_axes)
-
-    @property
-    def n_cells(self) -> int:
-        return int(np.prod(self.cell_shape))
-
-    @property
-    def canonical(self) -> str:
-        drop = ("lam = ", "seeds = ")  # replaced by [search].lam and .replicas
-        lines = [ln for ln in self.base.canonical.splitlines() if not ln.startswith(drop)]
-        lines += ["", "[search]", f"lam = {{low = {self.low!r}, high = {self.high!r}, rel_tol = {self.rel_tol!r}}}"]
-        lines += [f"replicas = {self.replicas}", f"max_rounds = {self.max_rounds}"]
-        return "\n".join(lines) + "\n"
-
-    @property
-    def campaign_hash(self) -> str:
-        import hashlib
-
-        return hashlib.sha256(self.canonical.encode()).hexdigest()
-
-
-def is_search_campaign(path: str | Path) -> bool:
-    """Whether the campaign file at ``path`` has a ``[search]`` table (False if unreadable)."""
-    try:
-        return "search" in load_toml(Path(path).read_text(), str(path))
-    except (OSError, UnicodeDecodeError, CampaignError):
-        return False
-
-
-def load_search(path: str | Path, device: str | None = None) -> SearchSpec:
-    """The search campaign in the file at ``path``, run on ``device`` where given (``--device``;
-    CampaignError or ValueError, one line)."""
-    try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CampaignError(f"{path}: cannot read campaign file ({exc})") from None
-    spec = parse_search(text, source=str(path))
-    return spec if device is None else replace(spec, base=spec.base.with_device(device))
-
-
-def parse_search(text: str, source: str = "campaign.toml") -> SearchSpec:
-    """Validate a search campaign (CampaignError, one line naming the key, on any problem)."""
-
-    def fail(key: str, problem: str) -> CampaignError:
-        return CampaignError(f"{source}: {key}: {problem}")
-
-    doc = load_toml(text, source)
-    search = doc.pop("search", None)
-    if not isinstance(search, dict):
-        raise fail("[search]", "missing table" if search is None else "must be a table")
-    for key in search:
-        if key not in SEARCH_KEYS:
-            raise fail(f"[search].{key}", f"unknown key (known: {', '.join(SEARCH_KEYS)})")
-    grid = doc.get("grid")
-    if isinstance(grid, dict):
-        if "lam" in grid:
-            raise fail("[grid].lam", "a campaign has a lam grid or a [search] over lam, not both")
-        if "seeds" in grid:
-            raise fail("[grid].seeds", "a search campaign gives its replicas as [search].replicas")
-    lam = search.get("lam")
-    if not isinstance(lam, dict):
-        raise fail("[search].lam", "missing table {low, high, rel_tol}" if lam is None else "must be a table")
-    for key in lam:
-        if key not in LAM_KEYS:
-            raise fail(f"[search].lam.{key}", f"unknown key (known: {', '.join(LAM_KEYS)})")
-    values = {}
-    for key in LAM_KEYS:
-        if key not in lam:
-            raise fail(f"[search].lam.{key}", "missing")
-        v = lam[key]
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise fail(f"[search].lam.{key}", f"must be a finite number, got {v!r}")
-        values[key] = float(v)
-    low, high, rel_tol = values["low"], values["high"], values["rel_tol"]
-    if low <= 0:
-        raise fail("[search].lam.low", f"must be > 0 (the search is in log lam), got {low!r}")
-    if low >= high:
-        raise fail("[search].lam", f"low = {low!r} must be below high = {high!r}")
-    if not 0 < rel_tol < 0.5:
-        raise fail("[search].lam.rel_tol", f"must be in (0, 0.5), got {rel_tol!r}")
-    ints = {}
-    for key, low_int, required in (("replicas", 1, True), ("max_rounds", 1, False), ("points_per_round", 1, False)):
-        if key not in search:
-            if required:
-                raise fail(f"[search].{key}", "missing (collisions per cell and lam)")
-            continue
-        v = search[key]
-        if not isinstance(v, int) or isinstance(v, bool) or v < low_int:
-            raise fail(f"[search].{key}", f"must be a whole number >= {low_int}, got {v!r}")
-        ints[key] = v
-    theory_seed = search.get("theory_seed", True)
-    if not isinstance(theory_seed, bool):
-        raise fail("[search].theory_seed", f"must be true or false, got {theory_seed!r}")
-    if isinstance(grid, dict):
-        doc["grid"] = dict(grid) | {"lam": [low], "seeds": ints["replicas"]}
-    base = campaign_from_doc(doc, text, source)
-    return SearchSpec(base=base, low=low, high=high, rel_tol=rel_tol, theory_seed=theory_seed, source=text, **ints)
 
 
 def sm_count(device: str) -> int:
@@ -238,8 +125,15 @@ class CellState:
         return lam, f
 
 
-def bracket(state: CellState, spec: SearchSpec) -> tuple[str, float, float, list[float]]:
-    """(status, lo, hi, lam to evaluate next) of a cell from its evaluated points."""
+def bracket(
+    state: CellState, spec: SearchSpec, ends: tuple[float, float] | None = None
+) -> tuple[str, float, float, list[float]]:
+    """(status, lo, hi, lam to evaluate next) of a cell from its evaluated points.
+
+    ``ends``: the cell's round-0 bracket (``first_bracket``; default the range), whose ends round 0
+    does not run: where the crossing lies beyond every evaluated point, the end on that side is
+    evaluated next, and the range's end only once that one is passed too."""
+    lo0, hi0 = ends or (spec.low, spec.high)
     if not any(counted for _, counted in state.points.values()):
         # no replica counted: every one's flocks unrelaxed, which holds at every lam (replica r has
         # the same flocks at every lam), so no f(lam) exists and nothing more is run for the cell
@@ -254,10 +148,12 @@ def bracket(state: CellState, spec: SearchSpec) -> tuple[str, float, float, list
     if up.size:  # the lowest evaluated lam already mills
         if lam[0] <= spec.low:
             return "captures_at_low", spec.low, float(lam[0]), []
-        return "open", spec.low, float(lam[0]), [spec.low]
+        end = lo0 if lo0 < lam[0] else spec.low  # an end below every evaluated lam is unevaluated
+        return "open", end, float(lam[0]), [end]
     if lam[-1] >= spec.high:
         return "scatters_at_high", float(lam[-1]), spec.high, []
-    return "open", float(lam[-1]), spec.high, [spec.high]
+    end = hi0 if hi0 > lam[-1] else spec.high
+    return "open", float(lam[-1]), end, [end]
 
 
 def interior(lo: float, hi: float, k: int) -> list[float]:
@@ -294,21 +190,30 @@ def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
     return states
 
 
+def first_bracket(spec: SearchSpec, cell: int, seed_bracket=None) -> tuple[float, float]:
+    """A cell's round-0 bracket: [lam_th, 2 lam_th] within the range where ``seed_bracket(cell)``
+    gives a lam_th inside it, else the whole range."""
+    th = seed_bracket(cell) if seed_bracket is not None else None
+    if th is not None and math.isfinite(th) and spec.low < th < spec.high:
+        return th, min(spec.high, 2.0 * th)
+    return spec.low, spec.high
+
+
 def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) -> list[tuple[int, float]]:
-    """(cell, lam) pairs of the next round (each to run with every replica); [] when all are closed."""
+    """(cell, lam) pairs of the next round (each to run with every replica); [] when all are closed.
+
+    Round 0 runs k interior points of each cell's ``first_bracket``, not its ends: with a theory
+    seed the crossing is mostly inside, and an end is run only where it is not (``bracket``).
+    ``seed_bracket`` is needed in every round, as these ends are not stored."""
     plan = []
     for c, st in enumerate(states):
+        ends = first_bracket(spec, c, seed_bracket)
         if not st.points:
-            lo, hi = spec.low, spec.high
-            if seed_bracket is not None:
-                th = seed_bracket(c)
-                if th is not None and math.isfinite(th) and spec.low < th < spec.high:
-                    lo, hi = th, min(spec.high, 2.0 * th)
-            plan += [(c, x) for x in [lo, *interior(lo, hi, k), hi]]
+            plan += [(c, x) for x in interior(*ends, k)]
             continue
-        status, lo, hi, ends = bracket(st, spec)
+        status, lo, hi, more = bracket(st, spec, ends)
         if status == "open":
-            plan += [(c, x) for x in ends + interior(lo, hi, k)]
+            plan += [(c, x) for x in more + interior(lo, hi, k)]
     return plan
 
 
@@ -316,8 +221,9 @@ def next_round(
     spec: SearchSpec, states: list[CellState], device: str, seed_bracket=None, resident: int | None = None
 ) -> tuple[int, int, list[tuple[int, float]]]:
     """(k, open cells, plan) of the next round, from every cell's evaluated points (``choose_points``
-    for ``device``, ``plan_round`` with ``seed_bracket`` in round 0); the plan is [] when all are closed."""
-    brackets = [bracket(st, spec) if st.points else ("open", spec.low, spec.high, []) for st in states]
+    for ``device``, ``plan_round`` with ``seed_bracket``); the plan is [] when all are closed."""
+    ends = [first_bracket(spec, c, seed_bracket) for c in range(len(states))]
+    brackets = [bracket(st, spec, e) if st.points else ("open", *e, []) for st, e in zip(states, ends, strict=True)]
     open_cells = sum(1 for b in brackets if b[0] == "open")
     widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
     k = choose_points(spec, device, spec.replicas * max(open_cells, 1), widest, resident)
@@ -421,8 +327,9 @@ def run_search(
 ) -> SearchReport:
     """Run (or resume) the search ``spec`` into ``store``; returns ``search_result`` of the store.
 
-    ``seed_bracket(cell) -> lam`` (or None) seeds round 0's brackets; ``max_new_rounds`` stops
-    after that many rounds (a resumable partial run, as a kill would leave it).
+    ``seed_bracket(cell) -> lam`` (or None) seeds round 0's brackets, and in later rounds gives the
+    ends round 0 did not run; ``max_new_rounds`` stops after that many rounds (a resumable partial
+    run, as a kill would leave it).
     """
     import xarray as xr
 
@@ -440,7 +347,7 @@ def run_search(
     new = overlapping = collisions = 0
     while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
         states = cell_states(spec, rounds)
-        k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket if not rounds else None)
+        k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket)
         if not plan:
             break
         if stored and not new:

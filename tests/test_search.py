@@ -113,7 +113,12 @@ def test_cells_without_a_crossing_are_reported_not_clipped(tmp_path, outcome, st
     report = run_search(spec, tmp_path / "s.zarr", always, log=quiet)
     assert report.status.ravel()[0] == status
     assert np.all(np.isnan(report.lam_min))  # no lam_min at the range's end
-    assert report.rounds == 1 and report.collisions == 3 * spec.replicas
+    # round 0 runs the interior point only; the end on the crossing's side is run (not assumed)
+    # in round 1 beside the next interior point, and the cell closes there
+    assert report.rounds == 2 and report.collisions == 3 * spec.replicas
+    end = spec.high if outcome == Outcome.SCATTER else spec.low
+    lam = [sorted(set(ds["lam"].values)) for ds in read_search_rounds(tmp_path / "s.zarr")]
+    assert end not in lam[0] and end in lam[1]
 
 
 def test_search_resumes_after_a_kill_at_round_granularity(tmp_path):
@@ -235,7 +240,7 @@ def test_a_bound_band_below_the_mill_crossing_is_flagged_at_the_lower_end(band):
         SEARCH.replace("low = 0.1, high = 3.0, rel_tol = 0.1", "low = 0.01, high = 1.0, rel_tol = 0.01")
     )
     states, rounds = [CellState()], []
-    while plan := plan_round(spec, states, 2, (lambda c: 0.0742) if not rounds else None):
+    while plan := plan_round(spec, states, 2, lambda c: 0.0742):
         lam = np.repeat([x for _, x in plan], spec.replicas)
         codes = np.array([outcome(x) for x in lam], dtype=np.int8)
         rounds.append(

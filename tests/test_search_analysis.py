@@ -137,7 +137,8 @@ def test_a_range_without_the_crossing_is_reported_not_found_not_clipped(missed, 
 def test_a_search_store_without_flock_radii_has_no_theory(missed, tmp_path):
     old = tmp_path / "old.zarr"
     shutil.copytree(missed, old)
-    shutil.rmtree(old / "rounds" / "0000" / "flock_radius")  # as rounds stored before radii were
+    for round_dir in sorted((old / "rounds").glob("[0-9]*")):  # as rounds stored before radii were
+        shutil.rmtree(round_dir / "flock_radius")
     assert main(["analyze", str(old)]) == 0
     an = _open(old)
     assert np.isnan(an["lam_min_theory"].values).all() and an.attrs["theory_radius"].startswith("no flock radii")
