@@ -79,8 +79,8 @@ def format_status(path: str | Path) -> str:
 
 def rounds_needed(spec: SearchSpec, k: int) -> int:
     """Rounds for a bracket of round 0's ratio (``SEEDED_BRACKET`` with the theory seed, else
-    high/low) to close at rel_tol by k-section: every round, round 0 included (its two ends and k
-    interior points), divides the log-width by k + 1, and a cell closes once the log-width is
+    high/low) to close at rel_tol by k-section: every round, round 0 included (its k interior
+    points; its bracket's ends are not run), divides the log-width by k + 1, and a cell closes once the log-width is
     about rel_tol (tests/test_search.py replays it). At least 1, at most max_rounds."""
     ratio = SEEDED_BRACKET if spec.theory_seed else spec.high / spec.low
     width = math.log(min(ratio, spec.high / spec.low))
@@ -99,7 +99,7 @@ def format_estimate(spec: SearchSpec, workers: int = 1) -> str:
     device = spec.base.device
     k = spec.points_per_round or 1  # the CPU's bisection (search.choose_points); CUDA picks k at run time
     rounds = rounds_needed(spec, k)
-    per_cell = spec.replicas * (2 + k * rounds)  # k per round, and round 0 the bracket's two ends
+    per_cell = spec.replicas * k * rounds  # k per round (an end, where one is needed, adds one)
     collisions = per_cell * spec.n_cells
     seconds = collisions * per_collision / CPU_PAIR_RATE / max(1, workers)
     shape = " x ".join(f"{a}={n}" for a, n in zip(spec.cell_axes, spec.cell_shape, strict=True))

@@ -158,8 +158,8 @@ def test_dry_run_of_a_search_estimates_and_creates_nothing(search_store, tmp_pat
     out = capsys.readouterr().out
     # one cell, bisection on the CPU from the whole range [0.1, 3] to rel_tol 0.1: every round
     # halves the log-width, ln 30 = 3.40 to <= ln 1.1 = 0.095 in ceil(log2(35.7)) = 6 rounds;
-    # 4 replicas x (2 ends in round 0 + 1 point per round) = 32 collisions
-    assert "cells: 1" in out and "about 6 rounds" in out and "about 32 collisions" in out, out
+    # 4 replicas x 1 point per round = 24 collisions (round 0 does not run the range's ends)
+    assert "cells: 1" in out and "about 6 rounds" in out and "about 24 collisions" in out, out
     assert not target.exists()
 
 
