@@ -20,6 +20,7 @@ e early_exit
   timeout ${RATIOS_S:-120} python3 -P -m sweepengine run campaigns/paper_ratios_search.toml --store /tmp/ratios.zarr --no-progress
   timeout 60 python3 -P -m sweepengine analyze /tmp/ratios.zarr ) > "$OUT/ratios-search.txt" 2>&1
 [ "${RATIOS:-0}" = 1 ] && { tail -25 "$OUT/ratios-search.txt"; e ratios; }
+[ "${WINDOW:-1}" = 1 ] || exit 0  # WINDOW=0: the early-exit benchmark alone
 ( export SWEEPENGINE_SRC=/tmp/se-window; source bench/gpu_env.sh
   timeout ${WINDOW_S:-90} python3 -P -m sweepengine run bench/fig4_window.toml --store /tmp/window.zarr --no-progress \
     && timeout 60 python3 -P bench/mill_fraction_table.py /tmp/window.zarr ) > "$OUT/window.txt" 2>&1
