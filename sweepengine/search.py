@@ -132,8 +132,11 @@ def bracket(
 
     ``ends``: the cell's round-0 bracket (``first_bracket``; default the range), whose ends round 0
     does not run: where the crossing lies beyond every evaluated point, the end on that side is
-    evaluated next, and the range's end only once that one is passed too."""
+    evaluated next, and the range's end only once that one is passed too. A cell with nothing run
+    yet is open on ``ends`` (round 0 runs its interior points)."""
     lo0, hi0 = ends or (spec.low, spec.high)
+    if not state.points:
+        return "open", lo0, hi0, []
     if not any(counted for _, counted in state.points.values()):
         # no replica counted: every one's flocks unrelaxed, which holds at every lam (replica r has
         # the same flocks at every lam), so no f(lam) exists and nothing more is run for the cell
@@ -207,11 +210,7 @@ def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) 
     ``seed_bracket`` is needed in every round, as these ends are not stored."""
     plan = []
     for c, st in enumerate(states):
-        ends = first_bracket(spec, c, seed_bracket)
-        if not st.points:
-            plan += [(c, x) for x in interior(*ends, k)]
-            continue
-        status, lo, hi, more = bracket(st, spec, ends)
+        status, lo, hi, more = bracket(st, spec, first_bracket(spec, c, seed_bracket))
         if status == "open":
             plan += [(c, x) for x in more + interior(lo, hi, k)]
     return plan
@@ -222,8 +221,7 @@ def next_round(
 ) -> tuple[int, int, list[tuple[int, float]]]:
     """(k, open cells, plan) of the next round, from every cell's evaluated points (``choose_points``
     for ``device``, ``plan_round`` with ``seed_bracket``); the plan is [] when all are closed."""
-    ends = [first_bracket(spec, c, seed_bracket) for c in range(len(states))]
-    brackets = [bracket(st, spec, e) if st.points else ("open", *e, []) for st, e in zip(states, ends, strict=True)]
+    brackets = [bracket(st, spec, first_bracket(spec, c, seed_bracket)) for c, st in enumerate(states)]
     open_cells = sum(1 for b in brackets if b[0] == "open")
     widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
     k = choose_points(spec, device, spec.replicas * max(open_cells, 1), widest, resident)
