@@ -23,6 +23,7 @@ the search's collision count and its lam_min per theta, and the environment.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
 import shutil
@@ -42,16 +43,33 @@ REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself 
 PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
+@contextlib.contextmanager
+def two_exponentials(on: bool = True):
+    """With ``on``, the engine integrates every system in the two-exponential pair force (the
+    kernel before the exponent-ratio form, the baseline's arithmetic): its ratio lookup is patched
+    to find none. A benchmark switch only; the product always uses the ratio where it holds."""
+    from sweepengine import engine
+
+    found = engine.exponent_ratio
+    if on:
+        engine.exponent_ratio = lambda l: None  # noqa: E731, E741
+    try:
+        yield
+    finally:
+        engine.exponent_ratio = found
+
+
 def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all") -> float:
     """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
-    for ee in (False, True):
+    for ee, two in ((False, False), (True, False), (False, True), (True, True)):
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
+        with two_exponentials(two):
+            simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
 
@@ -131,6 +149,7 @@ def fig4(
     fast_math: bool = False,
     pair_loop: str = "all",
     with_dense: bool = True,
+    arithmetic: str = "both",
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -141,20 +160,30 @@ def fig4(
     N = 10 if smoke else 100
     out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop), "smoke": smoke, "fast_math": fast_math}
     out["pair_loop"] = pair_loop
+    # the runs: (early exit, two-exponential arithmetic). The baseline (no early exit) and the
+    # early-exit run of the previous records use the two-exponential pair force; "_ratio" keys are
+    # the exponent-ratio form (kernels/options.py), which fast math now uses at l = 0.75. Without
+    # fast math there is no ratio form, and the arithmetic modes coincide.
+    two = {"both": (True, False), "two": (True,), "ratio": (False,)}[arithmetic] if fast_math else (True,)
+    out["arithmetic"] = {"both": "two-exponential and exponent-ratio", "two": "two-exponential",
+                         "ratio": "exponent-ratio"}[arithmetic] if fast_math else "accurate"  # fmt: skip
+    runs = [(False, two[0])] + [(True, t) for t in two]
     outcomes = {}
-    for ee in (False, True) if with_dense else ():
+    for ee, two_exp in runs if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
-        store = work / f"dense-{'on' if ee else 'off'}.zarr"
+        tag = "" if (two_exp or not fast_math) else "_ratio"
+        store = work / f"dense-{'on' if ee else 'off'}{tag}.zarr"
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
         # as bench/fig4_timing.py: the next batch computes while the driver writes the last
-        run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
-        key = "dense_early_exit" if ee else "dense_no_early_exit"
+        with two_exponentials(two_exp):
+            run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
+        key = ("dense_early_exit" if ee else "dense_no_early_exit") + tag
         out[f"{key}_seconds"] = time.perf_counter() - t0
         ds = open_campaign(store)
         # the store classified as `analyze` classifies it (the cells' flock radii and residuals included)
-        outcomes[ee] = pipeline.classify_dataset(ds)["outcome"].values
-        if ee:
+        outcomes[ee, tag] = pipeline.classify_dataset(ds)["outcome"].values
+        if ee and tag == "":
             t = ds.exit_time.values
             out["dense_exited_fraction"] = float(np.isfinite(t).mean())
             from sweepengine.kernels.exit import EXIT_KINDS
@@ -162,10 +191,12 @@ def fig4(
             kind = ds.exit_kind.values
             out["dense_exit_kind_fraction"] = {name: float(np.mean(kind == k)) for k, name in EXIT_KINDS.items()}
             out["dense_outcome_fraction"] = {
-                o.name: float(np.mean(outcomes[ee] == o.value)) for o in Outcome if np.any(outcomes[ee] == o.value)
+                o.name: float(np.mean(outcomes[ee, tag] == o.value))
+                for o in Outcome
+                if np.any(outcomes[ee, tag] == o.value)
             }
             # the dense grid's own 1/2 crossing per theta: (lam below, lam at) the first mill fraction >= 1/2
-            o = outcomes[ee].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
+            o = outcomes[ee, tag].reshape(ds.sizes["theta"], ds.sizes["lam"], -1)
             mills, counted = lam_min_counts(o)  # the analysis' and the search's rule
             f = (mills & counted).sum(-1) / np.maximum(counted.sum(-1), 1)
             lam = ds.lam.values
@@ -174,42 +205,63 @@ def fig4(
                 for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
             ]
     if with_dense:
-        out["collisions_dense"] = int(outcomes[True].size)
-        out["dense_speedup"] = out["dense_no_early_exit_seconds"] / out["dense_early_exit_seconds"]
-        out["dense_outcomes_agree_fraction"] = float(np.mean(outcomes[False] == outcomes[True]))
-    if search:
-        from sweepengine.analysis.classify import classify as classify_fn
-        from sweepengine.analysis.theory import symmetric_threshold
-        from sweepengine.search import load_search, run_search, theory_seeds
-
-        dense = fig4_text(smoke, device, True, fast_math, pair_loop)
-        text = search_text(dense, rel_tol=0.01, replicas=1 if smoke else 4)
-        path = work / "search.toml"
-        path.write_text(text)
-        sspec = load_search(path)
-        store = work / "search.zarr"
-        shutil.rmtree(store, ignore_errors=True)
-        rounds_log: list[list] = []
-        t0 = time.perf_counter()
-        # as `sweepengine run` runs it: round 0's brackets seeded from the constant-density theory
-        seed = theory_seeds(sspec, symmetric_threshold)
-        report = run_search(
-            sspec, store, classify_fn, seed_bracket=seed, log=lambda s: rounds_log.append([time.perf_counter() - t0, s])
+        base = outcomes[False, ""] if (False, "") in outcomes else outcomes[False, "_ratio"]
+        first = "" if (True, "") in outcomes else "_ratio"
+        out["collisions_dense"] = int(base.size)
+        out["dense_speedup"] = (
+            out["dense_no_early_exit_seconds" + ("" if (False, "") in outcomes else "_ratio")]
+            / (out[f"dense_early_exit{first}_seconds"])
         )
-        out["search_seconds"] = time.perf_counter() - t0
-        out["search_theory_seed"] = True
-        out["search_round_log"] = rounds_log  # [seconds since the start, the round's line]
-        out["search_collisions"] = int(report.collisions)
-        out["search_rounds"] = int(report.rounds)
-        out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]
-        out["search_lam_min_interval"] = [
-            [float(a), float(b)] for a, b in zip(report.lam_lo.ravel(), report.lam_hi.ravel(), strict=True)
-        ]
-        out["search_status"] = [str(x) for x in report.status.ravel()]
+        out["dense_outcomes_agree_fraction"] = float(np.mean(base == outcomes[True, first]))
+        if (True, "_ratio") in outcomes and (True, "") in outcomes:
+            # the two arithmetics' fast-math round-off differs, so near the threshold some outcomes may
+            out["dense_ratio_speedup"] = out["dense_early_exit_seconds"] / out["dense_early_exit_ratio_seconds"]
+            out["dense_ratio_outcomes_agree_fraction"] = float(np.mean(outcomes[True, ""] == outcomes[True, "_ratio"]))
+            total = out["dense_no_early_exit_seconds"] / out["dense_early_exit_ratio_seconds"]
+            out["dense_ratio_total_speedup"] = total
+    for two_exp in two if search else ():
+        tag = "" if (two_exp or not fast_math) else "_ratio"
+        with two_exponentials(two_exp):
+            out |= {k + tag: v for k, v in _search(smoke, device, fast_math, pair_loop, work / f"search{tag}").items()}
         if with_dense:
-            out["search_fewer_collisions"] = out["collisions_dense"] / max(report.collisions, 1)
+            out["search_fewer_collisions" + tag] = out["collisions_dense"] / max(out["search_collisions" + tag], 1)
     if keep is None:
         shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def _search(smoke: bool, device: str, fast_math: bool, pair_loop: str, work: Path) -> dict:
+    """The lam_min(theta) search over the Fig.-4 cell, as `sweepengine run` runs it; its keys."""
+    out: dict = {}
+    from sweepengine.analysis.classify import classify as classify_fn
+    from sweepengine.analysis.theory import symmetric_threshold
+    from sweepengine.search import load_search, run_search, theory_seeds
+
+    dense = fig4_text(smoke, device, True, fast_math, pair_loop)
+    text = search_text(dense, rel_tol=0.01, replicas=1 if smoke else 4)
+    work.mkdir(parents=True, exist_ok=True)
+    path = work / "search.toml"
+    path.write_text(text)
+    sspec = load_search(path)
+    store = work / "search.zarr"
+    shutil.rmtree(store, ignore_errors=True)
+    rounds_log: list[list] = []
+    t0 = time.perf_counter()
+    # as `sweepengine run` runs it: round 0's brackets seeded from the constant-density theory
+    seed = theory_seeds(sspec, symmetric_threshold)
+    report = run_search(
+        sspec, store, classify_fn, seed_bracket=seed, log=lambda s: rounds_log.append([time.perf_counter() - t0, s])
+    )
+    out["search_seconds"] = time.perf_counter() - t0
+    out["search_theory_seed"] = True
+    out["search_round_log"] = rounds_log  # [seconds since the start, the round's line]
+    out["search_collisions"] = int(report.collisions)
+    out["search_rounds"] = int(report.rounds)
+    out["search_lam_min"] = [None if not np.isfinite(v) else float(v) for v in report.lam_min.ravel()]
+    out["search_lam_min_interval"] = [
+        [float(a), float(b)] for a, b in zip(report.lam_lo.ravel(), report.lam_hi.ravel(), strict=True)
+    ]
+    out["search_status"] = [str(x) for x in report.status.ravel()]
     return out
 
 
@@ -226,6 +278,13 @@ def main(argv: list[str] | None = None) -> int:
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
     )
     p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("serial": the CPU path)')
+    p.add_argument(
+        "--arithmetic",
+        choices=("both", "two", "ratio"),
+        default="both",
+        help="fig4 with --fast-math: the two-exponential pair force (the earlier records'), the exponent-ratio "
+        "form (now the default at l = 0.75), or both in one run (default); no early exit runs in the first",
+    )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
@@ -233,8 +292,9 @@ def main(argv: list[str] | None = None) -> int:
         result = cpu_batch(args.device, args.repeats, CPU_LAM[args.what])
     else:
         result = fig4(
-            args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop, not args.no_dense
-        )
+            args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
+            not args.no_dense, args.arithmetic,
+        )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

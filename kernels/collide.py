@@ -53,6 +53,7 @@ from sweepengine.kernels.exit import (
 )
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
+from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
@@ -113,7 +114,13 @@ def morse_force_fast(d: wp.vec2, C_over_l: float, neg_log2e: float, neg_log2e_ov
     r2 = wp.dot(d, d) + 1.0e-30
     rinv = rsqrt_approx(r2)
     r = r2 * rinv
-    return d * ((exp2_approx(r * neg_log2e) - C_over_l * exp2_approx(r * neg_log2e_over_l)) * rinv)
+    return morse_force_from(d, rinv, exp2_approx(r * neg_log2e), exp2_approx(r * neg_log2e_over_l), C_over_l)
+
+
+@wp.func
+def morse_force_from(d: wp.vec2, rinv: float, e_att: float, e_rep: float, C_over_l: float):
+    """``morse_force`` from its parts: rinv = 1/r, e_att = e^{-r}, e_rep = e^{-r/l} (fast builds)."""
+    return d * ((e_att - C_over_l * e_rep) * rinv)
 
 
 @wp.func
@@ -129,8 +136,17 @@ def rk4_coefficients(stage: int):
     return weight, c
 
 
-def _make_integrate(fast: bool):
-    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math)."""
+def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
+    """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
+    ``ratio`` = (p, q) (fast only; kernels/options.py ``exponent_ratio``) its one-exponential form
+    for systems with 1/l = p/q: u = e^{-r/q} by one exp2, e^{-r} = u^q and e^{-r/l} = u^p by
+    max(p, q) - 1 multiplications, two special-function ops per pair instead of three."""
+    if ratio is not None and not fast:
+        raise ValueError("the exponent-ratio pair force is a fast-math form only")
+    p_rep, q_att = ratio if ratio is not None else (1, 1)
+    n_low = min(p_rep, q_att) - 1  # multiplications: u -> u^min(p, q) -> u^max(p, q)
+    n_high = abs(p_rep - q_att)
+    att_is_low = q_att <= p_rep
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -206,6 +222,7 @@ def _make_integrate(fast: bool):
         inv_l = 1.0 / ls
         nlog2e = -1.4426950408889634  # e^{-r} = 2^{-r log2 e}
         nlog2e_l = nlog2e / ls
+        nlog2e_q = nlog2e / float(wp.static(q_att))  # the ratio form's u = e^{-r/q} = 2^{-r log2 e / q}
         bs = beta[sr]
         h = dt
         x = wp.vec2(0.0, 0.0)
@@ -258,7 +275,21 @@ def _make_integrate(fast: bool):
                         for j in range(n):
                             # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
                             d = wp.tile_extract(xt, base + j) - xk
-                            if wp.static(fast):
+                            if wp.static(ratio is not None):
+                                r2 = wp.dot(d, d) + 1.0e-30
+                                rinv = rsqrt_approx(r2)
+                                u = exp2_approx(r2 * rinv * nlog2e_q)
+                                low = u
+                                for _m in range(wp.static(n_low)):
+                                    low = low * u
+                                high = low
+                                for _m in range(wp.static(n_high)):
+                                    high = high * u
+                                if wp.static(att_is_low):
+                                    f += morse_force_from(d, rinv, low, high, Cl)
+                                else:
+                                    f += morse_force_from(d, rinv, high, low, Cl)
+                            elif wp.static(fast):
                                 f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                             else:
                                 f += morse_force(d, Cl, inv_l)
@@ -343,29 +374,41 @@ integrate_collisions_fast = wp.kernel(
     module="unique",
     module_options={"fast_math": True},
 )
-_VARIANTS: dict[tuple[bool, int | None], wp.Kernel] = {
+_VARIANTS: dict[tuple, wp.Kernel] = {
     (False, None): integrate_collisions,
     (True, None): integrate_collisions_fast,
 }
 
 
-def integrate_kernel(fast_math: bool = False, max_registers: int | None = None, pair_loop: str = "all") -> wp.Kernel:
+def integrate_kernel(
+    fast_math: bool = False,
+    max_registers: int | None = None,
+    pair_loop: str = "all",
+    exponent_ratio: tuple[int, int] | None = None,
+) -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
     (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
-    pair loop ``pair_loop`` (``PAIR_LOOPS``)."""
+    pair loop ``pair_loop`` (``PAIR_LOOPS``); ``exponent_ratio`` (p, q) selects the fast build's
+    one-exponential pair force, for systems whose 1/l is p/q (kernels/options.py)."""
     if pair_loop not in PAIR_LOOPS:
         raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
     if pair_loop == "serial":  # one build, CPU only (kernels/serial.py)
+        if exponent_ratio is not None:
+            raise ValueError("pair_loop='serial' has no exponent-ratio form")
         from sweepengine.kernels.serial import integrate_serial
 
         return integrate_serial
     fast = bool(fast_math)
-    key = (fast, max_registers)
+    ratio = None if exponent_ratio is None else (int(exponent_ratio[0]), int(exponent_ratio[1]))
+    if ratio is not None and not fast:
+        raise ValueError("exponent_ratio needs fast_math=True (the accurate build keeps both exponentials)")
+    key = (fast, max_registers) if ratio is None else (fast, max_registers, ratio)
     if key not in _VARIANTS:
         cap = CUDA_MAX_REGISTERS[fast] if max_registers is None else int(max_registers)
+        tag = "" if ratio is None else f"_p{ratio[0]}q{ratio[1]}"
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(fast),
-            name=f"integrate_collisions_f{int(fast)}_r{cap}",
+            _make_integrate(fast, ratio),
+            name=f"integrate_collisions_f{int(fast)}_r{cap}{tag}",
             enable_backward=False,
             cuda_max_registers=cap,
             module="unique",
@@ -409,6 +452,7 @@ def integrate(
     resume: dict[str, np.ndarray] | None = None,
     k_start: int = 0,
     pair_loop: str = "all",
+    exponent_ratio: tuple[int, int] | None = None,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -429,18 +473,28 @@ def integrate(
     bit as one launch; ``x_exit``/``v_swarm`` [S, M, 2] and ``exit_streak`` [S] (save points in a
     row as a merged flock) are returned for that. ``pair_loop``
     "serial" integrates each system in one CPU thread (kernels/serial.py; ``fast_math`` and the
-    launch-shape arguments do not apply to it).
+    launch-shape arguments do not apply to it). ``exponent_ratio`` (p, q), fast_math only: the
+    one-exponential pair force, valid when every system's 1/l is p/q (ValueError naming the first
+    system that is not; kernels/options.py ``exponent_ratio``).
     """
     S, M = x0.shape[:2]
+    if exponent_ratio is not None:
+        want = tuple(int(t) for t in exponent_ratio)
+        for s_, l_s in enumerate(np.asarray(l, dtype=np.float64).reshape(-1)):
+            found = ratio_of(float(l_s))
+            if found != want:
+                raise ValueError(f"exponent_ratio={want} does not hold for system {s_}: l={l_s} gives {found}")
     if pair_loop == "serial":  # a thread per system (kernels/serial.py), CPU only
         if wp.get_device(device).is_cuda:
             raise ValueError(f"pair_loop='serial' runs on the CPU only, not on {device}")
+        if exponent_ratio is not None:
+            raise ValueError("pair_loop='serial' has no exponent-ratio form")
         from sweepengine.kernels.serial import SCRATCH_ROWS, integrate_serial
 
         kernel, spb, B = integrate_serial, 1, 1
     else:
         spb, B = launch_shape(M, device, systems_per_block, block_dim)
-        kernel = integrate_kernel(fast_math, max_registers, pair_loop)
+        kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio)
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)

@@ -8,12 +8,35 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PAIR_LOOPS", "history_bytes_per_system", "history_length", "lag_steps"]
+__all__ = ["MAX_RATIO_TERM", "PAIR_LOOPS", "exponent_ratio", "history_bytes_per_system", "history_length", "lag_steps"]
 
 #: the integrator's pair loop (kernels/collide.py): "all", every ordered pair i != j summed by its
 #: receiving agent; "serial", the CPU path: a thread per system, Newton's third law
 #: (kernels/serial.py, CPU only). A block "newton" loop was measured slower on the GPU and removed.
 PAIR_LOOPS: tuple[str, ...] = ("all", "serial")
+
+#: the largest p and q of ``exponent_ratio``: the fast build's pair force then costs one exponential
+#: and max(p, q) - 1 multiplications instead of two exponentials (kernels/collide.py)
+MAX_RATIO_TERM = 8
+
+
+def exponent_ratio(l: float, max_term: int = MAX_RATIO_TERM) -> tuple[int, int] | None:  # noqa: E741
+    """(p, q), smallest q first, with 1/l = p/q to float32 precision and p, q <= max_term; else None.
+
+    Then the Morse potential's two exponentials are powers of one, u = e^{-r/q}:
+    e^{-r} = u^q and e^{-r/l} = u^p. For the paper's l = 0.75 that is (4, 3). "To float32
+    precision" means |p l / q - 1| <= 2^-24, within the rounding of l itself in the kernel, so
+    the ratio form has the physics of the two-exponential form.
+    """
+    l = float(l)  # noqa: E741
+    if not (np.isfinite(l) and l > 0):
+        return None
+    inv = 1.0 / l
+    for q in range(1, max_term + 1):
+        p = round(inv * q)
+        if 1 <= p <= max_term and abs(p * l / q - 1.0) <= 2.0**-24:
+            return int(p), int(q)
+    return None
 
 
 def lag_steps(tau, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -93,6 +93,7 @@ class FusedWarp:
         block_dim=None,
         max_registers=None,
         pair_loop="all",
+        exponent_ratio=None,
     ):
         import warp as wp
 
@@ -123,12 +124,15 @@ class FusedWarp:
             arrays=True,
             max_registers=max_registers,
             pair_loop=pair_loop,
+            exponent_ratio=exponent_ratio,
         )
         self.out, self.launch = out, out["launch"]
         self.systems_per_block = int(self.launch["inputs"][-1])
         self.block_dim = int(self.launch["block_dim"])
         build = "warp_fused_fastmath" if fast_math else "warp_fused"
-        self.name = build + ("" if pair_loop == "all" else "_" + pair_loop)
+        self.name = (
+            build + ("" if pair_loop == "all" else "_" + pair_loop) + ("" if exponent_ratio is None else "_ratio")
+        )
         self.max_registers, self.pair_loop = max_registers, pair_loop
 
     def step(self, n_steps: int = 1) -> None:
@@ -147,6 +151,9 @@ class FusedWarp:
 FUSED = {
     "warp_fused": {},
     "warp_fused_fastmath": {"fast_math": True},
+    # the fast build's one-exponential pair force at the benchmark's l = 0.75 (1/l = 4/3; kernels/options.py),
+    # what campaigns with fast_math use there; "warp_fused_fastmath" is its two-exponential form
+    "warp_fused_fastmath_ratio": {"fast_math": True, "exponent_ratio": (4, 3)},
     "warp_fused_serial": {"pair_loop": "serial"},  # CPU only: a thread per system (kernels/serial.py)
 }
 
@@ -363,7 +370,7 @@ def plan(a: argparse.Namespace, cuda: bool, have_torch: bool) -> dict:
         cfg["budget"] = a.budget
     impls = ["warp_fused", "warp_naive", "numpy"]
     if cuda:
-        impls.insert(1, "warp_fused_fastmath")
+        impls[1:1] = ["warp_fused_fastmath", "warp_fused_fastmath_ratio"]
     else:  # the CPU path (kernels/serial.py)
         impls.insert(1, "warp_fused_serial")
     if have_torch:

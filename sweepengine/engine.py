@@ -27,6 +27,7 @@ import numpy as np
 
 from sweepengine.features import FEATURE_NAMES, INDEX, flock_radius
 from sweepengine.geometry import place_swarms
+from sweepengine.kernels.options import exponent_ratio
 from sweepengine.seeds import noise_seeds, swarm_seeds
 from sweepengine.specs import (
     PAIR_LOOPS,
@@ -391,30 +392,42 @@ def integrate(
     launch = dict(
         snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
     )
-    if plain.all() and on_segment is not None and n_saves > 1:
-        out = _segmented(args, launch, on_segment, segment_seconds)
-    elif plain.all():
-        out = _kernels().integrate(*args, **launch)
+    groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
+    if plain.all() and len(groups) == 1:
+        launch["exponent_ratio"] = groups[0][0]
+        if on_segment is not None and n_saves > 1:
+            out = _segmented(args, launch, on_segment, segment_seconds)
+        else:
+            out = _kernels().integrate(*args, **launch)
     else:
-        delay = _delay_kernels()
-        need = history_bytes_per_system(tau, float(dt), M)
-        budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
-        chunks = split_by_bytes(np.where(plain, 0, need), budget)
         parts = []
-        if plain.any():
-            rows = np.flatnonzero(plain)
+        for g, (ratio, rows) in enumerate(groups):  # one launch per exponent-ratio group (segmented too)
             sub = [a[rows] for a in args]
-            cut = {"snapshot_slot": slot[rows], "exit_distance": None if exit_distance is None else exit_distance[rows]}
-            parts.append((rows, _kernels().integrate(*sub, **(launch | cut))))
-        for rows in chunks:
-            rows = rows[~plain[rows]]
-            if rows.size:
-                sub = [a[rows] for a in args]
-                kw = dict(tau=tau[rows], noise=noise[rows], noise_seed=noise_seed[rows], delay_scope=delay_scope)
-                out = delay.integrate_delayed(*sub, snapshot_slot=slot[rows], fast_math=bool(fast_math), **kw, **timing)
-                parts.append((rows, out))
+            cut = {"snapshot_slot": slot[rows], "exponent_ratio": ratio}
+            cut["exit_distance"] = None if exit_distance is None else exit_distance[rows]
+            if on_segment is not None and n_saves > 1 and plain.all():
+                total_g = (n_saves - 1) * len(groups)
+
+                def progress(done: int, total: int, g: int = g, total_g: int = total_g) -> None:
+                    on_segment(g * total + done, total_g)
+
+                part = _segmented(sub, launch | cut, progress, segment_seconds)
+            else:
+                part = _kernels().integrate(*sub, **(launch | cut))
+            parts.append((rows, part))
+        if not plain.all():
+            delay = _delay_kernels()
+            need = history_bytes_per_system(tau, float(dt), M)
+            budget = min(history_budget or history_memory_budget(device), 16 * (2**31 - 1))  # 32-bit indexing
+            for rows in split_by_bytes(np.where(plain, 0, need), budget):
+                rows = rows[~plain[rows]]
+                if rows.size:
+                    sub = [a[rows] for a in args]
+                    kw = dict(tau=tau[rows], noise=noise[rows], noise_seed=noise_seed[rows], delay_scope=delay_scope)
+                    kw |= dict(snapshot_slot=slot[rows], fast_math=bool(fast_math))
+                    parts.append((rows, delay.integrate_delayed(*sub, **kw, **timing)))
         out = _merge(parts, S, slot)
-        if on_segment is not None:  # the delay path runs in one launch per history chunk
+        if on_segment is not None and not plain.all():  # the delay path runs in one launch per history chunk
             on_segment(n_saves - 1, n_saves - 1)
     features = out["features"]
     n_snap = len(snapshot_systems)
@@ -434,6 +447,24 @@ def integrate(
         flock_radius=np.full((S, 2), np.nan, dtype=np.float32),
         exit_kind=out["exit_kind"].astype(np.int8),
     )
+
+
+def ratio_groups(l: np.ndarray, rows: np.ndarray, fast: bool) -> list[tuple[tuple[int, int] | None, np.ndarray]]:
+    """The systems ``rows`` (a mask [S]) by their fast build's exponent ratio: [(ratio, indices)],
+    ratio (p, q) where 1/l = p/q (``kernels.options.exponent_ratio``: one exponential per pair),
+    None for the two-exponential form; a single (None, all of rows) group unless ``fast``.
+
+    The ratio is a function of each system's own l, so its arithmetic does not depend on which
+    systems share its batch (tests/test_engine.py).
+    """
+    idx = np.flatnonzero(rows)
+    if not fast:
+        return [(None, idx)] if idx.size else []
+    keys = [exponent_ratio(float(v)) for v in np.asarray(l)[idx]]
+    out: dict = {}
+    for i, key in zip(idx, keys, strict=True):
+        out.setdefault(key, []).append(i)
+    return [(key, np.asarray(members, dtype=np.int64)) for key, members in out.items()]
 
 
 def exit_cutoffs(alpha, lam, n_a, n_b, beta, C, l) -> np.ndarray:  # noqa: E741
