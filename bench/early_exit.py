@@ -43,20 +43,30 @@ REPO = Path(__file__).resolve().parent.parent  # campaigns/ (the package itself 
 PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
+#: the engine variants timed side by side (``--variants``): key suffix -> (two-exponential pair
+#: force, compaction). "" is the engine of the earlier records (bench/README.md), "_ratio" adds the
+#: fast build's exponent-ratio pair force (kernels/options.py), "_ratio_compact" also compacts the
+#: live systems between launches (sweepengine/segments.py): what `sweepengine run` now does.
+VARIANTS = {"": (True, False), "_ratio": (False, False), "_ratio_compact": (False, True)}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_compact": "_ratio_compact"}
+
+
 @contextlib.contextmanager
-def two_exponentials(on: bool = True):
-    """With ``on``, the engine integrates every system in the two-exponential pair force (the
-    kernel before the exponent-ratio form, the baseline's arithmetic): its ratio lookup is patched
-    to find none. A benchmark switch only; the product always uses the ratio where it holds."""
+def engine_as(two_exponentials: bool = False, compact: bool = True):
+    """The engine with the two-exponential pair force for every system (its ratio lookup patched
+    to find none) and/or without compaction (``COMPACT_SEGMENTS`` = 0). Benchmark switches only:
+    the product uses both where they apply."""
     from sweepengine import engine
 
-    found = engine.exponent_ratio
-    if on:
+    found, segments = engine.exponent_ratio, engine.COMPACT_SEGMENTS
+    if two_exponentials:
         engine.exponent_ratio = lambda l: None  # noqa: E731, E741
+    if not compact:
+        engine.COMPACT_SEGMENTS = 0
     try:
         yield
     finally:
-        engine.exponent_ratio = found
+        engine.exponent_ratio, engine.COMPACT_SEGMENTS = found, segments
 
 
 def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all") -> float:
@@ -68,7 +78,7 @@ def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all"
     for ee, two in ((False, False), (True, False), (False, True), (True, True)):
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        with two_exponentials(two):
+        with engine_as(two_exponentials=two):
             simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -149,7 +159,7 @@ def fig4(
     fast_math: bool = False,
     pair_loop: str = "all",
     with_dense: bool = True,
-    arithmetic: str = "both",
+    variants: tuple[str, ...] = tuple(VARIANT_NAMES),
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -160,32 +170,30 @@ def fig4(
     N = 10 if smoke else 100
     out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop), "smoke": smoke, "fast_math": fast_math}
     out["pair_loop"] = pair_loop
-    # the runs: (early exit, two-exponential arithmetic). The baseline (no early exit) and the
-    # early-exit run of the previous records use the two-exponential pair force; "_ratio" keys are
-    # the exponent-ratio form (kernels/options.py), which fast math now uses at l = 0.75. Without
-    # fast math there is no ratio form, and the arithmetic modes coincide.
-    two = {"both": (True, False), "two": (True,), "ratio": (False,)}[arithmetic] if fast_math else (True,)
-    out["arithmetic"] = {"both": "two-exponential and exponent-ratio", "two": "two-exponential",
-                         "ratio": "exponent-ratio"}[arithmetic] if fast_math else "accurate"  # fmt: skip
-    runs = [(False, two[0])] + [(True, t) for t in two]
+    # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
+    tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
+    out["variants"] = {tag or "_prior": dict(zip(("two_exponentials", "compaction"), VARIANTS[tag], strict=True))
+                       for tag in tags}  # fmt: skip
+    runs = [(False, "")] + [(True, tag) for tag in tags]
     outcomes = {}
-    for ee, two_exp in runs if with_dense else ():
+    for ee, tag in runs if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
-        tag = "" if (two_exp or not fast_math) else "_ratio"
         store = work / f"dense-{'on' if ee else 'off'}{tag}.zarr"
         shutil.rmtree(store, ignore_errors=True)
+        two_exp, compact = VARIANTS[tag]
         t0 = time.perf_counter()
         # as bench/fig4_timing.py: the next batch computes while the driver writes the last
-        with two_exponentials(two_exp):
+        with engine_as(two_exp, compact):
             run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
         key = ("dense_early_exit" if ee else "dense_no_early_exit") + tag
         out[f"{key}_seconds"] = time.perf_counter() - t0
         ds = open_campaign(store)
         # the store classified as `analyze` classifies it (the cells' flock radii and residuals included)
         outcomes[ee, tag] = pipeline.classify_dataset(ds)["outcome"].values
-        if ee and tag == "":
+        if ee:
             t = ds.exit_time.values
-            out["dense_exited_fraction"] = float(np.isfinite(t).mean())
+            out["dense_exited_fraction" + tag] = float(np.isfinite(t).mean())
+        if ee and tag == tags[0]:
             from sweepengine.kernels.exit import EXIT_KINDS
 
             kind = ds.exit_kind.values
@@ -205,23 +213,15 @@ def fig4(
                 for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
             ]
     if with_dense:
-        base = outcomes[False, ""] if (False, "") in outcomes else outcomes[False, "_ratio"]
-        first = "" if (True, "") in outcomes else "_ratio"
+        base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
-        out["dense_speedup"] = (
-            out["dense_no_early_exit_seconds" + ("" if (False, "") in outcomes else "_ratio")]
-            / (out[f"dense_early_exit{first}_seconds"])
-        )
-        out["dense_outcomes_agree_fraction"] = float(np.mean(base == outcomes[True, first]))
-        if (True, "_ratio") in outcomes and (True, "") in outcomes:
-            # the two arithmetics' fast-math round-off differs, so near the threshold some outcomes may
-            out["dense_ratio_speedup"] = out["dense_early_exit_seconds"] / out["dense_early_exit_ratio_seconds"]
-            out["dense_ratio_outcomes_agree_fraction"] = float(np.mean(outcomes[True, ""] == outcomes[True, "_ratio"]))
-            total = out["dense_no_early_exit_seconds"] / out["dense_early_exit_ratio_seconds"]
-            out["dense_ratio_total_speedup"] = total
-    for two_exp in two if search else ():
-        tag = "" if (two_exp or not fast_math) else "_ratio"
-        with two_exponentials(two_exp):
+        for tag in tags:
+            # against the baseline (same arithmetic for ""; other round-off for "_ratio*", so near
+            # the threshold some chaotic outcomes may differ, as between any two float32 arithmetics)
+            out["dense_speedup" + tag] = out["dense_no_early_exit_seconds"] / out[f"dense_early_exit{tag}_seconds"]
+            out["dense_outcomes_agree_fraction" + tag] = float(np.mean(base == outcomes[True, tag]))
+    for tag in tags if search else ():
+        with engine_as(*VARIANTS[tag]):
             out |= {k + tag: v for k, v in _search(smoke, device, fast_math, pair_loop, work / f"search{tag}").items()}
         if with_dense:
             out["search_fewer_collisions" + tag] = out["collisions_dense"] / max(out["search_collisions" + tag], 1)
@@ -279,11 +279,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("serial": the CPU path)')
     p.add_argument(
-        "--arithmetic",
-        choices=("both", "two", "ratio"),
-        default="both",
-        help="fig4 with --fast-math: the two-exponential pair force (the earlier records'), the exponent-ratio "
-        "form (now the default at l = 0.75), or both in one run (default); no early exit runs in the first",
+        "--variants",
+        nargs="+",
+        choices=tuple(VARIANT_NAMES),
+        default=list(VARIANT_NAMES),
+        help="fig4 with --fast-math: the engines timed with early exit, each also for the search: prior (the "
+        "earlier records' engine), ratio (+ the exponent-ratio pair force), ratio_compact (+ compaction: the "
+        "default now). The baseline without early exit runs the prior engine.",
     )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
@@ -293,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
-            not args.no_dense, args.arithmetic,
+            not args.no_dense, tuple(args.variants),
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
