@@ -160,6 +160,7 @@ def fig4(
     pair_loop: str = "all",
     with_dense: bool = True,
     variants: tuple[str, ...] = tuple(VARIANT_NAMES),
+    dense_variants: tuple[str, ...] = ("prior", "ratio_compact"),
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -172,9 +173,12 @@ def fig4(
     out["pair_loop"] = pair_loop
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
+    dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
     out["variants"] = {tag or "_prior": dict(zip(("two_exponentials", "compaction"), VARIANTS[tag], strict=True))
-                       for tag in tags}  # fmt: skip
-    runs = [(False, "")] + [(True, tag) for tag in tags]
+                       for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
+    out["variants_dense"] = [t or "_prior" for t in dense_tags]
+    out["variants_search"] = [t or "_prior" for t in tags]
+    runs = [(False, "")] + [(True, tag) for tag in dense_tags]
     outcomes = {}
     for ee, tag in runs if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
@@ -193,7 +197,7 @@ def fig4(
         if ee:
             t = ds.exit_time.values
             out["dense_exited_fraction" + tag] = float(np.isfinite(t).mean())
-        if ee and tag == tags[0]:
+        if ee and tag == dense_tags[0]:
             from sweepengine.kernels.exit import EXIT_KINDS
 
             kind = ds.exit_kind.values
@@ -215,7 +219,7 @@ def fig4(
     if with_dense:
         base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
-        for tag in tags:
+        for tag in dense_tags:
             # against the baseline (same arithmetic for ""; other round-off for "_ratio*", so near
             # the threshold some chaotic outcomes may differ, as between any two float32 arithmetics)
             out["dense_speedup" + tag] = out["dense_no_early_exit_seconds"] / out[f"dense_early_exit{tag}_seconds"]
@@ -283,9 +287,17 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         choices=tuple(VARIANT_NAMES),
         default=list(VARIANT_NAMES),
-        help="fig4 with --fast-math: the engines timed with early exit, each also for the search: prior (the "
-        "earlier records' engine), ratio (+ the exponent-ratio pair force), ratio_compact (+ compaction: the "
-        "default now). The baseline without early exit runs the prior engine.",
+        help="fig4 with --fast-math: the engines the search is timed with: prior (the earlier records' "
+        "engine), ratio (+ the exponent-ratio pair force), ratio_compact (+ compaction: the default now)",
+    )
+    p.add_argument(
+        "--dense-variants",
+        nargs="+",
+        choices=tuple(VARIANT_NAMES),
+        default=["prior", "ratio_compact"],
+        help="fig4 with --fast-math: the engines the dense grid is timed with, early exit on (its batches of "
+        "4096 are several device waves, which the engine does not compact); the baseline without early exit "
+        "runs the prior engine",
     )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
@@ -295,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
-            not args.no_dense, tuple(args.variants),
+            not args.no_dense, tuple(args.variants), tuple(args.dense_variants),
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]

@@ -7,7 +7,7 @@
 #   pairs  pair throughput of both pair forces at N = 10 and 100 per swarm (sweepengine.bench);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
 #          early exit in the variants prior / ratio / ratio_compact, and the lam_min(theta) search
-#          in each (VARIANTS="..." to choose).
+#          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose).
 # Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, early-exit-gpu.json.
 export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
@@ -27,7 +27,7 @@ for stage in "$@"; do
           --out "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
       keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z_]*|search_collisions[a-z_]*|search_rounds[a-z_]*'
-      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio ratio_compact}" \
+      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio ratio_compact} --dense-variants ${DENSE_VARIANTS:-prior ratio_compact}" \
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
       grep -E '"search_round_log|"Round|^ *[0-9.]+,$' "$OUT/early-exit-gpu.json" | tr -d '\n ' | cut -c1-1500; echo ;;

@@ -13,7 +13,8 @@
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
 # finite flag) is reduced from the gathered state at every save point (kernels/record.py), where
 # early exit also stops systems that are decided (kernels/exit.py). Two builds of the same
-# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2).
+# source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2),
+# the fast one also in an exponent-ratio form for 1/l = p/q: one exp2 per pair (docs/physics.md §1).
 # Every ordered pair is evaluated by its receiving agent: a Newton's-third-law variant (each pair
 # once, the reaction scattered through atomics) ran at 0.25-0.7x of this loop on an H100 and was
 # removed (bench/README.md); on the CPU, kernels/serial.py applies the third law per thread.
@@ -51,14 +52,14 @@ from sweepengine.kernels.exit import (
     exit_decision,
     rigid_translation,
 )
-from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
+from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape, resident_systems
 from sweepengine.kernels.options import PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers", "rk4_coefficients", "run_launch"]  # fmt: skip
+           "record_buffers", "resident_on", "rk4_coefficients", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -354,7 +355,9 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
 
 # The same source compiled twice: accurate (default) and fast_math: CUDA --use_fast_math
 # (approximate exp/division) and rsqrtf for 1/r, i.e. three special-function ops per pair (rsqrt,
-# 2 ex2) and no division; on CPU only the rearranged arithmetic (1/sqrt, 1/l hoisted) applies.
+# 2 ex2) and no division, or two in the exponent-ratio variants (``integrate_kernel``'s
+# exponent_ratio: rsqrt, 1 ex2, max(p, q) - 1 multiplications); on CPU only the rearranged
+# arithmetic (1/sqrt, 1/l hoisted, the powers) applies.
 # Registers per thread on CUDA: ptxas gives the uncapped kernel 85-90 (sm_90); capping at 72
 # (accurate) / 64 (fast math) buys resident warps for a few spilled bytes and was the fastest of
 # {launch-bounds 512, 64, 72} at every size in the H100 occupancy sweep of 2026-12-14 (accurate
@@ -415,6 +418,12 @@ def integrate_kernel(
             module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
+
+
+def resident_on(device: str, M: int, fast_math: bool = False) -> int:
+    """Systems of M agents that run at once on CUDA ``device`` in the build's default launch
+    (``kernels.launch.resident_systems`` at its register cap)."""
+    return resident_systems(M, wp.get_device(device).sm_count, CUDA_MAX_REGISTERS[bool(fast_math)])
 
 
 def run_launch(launch: dict) -> None:

@@ -15,9 +15,12 @@ The segmented result equals the single launch's bit for bit, early exit included
 resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py).
 Batches with a delay or noise run in one launch per history chunk.
 
-Compaction (``sweepengine.segments``): with early exit on CUDA the time loop runs in
-``COMPACT_SEGMENTS`` launches, each after the first with the systems still integrating placed
-first, so that they share the device's multiprocessors evenly; the records are unchanged.
+Compaction (``sweepengine.segments``): with early exit on CUDA, a batch of one device wave (all
+its systems resident at once, e.g. a lam_min search round) runs in ``COMPACT_SEGMENTS`` launches,
+each after the first with the systems still integrating placed first, so that they share the
+device's multiprocessors evenly; the records are unchanged. A batch of several waves is left in
+one launch: there the device already starts a waiting block wherever one finishes, and every
+launch boundary would add a partial wave.
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ from sweepengine.specs import (
 
 #: fraction of the device's free memory a batch's delay history may take before it is split
 HISTORY_MEMORY_FRACTION = 0.5
-#: early exit on CUDA: the time loop runs in at least this many launches, the systems still
-#: integrating placed first in each (module docstring, "Compaction"; bench/README.md)
+#: early exit on CUDA, a batch of one device wave: the time loop runs in this many launches, the
+#: systems still integrating placed first in each (module docstring, "Compaction"; bench/README.md)
 COMPACT_SEGMENTS = 8
 
 
@@ -287,7 +290,9 @@ def integrate(
     on_segment / segment_seconds: segmented time loop with a progress callback (module docstring).
     compact_segments: K > 0 runs the time loop in at least K launches, each placing the systems
     still integrating first (module docstring, "Compaction"); 0: no compaction; None (default):
-    ``COMPACT_SEGMENTS`` on CUDA with early exit, else 0. The records are the same bit for bit.
+    ``COMPACT_SEGMENTS`` with early exit on CUDA where a launch fits one device wave (its systems
+    all resident at once, ``kernels.launch.resident_systems``), else 0. The records are the same
+    bit for bit.
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -349,15 +354,20 @@ def integrate(
         snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
     )
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
-    if compact_segments is None:
-        compact_segments = COMPACT_SEGMENTS if early_exit and device.startswith("cuda") else 0
-    if exit_distance is None:
-        compact_segments = 0  # nothing exits, so nothing is moved
-    segments = n_saves > 1 and (on_segment is not None or compact_segments > 0)
+
+    def compaction(n: int) -> int:
+        """Compacted launches for a launch of n systems (``compact_segments``' default rule)."""
+        if exit_distance is None or n_saves <= 1:
+            return 0  # nothing exits, so nothing is moved
+        if compact_segments is not None:
+            return max(int(compact_segments), 0)
+        one_wave = device.startswith("cuda") and n <= _kernels().resident_on(device, M, bool(fast_math))
+        return COMPACT_SEGMENTS if one_wave else 0
+
     if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
-        if segments:
-            out = run_segments(_kernels().integrate, args, launch, on_segment, segment_seconds, compact_segments)
+        if on_segment is not None and n_saves > 1 or compaction(S) > 0:
+            out = run_segments(_kernels().integrate, args, launch, on_segment, segment_seconds, compaction(S))
         else:
             out = _kernels().integrate(*args, **launch)
     else:
@@ -366,7 +376,7 @@ def integrate(
             sub = [a[rows] for a in args]
             cut = {"snapshot_slot": slot[rows], "exponent_ratio": ratio}
             cut["exit_distance"] = None if exit_distance is None else exit_distance[rows]
-            if segments and plain.all():
+            if plain.all() and (on_segment is not None and n_saves > 1 or compaction(rows.size) > 0):
                 total_g = (n_saves - 1) * len(groups)
 
                 def progress(done: int, total: int, g: int = g, total_g: int = total_g) -> None:
@@ -374,7 +384,7 @@ def integrate(
 
                 callback = None if on_segment is None else progress
                 kernel = _kernels().integrate
-                part = run_segments(kernel, sub, launch | cut, callback, segment_seconds, compact_segments)
+                part = run_segments(kernel, sub, launch | cut, callback, segment_seconds, compaction(rows.size))
             else:
                 part = _kernels().integrate(*sub, **(launch | cut))
             parts.append((rows, part))
