@@ -16,8 +16,8 @@ here=$(cd "$(dirname "$0")" && pwd)
 for stage in "$@"; do
   case $stage in
     tests)
-      PYTEST_K=cuda TESTS_S=${TESTS_S:-200} SWEEPENGINE_SRC=/tmp/se-tests \
-        TESTS="tests/test_exponent_ratio.py tests/test_early_exit.py tests/test_engine.py" \
+      PYTEST_K=${PYTEST_K:-cuda} TESTS_S=${TESTS_S:-200} SWEEPENGINE_SRC=/tmp/se-tests \
+        TESTS=${TESTS:-"tests/test_exponent_ratio.py tests/test_early_exit.py tests/test_engine.py"} \
         bash "$here/gpu_check.sh" tests 2>&1 | tail -8 ;;
     pairs)
       ( export SWEEPENGINE_SRC=/tmp/se-pairs; source "$here/gpu_env.sh"
