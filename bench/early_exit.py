@@ -47,18 +47,32 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: force, compaction). "" is the engine of the earlier records (bench/README.md), "_ratio" adds the
 #: fast build's exponent-ratio pair force (kernels/options.py), "_ratio_compact" also compacts the
 #: live systems between launches (sweepengine/segments.py): what `sweepengine run` now does.
-VARIANTS = {"": (True, False), "_ratio": (False, False), "_ratio_compact": (False, True)}
-VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_compact": "_ratio_compact"}
+#: "_ratio_b416" is "_ratio_compact" with two N = 100 systems per 416-thread block instead of one
+#: per 224 (bench/block_shape.py), the launch shape patched in.
+VARIANTS = {
+    "": (True, False, None),
+    "_ratio": (False, False, None),
+    "_ratio_compact": (False, True, None),
+    "_ratio_b416": (False, True, (200, 2, 416)),
+}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_compact": "_ratio_compact", "ratio_b416": "_ratio_b416"}
 
 
 @contextlib.contextmanager
-def engine_as(two_exponentials: bool = False, compact: bool = True):
+def engine_as(two_exponentials: bool = False, compact: bool = True, shape: tuple[int, int, int] | None = None):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
-    to find none) and/or without compaction (``COMPACT_SEGMENTS`` = 0). Benchmark switches only:
-    the product uses both where they apply."""
+    to find none), and/or without compaction (``COMPACT_SEGMENTS`` = 0), and/or, for systems of
+    shape[0] agents, the CUDA launch shape (shape[1] systems per shape[2]-thread block). Benchmark
+    switches only."""
     from sweepengine import engine
 
     found, segments = engine.exponent_ratio, engine.COMPACT_SEGMENTS
+    launch = None
+    if shape is not None:
+        from sweepengine.kernels import launch
+
+        default = launch.cuda_launch_shape
+        launch.cuda_launch_shape = lambda M: shape[1:] if M == shape[0] else default(M)
     if two_exponentials:
         engine.exponent_ratio = lambda l: None  # noqa: E731, E741
     if not compact:
@@ -67,6 +81,8 @@ def engine_as(two_exponentials: bool = False, compact: bool = True):
         yield
     finally:
         engine.exponent_ratio, engine.COMPACT_SEGMENTS = found, segments
+        if launch is not None:
+            launch.cuda_launch_shape = default
 
 
 def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all") -> float:
@@ -174,7 +190,8 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    out["variants"] = {tag or "_prior": dict(zip(("two_exponentials", "compaction"), VARIANTS[tag], strict=True))
+    fields = ("two_exponentials", "compaction", "shape")
+    out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]
@@ -184,10 +201,9 @@ def fig4(
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}{tag}.zarr"
         shutil.rmtree(store, ignore_errors=True)
-        two_exp, compact = VARIANTS[tag]
         t0 = time.perf_counter()
         # as bench/fig4_timing.py: the next batch computes while the driver writes the last
-        with engine_as(two_exp, compact):
+        with engine_as(*VARIANTS[tag]):
             run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
         key = ("dense_early_exit" if ee else "dense_no_early_exit") + tag
         out[f"{key}_seconds"] = time.perf_counter() - t0

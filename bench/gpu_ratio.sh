@@ -5,10 +5,11 @@
 # one card. Stages, in the order given (two calls fit the 600 s limit: "tests pairs", then "fig4"):
 #   tests  the CUDA tests of the ratio form, compaction and the integrator (NumPy reference);
 #   pairs  pair throughput of both pair forces at N = 10 and 100 per swarm (sweepengine.bench);
+#   shapes the ratio kernel's throughput at other block packings (bench/block_shape.py);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
 #          early exit in the variants prior / ratio / ratio_compact, and the lam_min(theta) search
 #          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose).
-# Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, early-exit-gpu.json.
+# Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, block-shape-gpu.json, early-exit-gpu.json.
 export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
@@ -31,7 +32,11 @@ for stage in "$@"; do
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
       grep -E '"search_round_log|"Round|^ *[0-9.]+,$' "$OUT/early-exit-gpu.json" | tr -d '\n ' | cut -c1-1500; echo ;;
-    *) echo "unknown stage $stage (tests, pairs, fig4)"; exit 2 ;;
+    shapes)
+      ( export SWEEPENGINE_SRC=/tmp/se-shapes; source "$here/gpu_env.sh"
+        timeout ${SHAPES_S:-120} python3 -P bench/block_shape.py --device cuda:0 --out "$OUT/block-shape-gpu.json" ) \
+        2>&1 | grep -v "^Module" | tail -10 ;;
+    *) echo "unknown stage $stage (tests, pairs, shapes, fig4)"; exit 2 ;;
   esac
   e "$stage"
 done

@@ -1,0 +1,48 @@
+"""Pair throughput of the fast build at other CUDA block packings than the default (GPU).
+
+    python bench/block_shape.py --device cuda:0 --out bench/results/block-shape-gpu.json
+
+The default launch (``kernels.launch.cuda_launch_shape``) packs whole systems into blocks of at
+most 256 threads: at N = 100 per swarm (M = 200 agents) one system in 224 threads, so the
+seventh warp holds 8 agents and 24 idle lanes, which still issue every instruction of the pair
+loop (11 % of the issue slots). Two systems in 416 threads waste 4 %, at the same 4 systems
+resident per SM under the 64-register cap. This times the fast build's exponent-ratio kernel
+(l = 0.75) at such packings, S = 16384 systems, as ``sweepengine.bench`` times it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from sweepengine.bench import environment, initial_state, measure
+
+#: agents per swarm -> (systems per block, threads per block) to time besides the default
+SHAPES = {50: [(2, 224), (3, 320), (4, 416), (5, 512)], 100: [(1, 224), (2, 416)], 10: [(8, 160), (12, 256)]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--systems", type=int, default=16384)
+    p.add_argument("--seconds", type=float, default=1.0)
+    a = p.parse_args(argv)
+    rows = []
+    for N, shapes in SHAPES.items():
+        state = initial_state(N, a.systems)
+        for spb, B in shapes:
+            r = measure("warp_fused_fastmath_ratio", N, a.systems, state, a.device, a.seconds,
+                        systems_per_block=spb, block_dim=B)  # fmt: skip
+            rows.append(r)
+            print(f"N={N:4d} {spb}x{B}: {r['pairs_per_s']:.3e} pairs/s (lanes {r['lane_use']:.2f})", flush=True)
+    record = {"benchmark": "block_shape", "results": rows, "environment": environment(a.device)}
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    a.out.write_text(json.dumps(record, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
