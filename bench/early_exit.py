@@ -177,6 +177,7 @@ def fig4(
     with_dense: bool = True,
     variants: tuple[str, ...] = tuple(VARIANT_NAMES),
     dense_variants: tuple[str, ...] = ("prior", "ratio_compact"),
+    baseline: bool = True,
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -195,7 +196,7 @@ def fig4(
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]
-    runs = [(False, "")] + [(True, tag) for tag in dense_tags]
+    runs = ([(False, "")] if baseline else []) + [(True, tag) for tag in dense_tags]
     outcomes = {}
     for ee, tag in runs if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
@@ -232,7 +233,7 @@ def fig4(
                 [float(lam[j - 1]), float(lam[j])] if j > 0 else None
                 for j in (int(np.argmax(row >= 0.5)) if (row >= 0.5).any() else 0 for row in f)
             ]
-    if with_dense:
+    if with_dense and baseline:
         base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
         for tag in dense_tags:
@@ -243,7 +244,7 @@ def fig4(
     for tag in tags if search else ():
         with engine_as(*VARIANTS[tag]):
             out |= {k + tag: v for k, v in _search(smoke, device, fast_math, pair_loop, work / f"search{tag}").items()}
-        if with_dense:
+        if with_dense and baseline:
             out["search_fewer_collisions" + tag] = out["collisions_dense"] / max(out["search_collisions" + tag], 1)
     if keep is None:
         shutil.rmtree(work, ignore_errors=True)
@@ -293,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smoke", action="store_true", help="fig4: tiny sizes, to check the script on a CPU")
     p.add_argument("--no-search", action="store_true", help="fig4: dense runs only")
     p.add_argument("--no-dense", action="store_true", help="fig4: the search only (no baseline in this run)")
+    p.add_argument("--no-baseline", action="store_true", help="fig4: the dense grid with early exit only")
     p.add_argument("--keep", type=Path, help="fig4: keep the stores in this folder")
     p.add_argument(
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
@@ -323,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
-            not args.no_dense, tuple(args.variants), tuple(args.dense_variants),
+            not args.no_dense, tuple(args.variants), tuple(args.dense_variants), not args.no_baseline,
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]
