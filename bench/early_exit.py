@@ -44,29 +44,24 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
 #: the engine variants timed side by side (``--variants``): key suffix -> (two-exponential pair
-#: force, compaction). "" is the engine of the earlier records (bench/README.md), "_ratio" adds the
-#: fast build's exponent-ratio pair force (kernels/options.py), "_ratio_compact" also compacts the
-#: live systems between launches (sweepengine/segments.py): what `sweepengine run` now does.
-#: "_ratio_b416" is "_ratio_compact" with two N = 100 systems per 416-thread block instead of one
-#: per 224 (bench/block_shape.py), the launch shape patched in.
-VARIANTS = {
-    "": (True, False, None),
-    "_ratio": (False, False, None),
-    "_ratio_compact": (False, True, None),
-    "_ratio_b416": (False, True, (200, 2, 416)),
-}
-VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_compact": "_ratio_compact", "ratio_b416": "_ratio_b416"}
+#: force, CUDA launch shape override). "" is the engine of the earlier records (bench/README.md),
+#: "_ratio" the fast build's exponent-ratio pair force (kernels/options.py), what `sweepengine run`
+#: now does at l = 0.75; "_ratio_b416" that with two N = 100 systems per 416-thread block instead
+#: of one per 224 (bench/block_shape.py), the launch shape patched in. (A "_ratio_compact" variant,
+#: compaction of the live systems between launches, was timed on 2026-12-15 and removed: it bought
+#: nothing, bench/README.md.)
+VARIANTS = {"": (True, None), "_ratio": (False, None), "_ratio_b416": (False, (200, 2, 416))}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b416": "_ratio_b416"}
 
 
 @contextlib.contextmanager
-def engine_as(two_exponentials: bool = False, compact: bool = True, shape: tuple[int, int, int] | None = None):
+def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None = None):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
-    to find none), and/or without compaction (``COMPACT_SEGMENTS`` = 0), and/or, for systems of
-    shape[0] agents, the CUDA launch shape (shape[1] systems per shape[2]-thread block). Benchmark
-    switches only."""
+    to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
+    systems per shape[2]-thread block). Benchmark switches only."""
     from sweepengine import engine
 
-    found, segments = engine.exponent_ratio, engine.COMPACT_SEGMENTS
+    found = engine.exponent_ratio
     launch = None
     if shape is not None:
         from sweepengine.kernels import launch
@@ -75,12 +70,10 @@ def engine_as(two_exponentials: bool = False, compact: bool = True, shape: tuple
         launch.cuda_launch_shape = lambda M: shape[1:] if M == shape[0] else default(M)
     if two_exponentials:
         engine.exponent_ratio = lambda l: None  # noqa: E731, E741
-    if not compact:
-        engine.COMPACT_SEGMENTS = 0
     try:
         yield
     finally:
-        engine.exponent_ratio, engine.COMPACT_SEGMENTS = found, segments
+        engine.exponent_ratio = found
         if launch is not None:
             launch.cuda_launch_shape = default
 
@@ -176,7 +169,7 @@ def fig4(
     pair_loop: str = "all",
     with_dense: bool = True,
     variants: tuple[str, ...] = tuple(VARIANT_NAMES),
-    dense_variants: tuple[str, ...] = ("prior", "ratio_compact"),
+    dense_variants: tuple[str, ...] = ("prior", "ratio"),
     baseline: bool = True,
 ) -> dict:
     from sweepengine.analysis import pipeline
@@ -191,7 +184,7 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    fields = ("two_exponentials", "compaction", "shape")
+    fields = ("two_exponentials", "shape")
     out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
@@ -306,16 +299,15 @@ def main(argv: list[str] | None = None) -> int:
         choices=tuple(VARIANT_NAMES),
         default=list(VARIANT_NAMES),
         help="fig4 with --fast-math: the engines the search is timed with: prior (the earlier records' "
-        "engine), ratio (+ the exponent-ratio pair force), ratio_compact (+ compaction: the default now)",
+        "engine), ratio (+ the exponent-ratio pair force: the default now), ratio_b416 (+ 2 systems per block)",
     )
     p.add_argument(
         "--dense-variants",
         nargs="+",
         choices=tuple(VARIANT_NAMES),
-        default=["prior", "ratio_compact"],
-        help="fig4 with --fast-math: the engines the dense grid is timed with, early exit on (its batches of "
-        "4096 are several device waves, which the engine does not compact); the baseline without early exit "
-        "runs the prior engine",
+        default=["prior", "ratio"],
+        help="fig4 with --fast-math: the engines the dense grid is timed with, early exit on; the baseline "
+        "without early exit runs the prior engine",
     )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)

@@ -1,13 +1,13 @@
 #!/usr/bin/env bash
 # Lent-GPU calls (after `source .gpu/b/gpu-second.sh`) for the fast build's exponent-ratio pair
-# force (kernels/options.py: one exp2 per pair at l = 0.75 instead of two) and compaction of the
-# live systems between launches (sweepengine/segments.py), each beside the engine before them, on
-# one card. Stages, in the order given (two calls fit the 600 s limit: "tests pairs", then "fig4"):
-#   tests  the CUDA tests of the ratio form, compaction and the integrator (NumPy reference);
+# force (kernels/options.py: one exp2 per pair at l = 0.75 instead of two) beside the engine
+# before it, on one card. (Run of 2026-12-15 20:22 UTC on an H200 also timed compaction of the live
+# systems between launches, since removed: bench/README.md.) Stages, in the order given (two calls fit the 600 s limit: "tests pairs", then "fig4"):
+#   tests  the CUDA tests of the ratio form, early exit and the integrator (NumPy reference);
 #   pairs  pair throughput of both pair forces at N = 10 and 100 per swarm (sweepengine.bench);
 #   shapes the ratio kernel's throughput at other block packings (bench/block_shape.py);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
-#          early exit in the variants prior / ratio / ratio_compact, and the lam_min(theta) search
+#          early exit in the variants prior / ratio (/ ratio_b416), and the lam_min(theta) search
 #          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose).
 # Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, block-shape-gpu.json, early-exit-gpu.json.
 export OUT PYTHONUNBUFFERED=1
@@ -28,7 +28,7 @@ for stage in "$@"; do
           --out "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
       keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z_]*|search_collisions[a-z_]*|search_rounds[a-z_]*'
-      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio ratio_compact} --dense-variants ${DENSE_VARIANTS:-prior ratio_compact}" \
+      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio}" \
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
       grep -E '"search_round_log|"Round|^ *[0-9.]+,$' "$OUT/early-exit-gpu.json" | tr -d '\n ' | cut -c1-1500; echo ;;

@@ -52,14 +52,14 @@ from sweepengine.kernels.exit import (
     exit_decision,
     rigid_translation,
 )
-from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape, resident_systems
+from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers", "resident_on", "rk4_coefficients", "run_launch"]  # fmt: skip
+           "record_buffers", "rk4_coefficients", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -418,12 +418,6 @@ def integrate_kernel(
             module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
-
-
-def resident_on(device: str, M: int, fast_math: bool = False) -> int:
-    """Systems of M agents that run at once on CUDA ``device`` in the build's default launch
-    (``kernels.launch.resident_systems`` at its register cap)."""
-    return resident_systems(M, wp.get_device(device).sm_count, CUDA_MAX_REGISTERS[bool(fast_math)])
 
 
 def run_launch(launch: dict) -> None:

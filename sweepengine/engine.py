@@ -14,18 +14,13 @@ so it is dropped; a diverged system is frozen and its record says so again at ev
 The segmented result equals the single launch's bit for bit, early exit included (the kernel
 resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py).
 Batches with a delay or noise run in one launch per history chunk.
-
-Compaction (``sweepengine.segments``): with early exit on CUDA, a batch of one device wave (all
-its systems resident at once, e.g. a lam_min search round) runs in ``COMPACT_SEGMENTS`` launches,
-each after the first with the systems still integrating placed first, so that they share the
-device's multiprocessors evenly; the records are unchanged. A batch of several waves is left in
-one launch: there the device already starts a waiting block wherever one finishes, and every
-launch boundary would add a partial wave.
 """
 
 from __future__ import annotations
 
 import functools
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +29,6 @@ from sweepengine.features import FEATURE_NAMES, INDEX, flock_radius
 from sweepengine.geometry import place_swarms
 from sweepengine.kernels.options import exponent_ratio
 from sweepengine.seeds import noise_seeds, swarm_seeds
-from sweepengine.segments import SegmentCallback, run_segments
 from sweepengine.specs import (
     PAIR_LOOPS,
     CollisionBatch,
@@ -46,9 +40,6 @@ from sweepengine.specs import (
 
 #: fraction of the device's free memory a batch's delay history may take before it is split
 HISTORY_MEMORY_FRACTION = 0.5
-#: early exit on CUDA, a batch of one device wave: the time loop runs in this many launches, the
-#: systems still integrating placed first in each (module docstring, "Compaction"; bench/README.md)
-COMPACT_SEGMENTS = 8
 
 
 @functools.cache
@@ -202,6 +193,11 @@ def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int)
     return np.where(np.arange(M)[None, :] < n_a[:, None], value_a[:, None], value_b[:, None])
 
 
+#: a segment callback: (save intervals done, save intervals in all) after each launch; raising
+#: from it abandons the batch
+SegmentCallback = Callable[[int, int], None]
+
+
 def simulate(
     batch: CollisionBatch, *, on_segment: SegmentCallback | None = None, segment_seconds: float = 1.0
 ) -> BatchResult:
@@ -243,6 +239,55 @@ def simulate(
     return BatchResult(**{**result.__dict__, "relax_residual": residual, "flock_radius": radius.astype(np.float32)})
 
 
+def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_seconds: float) -> dict:
+    """The kernel's outputs for ``launch["n_saves"]`` save points, as several resuming launches.
+
+    ``args``: the kernel's positional arguments (x0, v0 first). A segment spans a whole number of
+    snapshot strides (so that every launch starts on a snapshot save point and the kernel's local
+    snapshot index maps onto the global one); its length adapts to the measured wall time per save
+    interval, starting at one stride. A later launch resumes the early-exit state too (the
+    kernel's ``resume``), so the result is the single launch's bit for bit.
+    """
+    stride = int(launch["snapshot_stride"])
+    n_saves = int(launch["n_saves"])
+    total = n_saves - 1  # save intervals to integrate
+    x, v = args[0], args[1]
+    # the records go straight into arrays of the whole run's length (features: a record per save
+    # point; snapshots: one per stride, every segment but the last spanning whole strides), so that
+    # the host holds one copy of the run's records and one segment's, not every segment's and then
+    # their concatenation (bench/README.md "Segmenting the time loop")
+    lengths = {"features": total + 1, "snap_x": total // stride + 1, "snap_v": total // stride + 1}
+    records: dict[str, np.ndarray] = {}
+    filled = dict.fromkeys(lengths, 0)
+    out = None
+    done, length = 0, stride
+    while done < total:
+        m = min(length, total - done)
+        t0 = time.perf_counter()
+        out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}), resume=out, k_start=done)
+        elapsed = time.perf_counter() - t0
+        first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
+        for key, n in lengths.items():
+            part = out[key][:, first:]
+            if key not in records:
+                records[key] = np.empty((part.shape[0], n, *part.shape[2:]), part.dtype)
+            records[key][:, filled[key] : filled[key] + part.shape[1]] = part
+            filled[key] += part.shape[1]
+        x, v = out["x"], out["v"]
+        done += m
+        per_interval = max(elapsed / m, 1e-9)
+        length = max(stride, int(segment_seconds / per_interval) // stride * stride)
+        on_segment(done, total)
+    assert filled == lengths, (filled, lengths)
+    return {
+        **records,
+        "x": x,
+        "v": v,
+        "exit_index": out["exit_index"],
+        "exit_kind": out["exit_kind"],
+    }
+
+
 def integrate(
     x0: np.ndarray,
     v0: np.ndarray,
@@ -271,7 +316,6 @@ def integrate(
     history_budget: int | None = None,
     on_segment: SegmentCallback | None = None,
     segment_seconds: float = 1.0,
-    compact_segments: int | None = None,
 ) -> BatchResult:
     """Integrate given initial states: the engine below ``simulate``, for tests and replay twins.
 
@@ -288,11 +332,6 @@ def integrate(
     not fit. noise_seed [S] int32 seeds the noise streams (default:
     ``seeds.noise_seeds(arange(S))``).
     on_segment / segment_seconds: segmented time loop with a progress callback (module docstring).
-    compact_segments: K > 0 runs the time loop in at least K launches, each placing the systems
-    still integrating first (module docstring, "Compaction"); 0: no compaction; None (default):
-    ``COMPACT_SEGMENTS`` with early exit on CUDA where a launch fits one device wave (its systems
-    all resident at once, ``kernels.launch.resident_systems``), else 0. The records are the same
-    bit for bit.
     """
     x0 = np.asarray(x0, dtype=np.float32)
     v0 = np.asarray(v0, dtype=np.float32)
@@ -354,20 +393,10 @@ def integrate(
         snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
     )
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
-
-    def compaction(n: int) -> int:
-        """Compacted launches for a launch of n systems (``compact_segments``' default rule)."""
-        if exit_distance is None or n_saves <= 1:
-            return 0  # nothing exits, so nothing is moved
-        if compact_segments is not None:
-            return max(int(compact_segments), 0)
-        one_wave = device.startswith("cuda") and n <= _kernels().resident_on(device, M, bool(fast_math))
-        return COMPACT_SEGMENTS if one_wave else 0
-
     if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
-        if on_segment is not None and n_saves > 1 or compaction(S) > 0:
-            out = run_segments(_kernels().integrate, args, launch, on_segment, segment_seconds, compaction(S))
+        if on_segment is not None and n_saves > 1:
+            out = _segmented(args, launch, on_segment, segment_seconds)
         else:
             out = _kernels().integrate(*args, **launch)
     else:
@@ -376,15 +405,13 @@ def integrate(
             sub = [a[rows] for a in args]
             cut = {"snapshot_slot": slot[rows], "exponent_ratio": ratio}
             cut["exit_distance"] = None if exit_distance is None else exit_distance[rows]
-            if plain.all() and (on_segment is not None and n_saves > 1 or compaction(rows.size) > 0):
+            if on_segment is not None and n_saves > 1 and plain.all():
                 total_g = (n_saves - 1) * len(groups)
 
                 def progress(done: int, total: int, g: int = g, total_g: int = total_g) -> None:
                     on_segment(g * total + done, total_g)
 
-                callback = None if on_segment is None else progress
-                kernel = _kernels().integrate
-                part = run_segments(kernel, sub, launch | cut, callback, segment_seconds, compaction(rows.size))
+                part = _segmented(sub, launch | cut, progress, segment_seconds)
             else:
                 part = _kernels().integrate(*sub, **(launch | cut))
             parts.append((rows, part))

@@ -267,36 +267,3 @@ def test_a_store_made_before_exit_kind_resumes_without_it(tmp_path):
     first = np.isfinite(before.final.values[..., 0])  # the cells of the unit written first
     np.testing.assert_array_equal(after.series.values[first], before.series.values[first])
     assert np.isfinite(after.final.values[..., 0]).all()
-
-
-@pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("fast_math", [False, True])
-def test_compacted_launches_give_the_single_launch_bit_for_bit(device, fast_math, monkeypatch):
-    """Compaction (sweepengine/segments.py): eight launches, each after the first with the systems
-    still integrating moved to the front, give the one launch's records, exits and final state
-    exactly, in the batch's order. In the batch the scatters (which exit) come before the mills, so
-    the live systems really are moved; with fast math two values of l make two exponent-ratio
-    groups (l = 0.75: one exponential; 0.7: two), each compacted on its own."""
-    from sweepengine import segments
-
-    kw = integrate_kwargs(device)
-    if fast_math:
-        kw["l"] = np.where(np.arange(len(kw["l"])) % 3 == 0, 0.7, 0.75)
-    moved = []
-    real = segments.live_first
-
-    def spy(out):
-        order = real(out)
-        moved.append(order is not None and not np.array_equal(order, np.arange(len(order))))
-        return order
-
-    monkeypatch.setattr(segments, "live_first", spy)
-    one = integrate(**kw, fast_math=fast_math, compact_segments=0)
-    many = integrate(**kw, fast_math=fast_math, compact_segments=8)
-    exited = np.isfinite(one.exit_time)
-    assert exited.any() and not exited.all() and any(moved)
-    assert len(moved) == (7 if not fast_math else 14)  # launches 2..8 of each group
-    np.testing.assert_array_equal(many.exit_time, one.exit_time)
-    np.testing.assert_array_equal(many.exit_kind, one.exit_kind)
-    for name in ("features", "x", "v"):
-        assert np.array_equal(getattr(many, name), getattr(one, name), equal_nan=True), name

@@ -100,3 +100,25 @@ def test_kernel_refuses_a_ratio_that_does_not_hold():
         collide.integrate_kernel(fast_math=False, exponent_ratio=(4, 3))
     with pytest.raises(ValueError, match="serial"):
         collide.integrate_kernel(pair_loop="serial", exponent_ratio=(4, 3))
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_ratio_groups_run_segmented_with_progress_bit_for_bit(device):
+    """A fast-math batch of two ratio groups (l = 0.75 and 0.7) with a progress callback: each
+    group runs as its own segmented launches, the callback counts up over both groups to the
+    batch's total, and the records and exits are the single launches' exactly."""
+    from early_exit_case import integrate_kwargs
+
+    kw = integrate_kwargs(device)
+    kw["l"] = np.where(np.arange(len(kw["l"])) % 3 == 0, 0.7, 0.75)
+    one = integrate(**kw, fast_math=True)
+    calls = []
+    seg = integrate(**kw, fast_math=True, on_segment=lambda done, total: calls.append((done, total)),
+                    segment_seconds=0.0)  # fmt: skip
+    total = kw["n_steps"] // kw["save_every"]
+    assert calls[-1] == (2 * total, 2 * total) and len(calls) == 2 * total
+    assert all(b[0] > a[0] for a, b in zip(calls, calls[1:], strict=False))
+    assert np.isfinite(one.exit_time).any()
+    np.testing.assert_array_equal(seg.exit_time, one.exit_time)
+    for name in ("features", "x", "v"):
+        assert np.array_equal(getattr(seg, name), getattr(one, name), equal_nan=True), name
