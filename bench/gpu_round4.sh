@@ -10,7 +10,8 @@ export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 keys='dense_no_early_exit_seconds|dense_early_exit_seconds|dense_speedup|dense_exited_fraction|search_seconds|search_collisions|search_rounds'
-# DENSE=1: the dense grid off/on as well (~100 s more), the baseline in the same run
+# DENSE=1: the dense grid off/on as well (~140 s more: on in both pair forces since 2026-12-15,
+# bench/early_exit.py --dense-variants), the baseline in the same run
 SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-280} EARLY_ARGS=$([ "${DENSE:-0}" = 1 ] || echo --no-dense) \
   bash bench/gpu_check.sh early_exit > /dev/null 2>&1
 grep -hE "\"($keys)" "$OUT/early-exit-gpu.json"; grep -A6 search_round_log "$OUT/early-exit-gpu.json" | tr -d '\n '; echo
