@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -120,6 +120,9 @@ class BatchResult:
     exit_time: np.ndarray
     flock_radius: np.ndarray
     exit_kind: np.ndarray
+    #: wall seconds of the batch's phases: "flocks" (relaxing and placing them, ``simulate`` only)
+    #: and "integrate" (the kernel launches, their transfers included)
+    seconds: dict[str, float] = field(default_factory=dict)
 
     def feature(self, name: str) -> np.ndarray:
         """Time series [S, K] of one feature."""
@@ -206,7 +209,9 @@ def simulate(
     on_segment: run the time loop in segments of about ``segment_seconds`` of wall time each and
     call ``on_segment(done, total)`` (save intervals) after each (module docstring); None: one launch.
     """
+    t0 = time.perf_counter()
     x0, v0, residual, radius = prepare_initial_state(batch)
+    flocks = time.perf_counter() - t0
     M = x0.shape[1]
     speed_limit = batch.speed_limit_factor * np.maximum(np.maximum(batch.flock_speed_a, batch.flock_speed_b), 1.0)
     result = integrate(
@@ -236,7 +241,9 @@ def simulate(
         on_segment=on_segment,
         segment_seconds=segment_seconds,
     )
-    return BatchResult(**{**result.__dict__, "relax_residual": residual, "flock_radius": radius.astype(np.float32)})
+    seconds = {"flocks": flocks, **result.seconds}
+    extra = {"relax_residual": residual, "flock_radius": radius.astype(np.float32), "seconds": seconds}
+    return BatchResult(**{**result.__dict__, **extra})
 
 
 def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_seconds: float) -> dict:
@@ -392,6 +399,7 @@ def integrate(
     launch = dict(
         snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
     )
+    started = time.perf_counter()
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
     if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
@@ -446,6 +454,7 @@ def integrate(
         exit_time=np.where(out["exit_index"] >= 0, out["exit_index"] * save_every * dt, np.nan),
         flock_radius=np.full((S, 2), np.nan, dtype=np.float32),
         exit_kind=out["exit_kind"].astype(np.int8),
+        seconds={"integrate": time.perf_counter() - started},
     )
 
 

@@ -256,8 +256,10 @@ def run_round(
     started = time.time()
     result = simulate(CollisionBatch(**kwargs))
     radius, residual = result.flock_radius, result.relax_residual
+    t0 = time.perf_counter()
     outcome = np.asarray(classify(result.features, result.times, flock_radius=radius, relax_residual=residual))
     outcome = outcome.astype(np.int8)
+    seconds = {**result.seconds, "classify": time.perf_counter() - t0}
     data = {
         "cell": (("run",), cells),
         "lam": (("run",), lam),
@@ -273,7 +275,8 @@ def run_round(
         "series": (("run", "time", "feature"), result.features.astype(np.float32)),
         "time": (("time",), result.times),
     }
-    return {"data": data, "attrs": {"round": index, "started": started, "finished": time.time()}}
+    attrs = {"round": index, "started": started, "finished": time.time()}
+    return {"data": data, "attrs": attrs | {f"{k}_seconds": float(v) for k, v in seconds.items()}}
 
 
 def store_attrs(spec: SearchSpec, device: str) -> dict:
@@ -351,13 +354,18 @@ def run_search(
         if stored and not new:
             log(f"{store}: resuming after {stored} stored round(s)")
         out = run_round(spec, plan, len(rounds), classify, seed_rule)
+        t_write = time.perf_counter()
         write_search_round(store, len(rounds), out["data"], out["attrs"])
+        t_write = time.perf_counter() - t_write
         rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
         new += 1
         series, radius = out["data"]["series"][1], out["data"]["flock_radius"][1]
         overlapping += int(overlapping_start(series[:, 0, INDEX["separation"]], radius).sum())
         collisions += series.shape[0]
-        log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k}")
+        a = out["attrs"]
+        phases = ", ".join(f"{name} {a[f'{name}_seconds']:.2f}" for name in ("flocks", "integrate", "classify"))
+        log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k} "
+            f"(seconds: {phases}, store {t_write:.2f})")  # fmt: skip
     if stored and not new and max_new_rounds != 0:
         log(f"{store}: search already complete ({stored} rounds stored); nothing to run")
     if overlapping:

@@ -263,6 +263,23 @@ def test_round_limit_reports_the_open_bracket(tmp_path):
     assert lo < report.lam_min.ravel()[0] < hi and (hi - lo) / np.sqrt(lo * hi) > spec.rel_tol
 
 
+def test_each_round_records_and_logs_where_its_time_went(tmp_path):
+    """A round's store attributes hold the wall seconds of its phases (flock relaxation, the
+    integration, the classification), the phases lie inside the round's own start and finish, and
+    the round's log line names them with the store write."""
+    from sweepengine.store import read_search_rounds
+
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 60.0").replace("replicas = 4", "replicas = 2\nmax_rounds = 1"))
+    lines: list[str] = []
+    run_search(spec, tmp_path / "s.zarr", classify, log=lines.append)
+    (attrs,) = [r.attrs for r in read_search_rounds(tmp_path / "s.zarr", ["cell"])]
+    phases = [attrs[f"{name}_seconds"] for name in ("flocks", "integrate", "classify")]
+    assert all(t > 0 for t in phases)
+    assert sum(phases) <= attrs["finished"] - attrs["started"] + 1e-3
+    (line,) = [s for s in lines if s.startswith("round 0:")]
+    assert "flocks" in line and "integrate" in line and "classify" in line and "store" in line
+
+
 def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
     from sweepengine.analysis.theory import symmetric_threshold
     from sweepengine.search import load_search, theory_seeds
