@@ -198,9 +198,11 @@ def fig4(
         t0 = time.perf_counter()
         # as bench/fig4_timing.py: the next batch computes while the driver writes the last
         with engine_as(*VARIANTS[tag]):
-            run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lambda s: None)
+            lines: list[str] = []
+            run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lines.append)
         key = ("dense_early_exit" if ee else "dense_no_early_exit") + tag
         out[f"{key}_seconds"] = time.perf_counter() - t0
+        out[f"{key}_phases"] = [line.split(": ", 1)[1] for line in lines if "summed over its batches" in line]
         ds = open_campaign(store)
         # the store classified as `analyze` classifies it (the cells' flock radii and residuals included)
         outcomes[ee, tag] = pipeline.classify_dataset(ds)["outcome"].values

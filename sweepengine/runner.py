@@ -125,6 +125,7 @@ def compute_task(
         "flock_radius": result.flock_radius,
         "started": started,
         "finished": time.time(),
+        "seconds": dict(result.seconds),  # the batch's phases (engine.BatchResult.seconds)
     }
     if batch.snapshot_systems:
         out["snapshot_x"] = result.snapshot_x
@@ -340,12 +341,16 @@ def run_campaign(
         fn = functools.partial(_compute_reporting, bar=bar, stop=stop, segment_seconds=segment_seconds)
     tasks = _claimed_tasks(spec, grid, pending, seeds, writer, claims, max_units, stop)
     units_written = cells_written = overlapping = 0
+    phases = {"flocks": 0.0, "integrate": 0.0, "store writes": 0.0}  # summed over batches
     try:
         # in process, the first Ctrl-C asks the compute thread to stop (see Pipelined); on Dask it
         # stays a KeyboardInterrupt (closing the client cancels the cluster's work)
         with interrupt_guard(stop) if in_process else contextlib.nullcontext():
             results = scheduler.map_unordered(fn, _started(tasks, bar, costs), **({"stop": stop} if in_process else {}))
             for task, result in results:
+                for name, value in result.get("seconds", {}).items():
+                    phases[name] = phases.get(name, 0.0) + value
+                t_write = time.perf_counter()
                 for unit, arrays in split_result(task, result):
                     writer.write_unit(
                         unit, grid.unit_region(unit), arrays, started=result["started"], finished=result["finished"]
@@ -354,6 +359,7 @@ def run_campaign(
                     claims.release(unit)
                     units_written += 1
                     cells_written += int(unit_cells[unit])
+                phases["store writes"] += time.perf_counter() - t_write
                 bar.finish(task.units, sum(task.counts))
                 overlapping += int(
                     overlapping_start(result["series"][:, 0, INDEX["separation"]], result["flock_radius"]).sum()
@@ -366,7 +372,10 @@ def run_campaign(
     held = 0 if interrupted else _held_elsewhere(writer, claims)
     seconds = time.time() - t0
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
+    summed = ", ".join(f"{name} {t:.1f}" for name, t in phases.items())
     log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
+    if units_written:  # the phases of batches that ran side by side, or beside writes, overlap
+        log(f"{store}: seconds summed over its batches (they may overlap): {summed}")
     if overlapping:
         logging.getLogger("sweepengine").warning(overlap_warning(store, overlapping, cells_written))
     if held:

@@ -59,6 +59,22 @@ def test_batching_and_unit_layout_do_not_change_cells(in_process, tmp_path, layo
     assert_same_cells(path, in_process)
 
 
+def test_a_campaign_logs_its_batches_phases(tmp_path):
+    """The run's last lines: the wall time, and the seconds of its batches' phases summed (flock
+    relaxation, integration, store writes); with systems_per_batch = 1 every cell is a batch."""
+    import re
+
+    text = TINY.read_text().replace("systems_per_batch = 4\ncells_per_unit = 2", "systems_per_batch = 1")
+    lines: list[str] = []
+    run_campaign(parse_campaign(text), tmp_path / "p.zarr", progress=False, log=lines.append)
+    (line,) = [s for s in lines if "summed over its batches" in s]
+    got = dict(re.findall(r"(flocks|integrate|store writes) ([\d.]+)", line))
+    assert set(got) == {"flocks", "integrate", "store writes"} and float(got["integrate"]) > 0
+    wall = float(re.search(r"in ([\d.]+) s;", next(s for s in lines if " wrote " in s)).group(1))
+    # in process one batch computes at a time (beside the writes of the one before): each sum fits the wall
+    assert float(got["flocks"]) + float(got["integrate"]) <= wall + 0.05 and float(got["store writes"]) <= wall + 0.05
+
+
 def test_tasks_hold_one_agent_count_and_respect_the_batch_size():
     text = TINY.read_text().replace("N = 5", "N = [5, 6]").replace("systems_per_batch = 4", "systems_per_batch = 5")
     spec = parse_campaign(text)
