@@ -168,7 +168,7 @@ def fig4(
     fast_math: bool = False,
     pair_loop: str = "all",
     with_dense: bool = True,
-    variants: tuple[str, ...] = tuple(VARIANT_NAMES),
+    variants: tuple[str, ...] = ("prior", "ratio"),
     dense_variants: tuple[str, ...] = ("prior", "ratio"),
     baseline: bool = True,
 ) -> dict:
@@ -299,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         "--variants",
         nargs="+",
         choices=tuple(VARIANT_NAMES),
-        default=list(VARIANT_NAMES),
+        default=["prior", "ratio"],
         help="fig4 with --fast-math: the engines the search is timed with: prior (the earlier records' "
         "engine), ratio (+ the exponent-ratio pair force: the default now), ratio_b416 (+ 2 systems per block)",
     )

@@ -139,11 +139,10 @@ def rk4_coefficients(stage: int):
 
 def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
     """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
-    ``ratio`` = (p, q) (fast only; kernels/options.py ``exponent_ratio``) its one-exponential form
-    for systems with 1/l = p/q: u = e^{-r/q} by one exp2, e^{-r} = u^q and e^{-r/l} = u^p by
-    max(p, q) - 1 multiplications, two special-function ops per pair instead of three."""
-    if ratio is not None and not fast:
-        raise ValueError("the exponent-ratio pair force is a fast-math form only")
+    ``ratio`` = (p, q) (fast only, which ``integrate_kernel`` checks; kernels/options.py
+    ``exponent_ratio``) its one-exponential form for systems with 1/l = p/q: u = e^{-r/q} by one
+    exp2, e^{-r} = u^q and e^{-r/l} = u^p by max(p, q) - 1 multiplications, two special-function
+    ops per pair instead of three."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
     n_low = min(p_rep, q_att) - 1  # multiplications: u -> u^min(p, q) -> u^max(p, q)
     n_high = abs(p_rep - q_att)
@@ -481,20 +480,20 @@ def integrate(
     system that is not; kernels/options.py ``exponent_ratio``).
     """
     S, M = x0.shape[:2]
-    if exponent_ratio is not None:
+    if exponent_ratio is not None:  # checked once per distinct l, not per system
         want = tuple(int(t) for t in exponent_ratio)
-        for s_, l_s in enumerate(np.asarray(l, dtype=np.float64).reshape(-1)):
+        l_all = np.broadcast_to(np.asarray(l, dtype=np.float64), (S,))
+        for l_s in np.unique(l_all):
             found = ratio_of(float(l_s))
             if found != want:
+                s_ = int(np.flatnonzero(l_all == l_s)[0])
                 raise ValueError(f"exponent_ratio={want} does not hold for system {s_}: l={l_s} gives {found}")
     if pair_loop == "serial":  # a thread per system (kernels/serial.py), CPU only
         if wp.get_device(device).is_cuda:
             raise ValueError(f"pair_loop='serial' runs on the CPU only, not on {device}")
-        if exponent_ratio is not None:
-            raise ValueError("pair_loop='serial' has no exponent-ratio form")
-        from sweepengine.kernels.serial import SCRATCH_ROWS, integrate_serial
+        from sweepengine.kernels.serial import SCRATCH_ROWS
 
-        kernel, spb, B = integrate_serial, 1, 1
+        kernel, spb, B = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio), 1, 1
     else:
         spb, B = launch_shape(M, device, systems_per_block, block_dim)
         kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio)

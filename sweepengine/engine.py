@@ -469,10 +469,11 @@ def ratio_groups(l: np.ndarray, rows: np.ndarray, fast: bool) -> list[tuple[tupl
     idx = np.flatnonzero(rows)
     if not fast:
         return [(None, idx)] if idx.size else []
-    keys = [exponent_ratio(float(v)) for v in np.asarray(l)[idx]]
+    values, which = np.unique(np.asarray(l, dtype=np.float64)[idx], return_inverse=True)
+    keys = [exponent_ratio(float(v)) for v in values]  # one lookup per distinct l
     out: dict = {}
-    for i, key in zip(idx, keys, strict=True):
-        out.setdefault(key, []).append(i)
+    for i, w in zip(idx, which, strict=True):
+        out.setdefault(keys[w], []).append(i)
     return [(key, np.asarray(members, dtype=np.int64)) for key, members in out.items()]
 
 
