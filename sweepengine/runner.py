@@ -372,7 +372,7 @@ def run_campaign(
     held = 0 if interrupted else _held_elsewhere(writer, claims)
     seconds = time.time() - t0
     state = "complete" if cells_done == grid.n_cells else f"{cells_done}/{grid.n_cells} cells done"
-    summed = ", ".join(f"{name} {t:.1f}" for name, t in phases.items())
+    summed = ", ".join(f"{name} {t:.3g}" for name, t in phases.items())  # a small campaign's too
     log(f"{store}: wrote {units_written} units ({cells_written} cells) in {seconds:.1f} s; {state}")
     if units_written:  # the phases of batches that ran side by side, or beside writes, overlap
         log(f"{store}: seconds summed over its batches (they may overlap): {summed}")

@@ -68,7 +68,7 @@ def test_a_campaign_logs_its_batches_phases(tmp_path):
     lines: list[str] = []
     run_campaign(parse_campaign(text), tmp_path / "p.zarr", progress=False, log=lines.append)
     (line,) = [s for s in lines if "summed over its batches" in s]
-    got = dict(re.findall(r"(flocks|integrate|store writes) ([\d.]+)", line))
+    got = dict(re.findall(r"(flocks|integrate|store writes) ([\d.]+(?:e-?\d+)?)", line))
     assert set(got) == {"flocks", "integrate", "store writes"} and float(got["integrate"]) > 0
     wall = float(re.search(r"in ([\d.]+) s;", next(s for s in lines if " wrote " in s)).group(1))
     # in process one batch computes at a time (beside the writes of the one before): each sum fits the wall
