@@ -295,22 +295,16 @@ def main(argv: list[str] | None = None) -> int:
         "--fast-math", action="store_true", help="fig4: [run] fast_math = true (the 61.2 s baseline's build)"
     )
     p.add_argument("--pair-loop", default="all", help='fig4: [run] pair_loop ("serial": the CPU path)')
-    p.add_argument(
-        "--variants",
-        nargs="+",
-        choices=tuple(VARIANT_NAMES),
-        default=["prior", "ratio"],
-        help="fig4 with --fast-math: the engines the search is timed with: prior (the earlier records' "
-        "engine), ratio (+ the exponent-ratio pair force: the default now), ratio_b416 (+ 2 systems per block)",
-    )
-    p.add_argument(
-        "--dense-variants",
-        nargs="+",
-        choices=tuple(VARIANT_NAMES),
-        default=["prior", "ratio"],
-        help="fig4 with --fast-math: the engines the dense grid is timed with, early exit on; the baseline "
-        "without early exit runs the prior engine",
-    )
+    for flag, what in (("--variants", "the search"), ("--dense-variants", "the dense grid (early exit on)")):
+        p.add_argument(
+            flag,
+            nargs="+",
+            choices=tuple(VARIANT_NAMES),
+            default=["prior", "ratio"],
+            help=f"fig4 with --fast-math: the engines {what} is timed with: prior (the earlier records' engine; "
+            "also the baseline without early exit), ratio (+ the exponent-ratio pair force: the default now), "
+            "ratio_b416 (+ 2 systems per 416-thread block)",
+        )
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
