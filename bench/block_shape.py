@@ -7,7 +7,10 @@ most 256 threads: at N = 100 per swarm (M = 200 agents) one system in 224 thread
 seventh warp holds 8 agents and 24 idle lanes, which still issue every instruction of the pair
 loop (11 % of the issue slots). Two systems in 416 threads waste 4 %, at the same 4 systems
 resident per SM under the 64-register cap. This times the fast build's exponent-ratio kernel
-(l = 0.75) at such packings, S = 16384 systems, as ``sweepengine.bench`` times it.
+(l = 0.75) at such packings, S = 16384 systems, as ``sweepengine.bench`` times it, and, with
+``--registers``, at other per-thread register caps than the build's 64 (``collide.integrate_kernel``
+max_registers; a higher cap gives ptxas room to overlap two pairs' dependency chains, at fewer
+resident warps).
 """
 
 from __future__ import annotations
@@ -29,15 +32,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--systems", type=int, default=16384)
     p.add_argument("--seconds", type=float, default=1.0)
+    p.add_argument("--registers", type=int, nargs="+", default=[None], help="register caps (default: the build's)")
+    p.add_argument("--agents", type=int, nargs="+", default=list(SHAPES), help="agents per swarm (keys of SHAPES)")
     a = p.parse_args(argv)
     rows = []
-    for N, shapes in SHAPES.items():
+    for N in a.agents:
         state = initial_state(N, a.systems)
-        for spb, B in shapes:
-            r = measure("warp_fused_fastmath_ratio", N, a.systems, state, a.device, a.seconds,
-                        systems_per_block=spb, block_dim=B)  # fmt: skip
-            rows.append(r)
-            print(f"N={N:4d} {spb}x{B}: {r['pairs_per_s']:.3e} pairs/s (lanes {r['lane_use']:.2f})", flush=True)
+        for spb, B in SHAPES[N]:
+            for cap in a.registers:
+                r = measure("warp_fused_fastmath_ratio", N, a.systems, state, a.device, a.seconds,
+                            systems_per_block=spb, block_dim=B, max_registers=cap)  # fmt: skip
+                rows.append(r)
+                print(f"N={N:4d} {spb}x{B} regs {r['max_registers']}: {r['pairs_per_s']:.3e} pairs/s "
+                      f"(lanes {r['lane_use']:.2f})", flush=True)  # fmt: skip
     record = {"benchmark": "block_shape", "results": rows, "environment": environment(a.device)}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps(record, indent=2) + "\n")

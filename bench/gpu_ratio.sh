@@ -5,11 +5,15 @@
 # systems between launches, since removed: bench/README.md.) Stages, in the order given (two calls fit the 600 s limit: "tests pairs", then "fig4"):
 #   tests  the CUDA tests of the ratio form, early exit and the integrator (NumPy reference);
 #   pairs  pair throughput of both pair forces at N = 10 and 100 per swarm (sweepengine.bench);
+#   prev   the same on an earlier commit's code, the same-run baseline of a kernel change
+#          (PREV=file.tgz, from `git archive COMMIT | gzip`; bench-prev.json);
 #   shapes the ratio kernel's throughput at other block packings (bench/block_shape.py);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
 #          early exit in the variants prior / ratio (/ ratio_b416), and the lam_min(theta) search
-#          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose).
-# Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, block-shape-gpu.json, early-exit-gpu.json.
+#          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose; FIG4_ARGS="--no-dense": the search
+#          alone). SHAPES_ARGS="..." passes options to bench/block_shape.py (e.g. --registers 64 80).
+# Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, bench-prev.json, block-shape-gpu.json,
+# early-exit-gpu.json.
 export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
@@ -26,17 +30,23 @@ for stage in "$@"; do
         timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
           --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
           --out "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
+    prev)
+      ( rm -rf /tmp/prev && mkdir -p /tmp/prev && tar -xzf "${PREV:?PREV=file.tgz}" -C /tmp/prev
+        export SWEEPENGINE_SRC=/tmp/se-prev; source /tmp/prev/bench/gpu_env.sh
+        timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
+          --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
+          --out "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
       keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z_]*|search_collisions[a-z_]*|search_rounds[a-z_]*'
-      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio}" \
+      SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio} ${FIG4_ARGS:-}" \
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
       grep -E '"search_round_log|"Round|^ *[0-9.]+,$' "$OUT/early-exit-gpu.json" | tr -d '\n ' | cut -c1-1500; echo ;;
     shapes)
       ( export SWEEPENGINE_SRC=/tmp/se-shapes; source "$here/gpu_env.sh"
-        timeout ${SHAPES_S:-120} python3 -P bench/block_shape.py --device cuda:0 --out "$OUT/block-shape-gpu.json" ) \
+        timeout ${SHAPES_S:-120} python3 -P bench/block_shape.py --device cuda:0 ${SHAPES_ARGS:-} --out "$OUT/block-shape-gpu.json" ) \
         2>&1 | grep -v "^Module" | tail -10 ;;
-    *) echo "unknown stage $stage (tests, pairs, shapes, fig4)"; exit 2 ;;
+    *) echo "unknown stage $stage (tests, pairs, prev, shapes, fig4)"; exit 2 ;;
   esac
   e "$stage"
 done

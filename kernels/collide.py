@@ -68,6 +68,10 @@ wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
 
 
+#: log2(e): e^{-x} = 2^{-x log2 e} in the fast builds
+LOG2E = 1.4426950408889634
+
+
 @wp.func
 def self_propulsion(v: wp.vec2, alpha: float, beta: float):
     """Rayleigh self-propulsion and friction (alpha - beta |v|^2) v; zero at |v| = sqrt(alpha/beta)."""
@@ -148,6 +152,23 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
     n_high = abs(p_rep - q_att)
     att_is_low = q_att <= p_rep
 
+    @wp.func
+    def morse_force_ratio(d: wp.vec2, C_over_l: float):
+        """``morse_force`` in the exponent-ratio form, d in scaled units a (r_j - r_i), a = log2(e)/q:
+        u = 2^{-|d|} = e^{-r/q} by one exp2, the two exponentials its powers (``_make_integrate``)."""
+        r2 = d[0] * d[0] + (d[1] * d[1] + 1.0e-30)  # two fused multiply-adds, not dot + add
+        rinv = rsqrt_approx(r2)
+        u = exp2_approx(-(r2 * rinv))
+        low = u
+        for _m in range(wp.static(n_low)):
+            low = low * u
+        high = low
+        for _m in range(wp.static(n_high)):
+            high = high * u
+        if wp.static(att_is_low):
+            return morse_force_from(d, rinv, low, high, C_over_l)
+        return morse_force_from(d, rinv, high, low, C_over_l)
+
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
         v0: wp.array2d(dtype=wp.vec2),
@@ -220,9 +241,8 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         ls = l[sr]
         Cl = C[sr] / ls
         inv_l = 1.0 / ls
-        nlog2e = -1.4426950408889634  # e^{-r} = 2^{-r log2 e}
+        nlog2e = wp.static(-LOG2E)  # e^{-r} = 2^{-r log2 e}
         nlog2e_l = nlog2e / ls
-        nlog2e_q = nlog2e / float(wp.static(q_att))  # the ratio form's u = e^{-r/q} = 2^{-r log2 e / q}
         bs = beta[sr]
         h = dt
         x = wp.vec2(0.0, 0.0)
@@ -270,29 +290,31 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                     sum_kx = wp.vec2(0.0, 0.0)
                     sum_kv = wp.vec2(0.0, 0.0)
                     for stage in range(4):
-                        xt = wp.tile(xk, preserve_type=True)
+                        # the ratio form gathers scaled positions xs = a x, a = log2(e)/q: then
+                        # u = e^{-r/q} = 2^{-|xs_j - xs_i|} takes no multiplication, and the force
+                        # d (e_att - C/l e_rep) / r is the same in scaled units (d/r = a d / (a r))
+                        xs = xk
+                        if wp.static(ratio is not None):
+                            xs = xk * wp.static(LOG2E / float(q_att))
+                        xt = wp.tile(xs, preserve_type=True)
                         f = wp.vec2(0.0, 0.0)
-                        for j in range(n):
-                            # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
-                            d = wp.tile_extract(xt, base + j) - xk
-                            if wp.static(ratio is not None):
-                                r2 = wp.dot(d, d) + 1.0e-30
-                                rinv = rsqrt_approx(r2)
-                                u = exp2_approx(r2 * rinv * nlog2e_q)
-                                low = u
-                                for _m in range(wp.static(n_low)):
-                                    low = low * u
-                                high = low
-                                for _m in range(wp.static(n_high)):
-                                    high = high * u
-                                if wp.static(att_is_low):
-                                    f += morse_force_from(d, rinv, low, high, Cl)
+                        # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
+                        if wp.static(ratio is not None):
+                            # eight pairs per iteration (spreading the loop's index arithmetic over
+                            # them: 15.75 issue slots a pair on sm_90, not 18.75), in the order of the plain loop
+                            for octet in range(n / 8):
+                                first = base + 8 * octet
+                                for step8 in range(8):
+                                    f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
+                            for rest in range(n - n % 8, n):
+                                f += morse_force_ratio(wp.tile_extract(xt, base + rest) - xs, Cl)
+                        else:
+                            for j in range(n):
+                                d = wp.tile_extract(xt, base + j) - xs
+                                if wp.static(fast):
+                                    f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                                 else:
-                                    f += morse_force_from(d, rinv, high, low, Cl)
-                            elif wp.static(fast):
-                                f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                            else:
-                                f += morse_force(d, Cl, inv_l)
+                                    f += morse_force(d, Cl, inv_l)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight, c = rk4_coefficients(stage)
