@@ -334,7 +334,7 @@ def run_search(
     """
     import xarray as xr
 
-    from sweepengine.store import create_search_store, read_search_rounds, write_search_round
+    from sweepengine.store import RoundWriter, create_search_store, read_search_rounds
 
     store = Path(store)
     t0 = time.time()
@@ -346,26 +346,26 @@ def run_search(
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
     stored = len(rounds)
     new = overlapping = collisions = 0
-    while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
-        states = cell_states(spec, rounds)
-        k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket)
-        if not plan:
-            break
-        if stored and not new:
-            log(f"{store}: resuming after {stored} stored round(s)")
-        out = run_round(spec, plan, len(rounds), classify, seed_rule)
-        t_write = time.perf_counter()
-        write_search_round(store, len(rounds), out["data"], out["attrs"])
-        t_write = time.perf_counter() - t_write
-        rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=out["attrs"]))
-        new += 1
-        series, radius = out["data"]["series"][1], out["data"]["flock_radius"][1]
-        overlapping += int(overlapping_start(series[:, 0, INDEX["separation"]], radius).sum())
-        collisions += series.shape[0]
-        a = out["attrs"]
-        phases = ", ".join(f"{name} {a[f'{name}_seconds']:.2f}" for name in ("flocks", "integrate", "classify"))
-        log(f"round {len(rounds) - 1}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, k = {k} "
-            f"(seconds: {phases}, store {t_write:.2f})")  # fmt: skip
+    # round r is written while round r + 1 integrates; its log line comes once it is stored
+    with RoundWriter(store) as writer:
+        while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
+            states = cell_states(spec, rounds)
+            k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket)
+            if not plan:
+                break
+            if stored and not new:
+                log(f"{store}: resuming after {stored} stored round(s)")
+            out = run_round(spec, plan, len(rounds), classify, seed_rule)
+            a = out["attrs"]
+            phases = ", ".join(f"{name} {a[f'{name}_seconds']:.2f}" for name in ("flocks", "integrate", "classify"))
+            line = (f"round {len(rounds)}: {len(plan)} lam x {spec.replicas} replicas, {open_cells} open cells, "
+                    f"k = {k} (seconds: {phases}")  # fmt: skip
+            writer.submit(len(rounds), out["data"], a, lambda seconds, line=line: log(f"{line}, store {seconds:.2f})"))
+            rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=a))
+            new += 1
+            series, radius = out["data"]["series"][1], out["data"]["flock_radius"][1]
+            overlapping += int(overlapping_start(series[:, 0, INDEX["separation"]], radius).sum())
+            collisions += series.shape[0]
     if stored and not new and max_new_rounds != 0:
         log(f"{store}: search already complete ({stored} rounds stored); nothing to run")
     if overlapping:

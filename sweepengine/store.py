@@ -47,7 +47,8 @@ import socket
 import tempfile
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -483,7 +484,12 @@ def write_search_round(
     path: str | os.PathLike, index: int, data: Mapping[str, tuple[tuple[str, ...], np.ndarray]], attrs: Mapping
 ) -> None:
     """Write round ``index`` (``data``: name -> (dims, array)) as ``rounds/NNNN``, whole or not at all."""
-    path = Path(path)
+    with _quiet():
+        _write_round(Path(path), index, data, attrs)
+
+
+def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
+    """``write_search_round`` under the caller's warning filters (``RoundWriter`` sets them once)."""
     rounds = path / "rounds"
     target = rounds / f"{index:04d}"
     if target.exists():
@@ -492,11 +498,59 @@ def write_search_round(
     staging = path.parent / f".{path.name}.round-{index:04d}.creating"
     shutil.rmtree(staging, ignore_errors=True)
     ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
-    with _quiet():
-        ds.to_zarr(staging, zarr_format=3, consolidated=False)
-        os.rename(staging, target)
-        if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
-            zarr.consolidate_metadata(path)  # analyze consolidated it: keep the listing whole
+    ds.to_zarr(staging, zarr_format=3, consolidated=False)
+    os.rename(staging, target)
+    if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
+        zarr.consolidate_metadata(path)  # analyze consolidated it: keep the listing whole
+
+
+class RoundWriter:
+    """Writes a search's rounds on one background thread, so that round r is compressed and
+    stored while round r + 1 integrates (``sweepengine.search.run_search``).
+
+    ``submit(index, data, attrs, done)`` first waits for the previous round's write (rounds land
+    in order, at most one is in flight, each whole or not at all as in ``write_search_round``),
+    then starts this one; ``done(seconds)`` is called on the writer thread once it is stored.
+    A write's error is raised by the next ``submit`` or ``wait``. Use it as a context manager:
+    leaving it waits for the last write, also when the loop raised, so a round computed is a
+    round stored (a kill -9 loses at most the round in flight, which a resumed search reruns).
+    The arrays passed must not be changed afterwards.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        self._pending: Future | None = None
+
+    def __enter__(self) -> RoundWriter:
+        # warning filters are process-wide, so they are set here, once, by the owning thread;
+        # the writer thread's catch_warnings would race with the caller's
+        self._quiet = _quiet()
+        self._quiet.__enter__()
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sweepengine-store")
+        return self
+
+    def submit(self, index: int, data: Mapping, attrs: Mapping, done: Callable[[float], None]) -> None:
+        self.wait()
+
+        def write() -> None:
+            t = time.perf_counter()
+            _write_round(self.path, index, data, attrs)
+            done(time.perf_counter() - t)
+
+        self._pending = self._pool.submit(write)
+
+    def wait(self) -> None:
+        """Block until the round in flight (if any) is stored; re-raises its error."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def __exit__(self, *exc) -> None:
+        try:
+            self.wait()
+        finally:
+            self._pool.shutdown()
+            self._quiet.__exit__(*exc)
 
 
 def read_search_rounds(path: str | os.PathLike, variables: Sequence[str] | None = None) -> list[xr.Dataset]:

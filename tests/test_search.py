@@ -280,6 +280,39 @@ def test_each_round_records_and_logs_where_its_time_went(tmp_path):
     assert "flocks" in line and "integrate" in line and "classify" in line and "store" in line
 
 
+def test_round_writer_stores_in_order_off_the_main_thread_and_raises_a_failed_write(tmp_path):
+    """``store.RoundWriter`` (run_search writes round r while round r + 1 integrates): each
+    round lands whole, in order, on the writer thread, which reports its seconds; a write that
+    fails (here: a round index already stored) raises when the loop next waits, and leaves the
+    stored round as it was."""
+    import threading
+
+    from sweepengine.search import store_attrs
+    from sweepengine.store import RoundWriter, StoreError, create_search_store
+
+    spec = parse_search(SEARCH)
+    store = tmp_path / "w.zarr"
+    create_search_store(store, store_attrs(spec, "cpu"))
+    rng = np.random.default_rng(3)
+    data = [{"cell": (("collision",), np.full(5, r)), "lam": (("collision",), rng.random(5))} for r in range(3)]
+    done: list[tuple[int, float, str]] = []
+    with RoundWriter(store) as writer:
+        for r in range(3):
+            writer.submit(r, data[r], {"round": r}, lambda t, r=r: done.append((r, t, threading.current_thread().name)))
+    assert [d[0] for d in done] == [0, 1, 2] and all(t > 0 for _, t, _ in done)
+    assert all(name.startswith("sweepengine-store") for *_, name in done)
+    stored = read_search_rounds(store)
+    assert [ds.attrs["round"] for ds in stored] == [0, 1, 2]
+    for ds, d in zip(stored, data, strict=True):
+        np.testing.assert_array_equal(ds["lam"].values, d["lam"][1])
+    with pytest.raises(StoreError, match="round 1 is already stored"):
+        with RoundWriter(store) as writer:
+            writer.submit(1, data[0], {"round": 9}, lambda t: None)
+    again = read_search_rounds(store)
+    assert again[1].attrs["round"] == 1
+    np.testing.assert_array_equal(again[1]["lam"].values, data[1]["lam"][1])
+
+
 def test_the_fig4_search_campaign_parses_and_seeds_from_theory():
     from sweepengine.analysis.theory import symmetric_threshold
     from sweepengine.search import load_search, theory_seeds
