@@ -44,14 +44,16 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 
 
 #: the engine variants timed side by side (``--variants``): key suffix -> (two-exponential pair
-#: force, CUDA launch shape override). "" is the engine of the earlier records (bench/README.md),
-#: "_ratio" the fast build's exponent-ratio pair force (kernels/options.py), what `sweepengine run`
-#: now does at l = 0.75; "_ratio_b416" that with two N = 100 systems per 416-thread block instead
-#: of one per 224 (bench/block_shape.py), the launch shape patched in. (A "_ratio_compact" variant,
-#: compaction of the live systems between launches, was timed on 2026-12-15 and removed: it bought
-#: nothing, bench/README.md.)
-VARIANTS = {"": (True, None), "_ratio": (False, None), "_ratio_b416": (False, (200, 2, 416))}
-VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b416": "_ratio_b416"}
+#: force, CUDA launch shape override: systems of shape[0] agents, shape[1] per shape[2]-thread
+#: block). "" is the engine of the earlier records (bench/README.md): two exponentials, one N = 100
+#: system per 224-thread block; "_ratio" the engine as `sweepengine run` runs it now at l = 0.75
+#: (the exponent-ratio pair force, kernels/options.py, and the default launch shape,
+#: kernels/launch.py: two N = 100 systems per 416-thread block since 2026-12-23); "_ratio_b224"
+#: the ratio form at the earlier shape. (A "_ratio_compact" variant, compaction of the live
+#: systems between launches, was timed on 2026-12-15 and removed: it bought nothing; the variant
+#: "_ratio_b416" of 2026-12-23 is "_ratio" now.)
+VARIANTS = {"": (True, (200, 1, 224)), "_ratio": (False, None), "_ratio_b224": (False, (200, 1, 224))}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224"}
 
 
 @contextlib.contextmanager
@@ -152,12 +154,14 @@ def fig4_text(smoke: bool, device: str, early_exit: bool, fast_math: bool = Fals
     return text
 
 
-def search_text(dense: str, rel_tol: float, replicas: int) -> str:
-    """The dense campaign with its lam axis replaced by a search over the same range."""
+def search_text(dense: str, rel_tol: float, replicas: int, points: int | None = None) -> str:
+    """The dense campaign with its lam axis replaced by a search over the same range (``points``:
+    its points_per_round, k; None: chosen for the device)."""
     text = re.sub(r"^lam = .*$", "", dense, flags=re.M)
     text = re.sub(r"^seeds = .*$", "", text, flags=re.M)
     low, high = re.search(r"lam = \{start = ([\d.e-]+), stop = ([\d.e-]+)", dense).groups()
-    return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n"
+    k = "" if points is None else f"points_per_round = {points}\n"
+    return text + f"\n[search]\nlam = {{low = {low}, high = {high}, rel_tol = {rel_tol}}}\nreplicas = {replicas}\n{k}"
 
 
 def fig4(
@@ -171,6 +175,7 @@ def fig4(
     variants: tuple[str, ...] = ("prior", "ratio"),
     dense_variants: tuple[str, ...] = ("prior", "ratio"),
     baseline: bool = True,
+    search_points: tuple[int, ...] = (),
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -241,12 +246,17 @@ def fig4(
             out |= {k + tag: v for k, v in _search(smoke, device, fast_math, pair_loop, work / f"search{tag}").items()}
         if with_dense and baseline:
             out["search_fewer_collisions" + tag] = out["collisions_dense"] / max(out["search_collisions" + tag], 1)
+    for k in search_points:  # the engine now, at a fixed k (points_per_round) instead of the device's
+        tag = f"_ratio_k{k}"
+        with engine_as(*VARIANTS["_ratio"]):
+            found = _search(smoke, device, fast_math, pair_loop, work / f"search{tag}", k)
+        out |= {key + tag: v for key, v in found.items()}
     if keep is None:
         shutil.rmtree(work, ignore_errors=True)
     return out
 
 
-def _search(smoke: bool, device: str, fast_math: bool, pair_loop: str, work: Path) -> dict:
+def _search(smoke: bool, device: str, fast_math: bool, pair_loop: str, work: Path, points: int | None = None) -> dict:
     """The lam_min(theta) search over the Fig.-4 cell, as `sweepengine run` runs it; its keys."""
     out: dict = {}
     from sweepengine.analysis.classify import classify as classify_fn
@@ -254,7 +264,7 @@ def _search(smoke: bool, device: str, fast_math: bool, pair_loop: str, work: Pat
     from sweepengine.search import load_search, run_search, theory_seeds
 
     dense = fig4_text(smoke, device, True, fast_math, pair_loop)
-    text = search_text(dense, rel_tol=0.01, replicas=1 if smoke else 4)
+    text = search_text(dense, rel_tol=0.01, replicas=1 if smoke else 4, points=points)
     work.mkdir(parents=True, exist_ok=True)
     path = work / "search.toml"
     path.write_text(text)
@@ -302,9 +312,11 @@ def main(argv: list[str] | None = None) -> int:
             choices=tuple(VARIANT_NAMES),
             default=["prior", "ratio"],
             help=f"fig4 with --fast-math: the engines {what} is timed with: prior (the earlier records' engine; "
-            "also the baseline without early exit), ratio (+ the exponent-ratio pair force: the default now), "
-            "ratio_b416 (+ 2 systems per 416-thread block)",
+            "also the baseline without early exit), ratio (the engine now: the exponent-ratio pair force, 2 N = 100 "
+            "systems per 416-thread block), ratio_b224 (the ratio form, 1 system per 224-thread block)",
         )
+    p.add_argument("--search-k", type=int, nargs="+", default=[],
+                   help="fig4: also the search (engine now) at these fixed k = points_per_round")  # fmt: skip
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
@@ -314,6 +326,7 @@ def main(argv: list[str] | None = None) -> int:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
             not args.no_dense, tuple(args.variants), tuple(args.dense_variants), not args.no_baseline,
+            tuple(args.search_k),
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]

@@ -9,7 +9,7 @@
 #          (PREV=file.tgz, from `git archive COMMIT | gzip`; bench-prev.json);
 #   shapes the ratio kernel's throughput at other block packings (bench/block_shape.py);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
-#          early exit in the variants prior / ratio (/ ratio_b416), and the lam_min(theta) search
+#          early exit in the variants prior / ratio (/ ratio_b224), and the lam_min(theta) search
 #          in each (VARIANTS="...", DENSE_VARIANTS="..." to choose; FIG4_ARGS="--no-dense": the search
 #          alone). SHAPES_ARGS="..." passes options to bench/block_shape.py (e.g. --registers 64 80).
 # Results under $OUT: gpu.txt, cuda-tests.log, bench-ratio.json, bench-prev.json, block-shape-gpu.json,
@@ -37,7 +37,7 @@ for stage in "$@"; do
           --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
           --out "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
-      keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z_]*|search_collisions[a-z_]*|search_rounds[a-z_]*'
+      keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z0-9_]*|search_collisions[a-z0-9_]*|search_rounds[a-z0-9_]*'
       SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio} ${FIG4_ARGS:-}" \
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"

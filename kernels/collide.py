@@ -517,7 +517,8 @@ def integrate(
 
         kernel, spb, B = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio), 1, 1
     else:
-        spb, B = launch_shape(M, device, systems_per_block, block_dim)
+        cap = CUDA_MAX_REGISTERS[bool(fast_math)] if max_registers is None else int(max_registers)
+        spb, B = launch_shape(M, device, systems_per_block, block_dim, registers=cap)
         kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio)
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order

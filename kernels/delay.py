@@ -332,7 +332,7 @@ def integrate_delayed(
     total = int(hist_len.astype(np.int64).sum() * M)
     if total >= 2**31:
         raise ValueError(f"history of {total} agent states exceeds the kernel's 32-bit indexing; split the batch")
-    spb, B = launch_shape(M, device)
+    spb, B = launch_shape(M, device, registers=CUDA_MAX_REGISTERS[bool(fast_math)])
     kernel = delay_kernel(fast_math, delay_scope == "inter")
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)

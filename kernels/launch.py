@@ -16,21 +16,23 @@ SM_THREADS, SM_REGISTERS, SM_BLOCKS, REGISTER_UNIT = 2048, 65536, 32, 256
 
 
 def launch_shape(
-    M: int, device: str, systems_per_block: int | None = None, block_dim: int | None = None
+    M: int,
+    device: str,
+    systems_per_block: int | None = None,
+    block_dim: int | None = None,
+    registers: int = 64,
 ) -> tuple[int, int]:
     """(systems per block, threads per block) for systems of M padded agents.
 
     CPU: one system per block of M fibers (more systems per block buys nothing on one core).
-    CUDA: the block holding the most whole systems per thread, i.e. the fewest idle lanes
-    (systems_per_block * M / block_dim largest), among warp multiples up to 256 (512 when a
-    system needs more), ties going to the smaller block; e.g. M = 20 -> 8 systems in 160 threads,
-    M = 40 -> 4 in 160, M = 200 -> 1 in 224, M = 400 -> 1 in 416. Either value can be forced.
+    CUDA: ``cuda_launch_shape(M, registers)``, the most agents resident per SM at the kernel's
+    ``registers`` per thread, then the fewest idle lanes. Either value can be forced.
     """
     if M > MAX_BLOCK:
         raise ValueError(f"M={M} agents per system exceeds the kernel's block limit {MAX_BLOCK}")
     cuda = wp.get_device(device).is_cuda
     if systems_per_block is None and block_dim is None:
-        return cuda_launch_shape(M) if cuda else (1, max(2, M))
+        return cuda_launch_shape(M, registers) if cuda else (1, max(2, M))
     if systems_per_block is None:
         systems_per_block = block_dim // M
     if block_dim is None:
@@ -45,25 +47,49 @@ def launch_shape(
     return int(systems_per_block), int(block_dim)
 
 
-def cuda_launch_shape(M: int) -> tuple[int, int]:
-    """Default CUDA (systems per block, block_dim) for M agents per system (see launch_shape)."""
-    limit = 256 if M <= 256 else MAX_BLOCK
-    best = max(((B // M) * M / B, -B) for B in range(32, limit + 1, 32) if B >= M)
-    B = -best[1]
+def blocks_per_sm(block_dim: int, registers: int) -> int:
+    """Blocks of ``block_dim`` threads resident on one SM at ``registers`` per thread: the least
+    of the thread, register (allocated per warp in units of 256) and block limits. Shared memory
+    (a few kB of tiles per block) is not the limit at these sizes."""
+    threads = -(-block_dim // 32) * 32
+    per_warp = -(-32 * registers // REGISTER_UNIT) * REGISTER_UNIT
+    return min(SM_THREADS // threads, SM_REGISTERS // (per_warp * threads // 32), SM_BLOCKS)
+
+
+def cuda_launch_shape(M: int, registers: int = 64) -> tuple[int, int]:
+    """Default CUDA (systems per block, block_dim) for M agents per system at ``registers`` per
+    thread (the kernel's cap, ``collide.CUDA_MAX_REGISTERS``: 64 fast, 72 accurate).
+
+    The block holding whole systems with the fewest idle lanes (an idle lane of a warp still
+    issues every instruction of the pair loop) among warp multiples up to 256 threads (512 when a
+    system needs more), ties going to the smaller block; then a larger block, up to MAX_BLOCK,
+    only where it idles fewer lanes and keeps at least as many agents resident per SM
+    (``blocks_per_sm``), since fewer resident warps cost more than idle lanes save (a 416-thread
+    block at 80 registers, one per SM, ran at 0.66x; bench/results/block-shape-h100.json).
+    E.g. at 64 registers M = 20 -> 8 systems in 160 threads, M = 40 -> 4 in 160, M = 200 -> 2 in
+    416 (800 agents per SM as with 1 in 224, but 4 % idle lanes instead of 11 %: 1.03x the pairs/s
+    on an H100), M = 400 -> 1 in 416.
+    """
+    blocks = [B for B in range(32, MAX_BLOCK + 1, 32) if B >= M]
+
+    def lanes(B: int) -> float:
+        return (B // M) * M / B
+
+    def resident(B: int) -> int:
+        return blocks_per_sm(B, registers) * (B // M) * M
+
+    first = max((B for B in blocks if B <= (256 if M <= 256 else MAX_BLOCK)), key=lambda B: (lanes(B), -B))
+    B = max((B for B in blocks if resident(B) >= resident(first)), key=lambda B: (lanes(B), -B))
     return B // M, B
 
 
 def resident_systems(M: int, sm_count: int, registers: int) -> int:
     """Systems of M agents that run at once on a CUDA device of ``sm_count`` SMs.
 
-    Default launch shape (``cuda_launch_shape``) and ``registers`` per thread (the build's cap,
-    ``collide.CUDA_MAX_REGISTERS``). Blocks per SM are limited by threads, registers and the block
-    count; shared memory (a few kB of tiles per block) is not the limit at these sizes. E.g.
-    M = 200 at 64 registers: blocks of 224 threads, 4 per SM, 528 systems on 132 SMs (not the
-    2048 x 132 / 200 = 1351 that counting threads alone gives).
+    Default launch shape (``cuda_launch_shape``) at ``registers`` per thread (the build's cap,
+    ``collide.CUDA_MAX_REGISTERS``), ``blocks_per_sm`` of them per SM. E.g. M = 200 at 64
+    registers: 2 systems in 416 threads, 2 blocks per SM (registers), 528 systems on 132 SMs
+    (not the 2048 x 132 / 200 = 1351 that counting threads alone gives).
     """
-    spb, B = cuda_launch_shape(M)
-    threads = -(-B // 32) * 32
-    per_warp = -(-32 * registers // REGISTER_UNIT) * REGISTER_UNIT
-    blocks = min(SM_THREADS // threads, SM_REGISTERS // (per_warp * threads // 32), SM_BLOCKS)
-    return int(sm_count) * int(blocks) * int(spb)
+    spb, B = cuda_launch_shape(M, registers)
+    return int(sm_count) * int(blocks_per_sm(B, registers)) * int(spb)

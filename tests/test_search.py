@@ -362,11 +362,17 @@ def test_resident_systems_follow_threads_registers_and_blocks_per_sm():
     """The occupancy arithmetic by hand (sm_90: 2048 threads, 65536 registers, 32 blocks per SM)."""
     from sweepengine.kernels.launch import cuda_launch_shape, resident_systems
 
-    assert cuda_launch_shape(200) == (1, 224) and cuda_launch_shape(40) == (4, 160)
-    # M = 200: 224 threads x 64 registers = 14336 per block -> 4 blocks (registers), not 9 (threads)
-    assert resident_systems(200, 132, 64) == 132 * 4
-    # 72 registers: 32 x 72 = 2304 per warp (a multiple of 256), 7 warps = 16128 -> still 4 blocks
-    assert resident_systems(200, 132, 72) == 132 * 4
+    assert cuda_launch_shape(40) == (4, 160) and cuda_launch_shape(20) == (8, 160)
+    # M = 200: 1 in 224 threads has 11 % idle lanes; 2 in 416 has 4 %, and 416 x 64 = 26624
+    # registers per block -> 2 blocks (registers), 800 agents per SM, as 4 blocks of 224 x 64 = 14336
+    assert cuda_launch_shape(200) == (2, 416) and resident_systems(200, 132, 64) == 132 * 2 * 2
+    # 72 registers: 32 x 72 = 2304 per warp (a multiple of 256), 13 warps = 29952 -> still 2 blocks
+    assert cuda_launch_shape(200, 72) == (2, 416) and resident_systems(200, 132, 72) == 132 * 2 * 2
+    # 96 registers: 416 threads -> 1 block (400 agents per SM), 224 -> 3 (600): the smaller block stays
+    assert cuda_launch_shape(200, 96) == (1, 224) and resident_systems(200, 132, 96) == 132 * 3
+    # M = 100: 5 in 512 threads at 64 registers (2 blocks, 1000 agents per SM, 2 % idle lanes);
+    # at 72 registers one 512-thread block fits (500 agents), so 4 in 416 (2 blocks, 800 agents)
+    assert cuda_launch_shape(100) == (5, 512) and cuda_launch_shape(100, 72) == (4, 416)
     # M = 40: 4 systems in 160 threads; 160 x 64 = 10240 registers -> 6 blocks of 4 systems
     assert resident_systems(40, 132, 64) == 132 * 6 * 4
     # M = 4: 8 systems per 32-thread block; the 32-block limit binds (2048 / 32 = 64 by threads)
