@@ -37,7 +37,7 @@ for stage in "$@"; do
           --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
           --out "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
-      keys='dense_no_early_exit_seconds|dense_early_exit[a-z_]*seconds|dense_speedup[a-z_]*|dense_outcomes_agree[a-z_]*|dense_exited_fraction[a-z_]*|search_seconds[a-z0-9_]*|search_collisions[a-z0-9_]*|search_rounds[a-z0-9_]*'
+      keys='dense_no_early_exit_seconds|dense_early_exit[a-z0-9_]*seconds|dense_speedup[a-z0-9_]*|dense_outcomes_agree[a-z0-9_]*|dense_exited_fraction[a-z0-9_]*|search_seconds[a-z0-9_]*|search_collisions[a-z0-9_]*|search_rounds[a-z0-9_]*'
       SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio} ${FIG4_ARGS:-}" \
         bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
