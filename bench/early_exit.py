@@ -69,7 +69,7 @@ def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None
         from sweepengine.kernels import launch
 
         default = launch.cuda_launch_shape
-        launch.cuda_launch_shape = lambda M: shape[1:] if M == shape[0] else default(M)
+        launch.cuda_launch_shape = lambda M, registers=64: shape[1:] if M == shape[0] else default(M, registers)
     if two_exponentials:
         engine.exponent_ratio = lambda l: None  # noqa: E731, E741
     try:
