@@ -329,8 +329,7 @@ def integrate(
     x0, v0 [S, M, 2]; alpha, lam [S, M] per agent; n_a, n_b, beta, C, l [S]. Records features
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
-    early_exit stops decided systems (kernels/exit.py), launched longest expected first
-    (``launch_order``); False gives the plain integration in the given order; systems
+    early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
     with a delay or noise always run to the end. pair_loop: "all" or "serial" (CPU only, a thread
     per system; specs.PAIR_LOOPS); systems with a delay or noise always use "all". tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
@@ -402,8 +401,7 @@ def integrate(
     )
     started = time.perf_counter()
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
-    first = launch_order(np.asarray(lam), n_a + n_b) if early_exit else np.arange(S)
-    if plain.all() and len(groups) == 1 and np.all(first == np.arange(S)):
+    if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
         if on_segment is not None and n_saves > 1:
             out = _segmented(args, launch, on_segment, segment_seconds)
@@ -411,10 +409,7 @@ def integrate(
             out = _kernels().integrate(*args, **launch)
     else:
         parts = []
-        rank = np.empty(S, dtype=np.int64)
-        rank[first] = np.arange(S)
         for g, (ratio, rows) in enumerate(groups):  # one launch per exponent-ratio group (segmented too)
-            rows = rows[np.argsort(rank[rows], kind="stable")]
             sub = [a[rows] for a in args]
             cut = {"snapshot_slot": slot[rows], "exponent_ratio": ratio}
             cut["exit_distance"] = None if exit_distance is None else exit_distance[rows]
@@ -461,20 +456,6 @@ def integrate(
         exit_kind=out["exit_kind"].astype(np.int8),
         seconds={"integrate": time.perf_counter() - started},
     )
-
-
-def launch_order(lam: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """The order [S] in which early-exit systems are launched: decreasing coupling lam N (lam [S, M]
-    per agent, its largest; n [S] agents), stable.
-
-    A batch larger than the device's resident systems runs in waves, each block dispatched as one
-    finishes, so a long collision dispatched last leaves the device idle but for it. lam N decides
-    capture (docs/physics.md §4), and captured systems run to T while scattered ones exit, so
-    launching in decreasing lam N puts the long ones first (longest processing time first) and the
-    short ones in the tail; larger systems, dearer per step, go first too. Results do not depend on
-    the order: each system is integrated alone, whatever shares its block."""
-    key = np.abs(lam).max(axis=1) * np.asarray(n, dtype=np.float64)
-    return np.argsort(-key, kind="stable")
 
 
 def ratio_groups(l: np.ndarray, rows: np.ndarray, fast: bool) -> list[tuple[tuple[int, int] | None, np.ndarray]]:

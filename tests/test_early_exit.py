@@ -139,31 +139,6 @@ def test_a_block_of_several_systems_exits_with_its_last_system():
     np.testing.assert_array_equal(four["x"], one["x"])
 
 
-def test_launch_order_puts_the_strongest_coupling_first_and_changes_no_result():
-    """``engine.launch_order``: decreasing lam N, stable; and a batch launched in that order (the
-    committed scatter-and-mill state, lam ascending, so every system moves) gives each system's
-    records, exit, final state and snapshots bit for bit as integrating it alone does."""
-    from sweepengine.engine import launch_order
-
-    lam = np.array([[0.1, 0.1], [0.3, 0.2], [0.1, 0.05], [0.3, 0.3], [0.1, 0.1]])
-    assert launch_order(lam, np.array([2, 2, 2, 2, 4])).tolist() == [1, 3, 4, 0, 2]
-    kw = integrate_kwargs("cpu") | {"early_exit": True}
-    kw["n_steps"] = 150 * kw["save_every"]  # T = 150: the six scattering systems exit
-    S = kw["x0"].shape[0]
-    assert launch_order(kw["lam"], kw["n_a"] + kw["n_b"]).tolist() == [8, 9, 6, 7, 4, 5, 2, 3, 0, 1]
-    batch = integrate(**kw, snapshot_systems=(7, 0))
-    assert np.isfinite(batch.exit_time[:6]).all() and np.isnan(batch.exit_time[6:]).all()
-    per_system = ("x0", "v0", "alpha", "lam", "n_a", "n_b", "beta", "C", "l", "speed_limit")
-    for s_ in range(S):
-        alone = integrate(**(kw | {k: np.asarray(kw[k])[s_ : s_ + 1] for k in per_system}), snapshot_systems=(0,))
-        np.testing.assert_array_equal(batch.features[s_], alone.features[0])
-        np.testing.assert_array_equal(batch.x[s_], alone.x[0])
-        np.testing.assert_array_equal(batch.exit_time[s_ : s_ + 1], alone.exit_time)
-        np.testing.assert_array_equal(batch.exit_kind[s_], alone.exit_kind[0])
-        if s_ in (7, 0):
-            np.testing.assert_array_equal(batch.snapshot_x[(7, 0).index(s_)], alone.snapshot_x[0])
-
-
 CAMPAIGN = """\
 name = "early-exit"
 [grid]
