@@ -6,7 +6,7 @@
 #   tests  the CUDA tests of the ratio form, early exit and the integrator (NumPy reference);
 #   pairs  pair throughput of both pair forces at N = 10 and 100 per swarm (sweepengine.bench);
 #   prev   the same on an earlier commit's code, the same-run baseline of a kernel change
-#          (PREV=file.tgz, from `git archive COMMIT | gzip`; bench-prev.json);
+#          (PREV=file.tgz from `git archive COMMIT | gzip`, PREV_COMMIT=COMMIT; bench-prev.json);
 #   shapes the ratio kernel's throughput at other block packings (bench/block_shape.py);
 #   fig4   bench/early_exit.py fig4: the dense Fig.-4 cell without early exit (the baseline), with
 #          early exit in the variants prior / ratio (/ ratio_b224), and the lam_min(theta) search
@@ -32,7 +32,7 @@ for stage in "$@"; do
           --out "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     prev)
       ( rm -rf /tmp/prev && mkdir -p /tmp/prev && tar -xzf "${PREV:?PREV=file.tgz}" -C /tmp/prev
-        export SWEEPENGINE_SRC=/tmp/se-prev; source /tmp/prev/bench/gpu_env.sh
+        export SWEEPENGINE_SRC=/tmp/se-prev SWEEPENGINE_COMMIT=${PREV_COMMIT:-unknown}; source /tmp/prev/bench/gpu_env.sh
         timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
           --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
           --out "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
