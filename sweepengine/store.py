@@ -527,6 +527,9 @@ class RoundWriter:
         self._quiet = _quiet()
         self._quiet.__enter__()
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sweepengine-store")
+        # xarray's first Dataset imports its duck-array modules (dask.array and the like: 1-2 s,
+        # measured), which would hold up round 1: done here while round 0 integrates
+        self._pending = self._pool.submit(xr.Dataset, {"warm_up": (("run",), np.zeros(1))})
         return self
 
     def submit(self, index: int, data: Mapping, attrs: Mapping, done: Callable[[float], None]) -> None:
