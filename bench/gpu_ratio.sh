@@ -18,6 +18,12 @@ export OUT PYTHONUNBUFFERED=1
 export SWEEPENGINE_COMMIT=${SWEEPENGINE_COMMIT:-unknown}
 T0=$(date +%s); e() { echo "== $1 at $(( $(date +%s) - T0 )) s"; }
 here=$(cd "$(dirname "$0")" && pwd)
+# both pair forces at N = 10 and 100 per swarm, S = 16384 (the pairs and prev stages, on whichever
+# staged code is first on PYTHONPATH)
+pair_throughput() {
+  timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
+    --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 --out "$1"
+}
 for stage in "$@"; do
   case $stage in
     tests)
@@ -27,15 +33,11 @@ for stage in "$@"; do
     pairs)
       ( export SWEEPENGINE_SRC=/tmp/se-pairs; source "$here/gpu_env.sh"
         nvidia-smi --query-gpu=name,clocks.sm,clocks.max.sm,memory.total,driver_version --format=csv > "$OUT/gpu.txt"
-        timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
-          --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
-          --out "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
+        pair_throughput "$OUT/bench-ratio.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     prev)
       ( rm -rf /tmp/prev && mkdir -p /tmp/prev && tar -xzf "${PREV:?PREV=file.tgz}" -C /tmp/prev
         export SWEEPENGINE_SRC=/tmp/se-prev SWEEPENGINE_COMMIT=${PREV_COMMIT:-unknown}; source /tmp/prev/bench/gpu_env.sh
-        timeout ${PAIRS_S:-150} python3 -P -m sweepengine.bench --device cuda:0 --agents 10 100 --systems 16384 \
-          --impls warp_fused_fastmath warp_fused_fastmath_ratio --no-tune --no-plot --compile-configs --seconds 1 \
-          --out "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
+        pair_throughput "$OUT/bench-prev.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
       keys='dense_no_early_exit_seconds|dense_early_exit[a-z0-9_]*seconds|dense_speedup[a-z0-9_]*|dense_outcomes_agree[a-z0-9_]*|dense_exited_fraction[a-z0-9_]*|search_seconds[a-z0-9_]*|search_collisions[a-z0-9_]*|search_rounds[a-z0-9_]*'
       SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio} ${FIG4_ARGS:-}" \

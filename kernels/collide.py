@@ -59,7 +59,7 @@ from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers", "rk4_coefficients", "run_launch"]  # fmt: skip
+           "record_buffers", "register_cap", "rk4_coefficients", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -385,6 +385,14 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
 # +25-30 %, fast math +5 %). The cap also keeps MAX_BLOCK-thread blocks launchable (72 x 512 <
 # 64K registers per SM); Warp takes it instead of launch_bounds (not both). Ignored on CPU.
 CUDA_MAX_REGISTERS = {False: 72, True: 64}
+
+
+def register_cap(fast_math: bool, max_registers: int | None = None) -> int:
+    """Registers per thread a CUDA build of the integrator is capped at: ``max_registers`` where
+    given, else the build's ``CUDA_MAX_REGISTERS`` (the cap also decides the launch shape)."""
+    return CUDA_MAX_REGISTERS[bool(fast_math)] if max_registers is None else int(max_registers)
+
+
 SAVE_EVERY_ARG = 12  # position of save_every among the kernel's inputs
 integrate_collisions = wp.kernel(
     _make_integrate(False),
@@ -428,7 +436,7 @@ def integrate_kernel(
         raise ValueError("exponent_ratio needs fast_math=True (the accurate build keeps both exponentials)")
     key = (fast, max_registers) if ratio is None else (fast, max_registers, ratio)
     if key not in _VARIANTS:
-        cap = CUDA_MAX_REGISTERS[fast] if max_registers is None else int(max_registers)
+        cap = register_cap(fast, max_registers)
         tag = "" if ratio is None else f"_p{ratio[0]}q{ratio[1]}"
         _VARIANTS[key] = wp.kernel(
             _make_integrate(fast, ratio),
@@ -517,7 +525,7 @@ def integrate(
 
         kernel, spb, B = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio), 1, 1
     else:
-        cap = CUDA_MAX_REGISTERS[bool(fast_math)] if max_registers is None else int(max_registers)
+        cap = register_cap(fast_math, max_registers)
         spb, B = launch_shape(M, device, systems_per_block, block_dim, registers=cap)
         kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio)
     with wp.ScopedDevice(device):

@@ -48,13 +48,13 @@ import numpy as np
 import warp as wp
 
 from sweepengine.kernels.collide import (
-    CUDA_MAX_REGISTERS,
     device_array,
     launch_shape,
     leading_inputs,
     morse_force,
     morse_force_fast,
     record_buffers,
+    register_cap,
     rk4_coefficients,
     self_propulsion,
 )
@@ -282,7 +282,7 @@ def delay_kernel(fast_math: bool = False, inter: bool = False) -> wp.Kernel:
             _make_integrate(*key),
             name=f"integrate_delayed_f{int(key[0])}_i{int(key[1])}",
             enable_backward=False,
-            cuda_max_registers=CUDA_MAX_REGISTERS[key[0]],
+            cuda_max_registers=register_cap(key[0]),
             module="unique",
             module_options={"fast_math": key[0]},
         )
@@ -332,7 +332,7 @@ def integrate_delayed(
     total = int(hist_len.astype(np.int64).sum() * M)
     if total >= 2**31:
         raise ValueError(f"history of {total} agent states exceeds the kernel's 32-bit indexing; split the batch")
-    spb, B = launch_shape(M, device, registers=CUDA_MAX_REGISTERS[bool(fast_math)])
+    spb, B = launch_shape(M, device, registers=register_cap(fast_math))
     kernel = delay_kernel(fast_math, delay_scope == "inter")
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)

@@ -25,8 +25,9 @@ def launch_shape(
     """(systems per block, threads per block) for systems of M padded agents.
 
     CPU: one system per block of M fibers (more systems per block buys nothing on one core).
-    CUDA: ``cuda_launch_shape(M, registers)``, the most agents resident per SM at the kernel's
-    ``registers`` per thread, then the fewest idle lanes. Either value can be forced.
+    CUDA: ``cuda_launch_shape(M, registers)``, the fewest idle lanes that keep as many agents
+    resident per SM at the kernel's ``registers`` per thread as the smaller blocks do. Either value
+    can be forced.
     """
     if M > MAX_BLOCK:
         raise ValueError(f"M={M} agents per system exceeds the kernel's block limit {MAX_BLOCK}")
@@ -65,7 +66,7 @@ def cuda_launch_shape(M: int, registers: int = 64) -> tuple[int, int]:
     system needs more), ties going to the smaller block; then a larger block, up to MAX_BLOCK,
     only where it idles fewer lanes and keeps at least as many agents resident per SM
     (``blocks_per_sm``), since fewer resident warps cost more than idle lanes save (a 416-thread
-    block at 80 registers, one per SM, ran at 0.66x; bench/results/block-shape-h100.json).
+    block at 80 registers, one per SM, ran at 0.66x; bench/results/block-shape-h100-registers.json).
     E.g. at 64 registers M = 20 -> 8 systems in 160 threads, M = 40 -> 4 in 160, M = 200 -> 2 in
     416 (800 agents per SM as with 1 in 224, but 4 % idle lanes instead of 11 %: 1.03x the pairs/s
     on an H100), M = 400 -> 1 in 416.
