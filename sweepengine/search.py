@@ -97,11 +97,11 @@ def choose_points(
     if not device.startswith("cuda"):
         return 1
     if resident is None:
-        from sweepengine.kernels.collide import CUDA_MAX_REGISTERS
+        from sweepengine.kernels.collide import register_cap
         from sweepengine.kernels.launch import resident_systems
 
         M = max(spec.base.axes["N"]) + max(spec.base.axes.get("N_B", spec.base.axes["N"]))
-        resident = resident_systems(M, sm_count(device), CUDA_MAX_REGISTERS[bool(spec.base.fast_math)])
+        resident = resident_systems(M, sm_count(device), register_cap(spec.base.fast_math))
     needed = math.ceil(math.log(max(widest, 1.0 + 1e-12)) / math.log1p(spec.rel_tol)) - 1
     return int(min(15, needed, max(1, resident // max(systems_per_point, 1))) if needed > 1 else 1)
 
