@@ -176,6 +176,7 @@ def fig4(
     dense_variants: tuple[str, ...] = ("prior", "ratio"),
     baseline: bool = True,
     search_points: tuple[int, ...] = (),
+    segment_seconds: tuple[float, ...] = (),
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -194,17 +195,21 @@ def fig4(
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]
-    runs = ([(False, "")] if baseline else []) + [(True, tag) for tag in dense_tags]
+    # (early exit, tag, engine variant, segment seconds): the engine's segments are ~1 s of wall
+    # time each (runner.run_campaign); ``segment_seconds`` adds the engine now at other lengths
+    runs = [(False, "", "", 1.0)] if baseline else []
+    runs += [(True, tag, tag, 1.0) for tag in dense_tags]
+    runs += [(True, f"_ratio_seg{seg:g}", "_ratio", seg) for seg in segment_seconds]
     outcomes = {}
-    for ee, tag in runs if with_dense else ():
+    for ee, tag, variant, seg in runs if with_dense else ():
         spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}{tag}.zarr"
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
         # as bench/fig4_timing.py: the next batch computes while the driver writes the last
-        with engine_as(*VARIANTS[tag]):
+        with engine_as(*VARIANTS[variant]):
             lines: list[str] = []
-            run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lines.append)
+            run_campaign(spec, store, scheduler=Pipelined(), progress=False, log=lines.append, segment_seconds=seg)
         key = ("dense_early_exit" if ee else "dense_no_early_exit") + tag
         out[f"{key}_seconds"] = time.perf_counter() - t0
         out[f"{key}_phases"] = [line.split(": ", 1)[1] for line in lines if "summed over its batches" in line]
@@ -236,7 +241,7 @@ def fig4(
     if with_dense and baseline:
         base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
-        for tag in dense_tags:
+        for tag in dense_tags + [f"_ratio_seg{seg:g}" for seg in segment_seconds]:
             # against the baseline (same arithmetic for ""; other round-off for "_ratio*", so near
             # the threshold some chaotic outcomes may differ, as between any two float32 arithmetics)
             out["dense_speedup" + tag] = out["dense_no_early_exit_seconds"] / out[f"dense_early_exit{tag}_seconds"]
@@ -317,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     p.add_argument("--search-k", type=int, nargs="+", default=[],
                    help="fig4: also the search (engine now) at these fixed k = points_per_round")  # fmt: skip
+    p.add_argument("--segment-seconds", type=float, nargs="+", default=[],
+                   help="fig4: also the dense grid (engine now) with launch segments of these lengths (s)")  # fmt: skip
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
@@ -326,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
             not args.no_dense, tuple(args.variants), tuple(args.dense_variants), not args.no_baseline,
-            tuple(args.search_k),
+            tuple(args.search_k), tuple(args.segment_seconds),
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]

@@ -3,7 +3,9 @@
 Data flow (architecture.md): CampaignSpec -> grid cells -> work units (= store chunks) -> tasks
 (pending units of one padded agent count M, up to ``systems_per_batch`` cells) -> ``CollisionBatch``
 -> ``engine.simulate`` on a worker -> arrays back to the driver -> one chunk write per unit, then
-its ``unit_done`` flag. The engine is deterministic per system whatever the batch, so on CPU a
+its ``unit_done`` flag. A batch's units are written side by side on ``WRITE_THREADS`` threads (each
+unit its own chunks, so the writes are independent; Zstd encoding releases the GIL): the last
+batch's write is the one the device cannot hide. The engine is deterministic per system whatever the batch, so on CPU a
 resumed or parallel run gives the same store values as an uninterrupted in-process one.
 
 A driver computes only units it has claimed (``sweepengine.claims``), claimed lazily as tasks are
@@ -19,9 +21,11 @@ import contextlib
 import datetime
 import functools
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -280,6 +284,10 @@ def split_result(task: Task, result: dict) -> list[tuple[int, dict[str, np.ndarr
     return out
 
 
+#: threads that write one batch's units side by side (``run_campaign``)
+WRITE_THREADS = max(1, min(8, os.cpu_count() or 1))
+
+
 def run_campaign(
     spec: CampaignSpec,
     store: str | Path,
@@ -345,16 +353,20 @@ def run_campaign(
     try:
         # in process, the first Ctrl-C asks the compute thread to stop (see Pipelined); on Dask it
         # stays a KeyboardInterrupt (closing the client cancels the cluster's work)
-        with interrupt_guard(stop) if in_process else contextlib.nullcontext():
+        with (
+            interrupt_guard(stop) if in_process else contextlib.nullcontext(),
+            ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="sweepengine-write") as pool,
+        ):
             results = scheduler.map_unordered(fn, _started(tasks, bar, costs), **({"stop": stop} if in_process else {}))
             for task, result in results:
                 for name, value in result.get("seconds", {}).items():
                     phases[name] = phases.get(name, 0.0) + value
                 t_write = time.perf_counter()
-                for unit, arrays in split_result(task, result):
-                    writer.write_unit(
-                        unit, grid.unit_region(unit), arrays, started=result["started"], finished=result["finished"]
-                    )
+                parts = split_result(task, result)
+                when = {"started": result["started"], "finished": result["finished"]}
+                writes = [pool.submit(writer.write_unit, u, grid.unit_region(u), a, **when) for u, a in parts]
+                for (unit, _), done_writing in zip(parts, writes, strict=True):
+                    done_writing.result()  # in unit order; a failed write raises here
                     claims.record_write(unit)
                     claims.release(unit)
                     units_written += 1

@@ -20,6 +20,8 @@ from sweepengine.runner import estimate, make_tasks, run_campaign
 
 DATA = Path(__file__).parent / "data" / "campaigns"
 TINY = DATA / "tiny.toml"
+#: the tiny campaign as one batch of twelve one-cell units
+ONE_BATCH_OF_UNITS = ("systems_per_batch = 4\ncells_per_unit = 2", "systems_per_batch = 12\ncells_per_unit = 1")
 RESULTS = ("final", "series", "diverged", "relax_residual", "exit_time", "cell_seed")
 
 
@@ -196,3 +198,46 @@ def test_dask_scheduler_keeps_a_bounded_window_of_tasks():
         scheduler.in_flight = 1  # one task in flight: every later task is submitted during iteration
         out = dict(scheduler.map_unordered(abs, range(-9, 1)))
     assert out == {k: abs(k) for k in range(-9, 1)}
+
+
+def test_a_batchs_units_written_side_by_side_equal_one_at_a_time(in_process, tmp_path, monkeypatch):
+    """Units of one batch are written on several threads (runner.WRITE_THREADS): the store is the
+    one-thread store cell for cell, and every unit is marked done."""
+    import sweepengine.runner as runner
+
+    spec = parse_campaign(TINY.read_text().replace(ONE_BATCH_OF_UNITS[0], ONE_BATCH_OF_UNITS[1]))
+    stores = {}
+    for threads in (1, 4):
+        monkeypatch.setattr(runner, "WRITE_THREADS", threads)
+        stores[threads] = tmp_path / f"threads{threads}.zarr"
+        run_campaign(spec, stores[threads], progress=False, log=lambda s: None)
+        assert bool(xr.open_zarr(stores[threads]).unit_done.all())
+    assert_same_cells(stores[4], stores[1])
+    assert_same_cells(stores[4], in_process)
+
+
+def test_a_failed_unit_write_stops_the_run_and_keeps_the_units_written(in_process, tmp_path, monkeypatch):
+    """One unit's write fails while its batch's other units are written beside it: the run raises
+    the write's error, the units that were written stay done, and a rerun completes the store."""
+    from sweepengine.store import CampaignWriter
+
+    spec = parse_campaign(TINY.read_text().replace(ONE_BATCH_OF_UNITS[0], ONE_BATCH_OF_UNITS[1]))
+    path = tmp_path / "failed.zarr"
+    write_unit = CampaignWriter.write_unit
+
+    def failing(self, unit, *args, **kwargs):
+        if unit == 5:
+            raise OSError("disk full (injected)")
+        return write_unit(self, unit, *args, **kwargs)
+
+    monkeypatch.setattr(CampaignWriter, "write_unit", failing)
+    with pytest.raises(OSError, match="injected"):
+        run_campaign(spec, path, progress=False, log=lambda s: None)
+    done = xr.open_zarr(path).unit_done.values
+    assert not done[5] and done.sum() >= 1, done  # the failed unit pending, the others of its batch kept
+    monkeypatch.setattr(CampaignWriter, "write_unit", write_unit)
+    lines: list[str] = []
+    run_campaign(spec, path, progress=False, log=lines.append)
+    assert any(f"{int((~done).sum())} of {done.size} units pending" in s for s in lines), lines
+    assert bool(xr.open_zarr(path).unit_done.all())
+    assert_same_cells(path, in_process)
