@@ -98,22 +98,6 @@ def exp2_approx(x: float) -> float:
     ...
 
 
-@wp.func_native(
-    """
-#if defined(__CUDA_ARCH__)
-    int y = x;
-    asm volatile("" : "+r"(y));
-    return y;
-#else
-    return x;
-#endif
-"""
-)
-def opaque(x: int) -> int:
-    """x, as a value the compiler cannot derive from earlier ones (an empty asm on CUDA, x on CPU)."""
-    ...
-
-
 @wp.func
 def morse_force(d: wp.vec2, C_over_l: float, inv_l: float):
     """Force on agent i from agent j, d = r_j - r_i: -grad_{r_i} U(|d|) = U'(r) d / r.
@@ -279,9 +263,8 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         busy = int(1)  # some system of this block still integrates (block-uniform)
         kind = int(0)  # exit_kind (kernels/exit.py EXIT_KINDS)
         streak = int(0)  # save points in a row at which the system was a merged flock
-        # an exited system's continuation (its exit positions and swarm velocities) is kept in
-        # x_exit_out / v_swarm_out, not in registers: read once a save point, it would otherwise be
-        # live across the whole step loop
+        x_exit = wp.vec2(0.0, 0.0)
+        v_swarm = wp.vec2(0.0, 0.0)  # the continuation's velocity of this agent's swarm
         if valid:
             streak = exit_streak_in[sr]  # a resumed launch continues the previous one's streak
             if exit_start[sr] >= 0:
@@ -289,16 +272,14 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 exited = exit_start[sr] - k_start
                 kind = exit_kind_in[sr]
                 if i < n:
-                    x_exit_out[s, i] = x_exit_in[sr, i]
-                    v_swarm_out[s, i] = v_swarm_in[sr, i]
+                    x_exit = x_exit_in[sr, i]
+                    v_swarm = v_swarm_in[sr, i]
         for k in range(n_saves):
             # With one system per block ``alive`` is uniform over the block and a diverged system
             # stops early; with several, every lane keeps joining the gathers and only the update
             # is masked (a barrier must be reached by the whole block).
-            steps = wp.where(k > 0 and busy == 1 and (alive == 1 or systems_per_block > 1), save_every, 0)
-            update = i < n and alive == 1 and has_exited == 0
-            if True:
-                for _step in range(steps):
+            if k > 0 and busy == 1 and (alive == 1 or systems_per_block > 1):
+                for _step in range(save_every):
                     # classical RK4; stage positions gathered into a block-wide tile at each stage
                     # (one barrier-synchronised gather per stage, nothing else leaves registers).
                     # The pair loop is inline: passing a tile to a @wp.func copies it (~8x slower on
@@ -341,49 +322,50 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                         sum_kv += weight * kv
                         xk = x + (c * h) * kx
                         vk = v + (c * h) * kv
-                    x = wp.where(update, x + (h / 6.0) * sum_kx, x)
-                    v = wp.where(update, v + (h / 6.0) * sum_kv, v)
+                    if i < n and alive == 1 and has_exited == 0:
+                        x = x + (h / 6.0) * sum_kx
+                        v = v + (h / 6.0) * sum_kv
 
-            # the save point's array indices through ``opaque``: recomputed here, their addresses are
-            # not hoisted out of the time loop and kept live in registers across the pair loop
-            sq = opaque(sr)
-            iq = opaque(i)
-            continued = rigid_translation(
-                x_exit_out[sq, iq], v_swarm_out[sq, iq], float(k - exited) * (float(save_every) * h)
-            )
-            x = wp.where(has_exited == 1 and i < n, continued, x)
+            if has_exited == 1 and i < n:
+                x = rigid_translation(x_exit, v_swarm, float(k - exited) * (float(save_every) * h))
 
             # ---- feature record at save point k (kernels/record.py; lane i = 0 writes it) ----
-            sums = record_features(x, v, base, n, na, valid, valid and i == 0, sq, k, speed_limit[sq], features)
-            alive = wp.where(sums.finite == 0.0, 0, alive)
-            # the exit conditions of kernels/exit.py from this record's reductions (+1 gather)
-            fa1 = wp.max(float(na), 1.0)
-            fb1 = wp.max(float(n - na), 1.0)
-            com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
-            spread_i = wp.where(i < n, agent_spread(x, v, com_own, i < na, a_i, bs), wp.vec3(0.0, 0.0, 0.0))
-            st = wp.tile(spread_i, preserve_type=True)
-            spread = wp.vec3(0.0, 0.0, 0.0)
-            for j in range(wp.where(early_exit != 0, n, 0)):
-                spread = wp.max(spread, wp.tile_extract(st, base + j))
-            deciding = early_exit != 0 and valid and k > 0 and has_exited == 0 and alive == 1
-            kind_k, streak_k = exit_decision(sums, fa1, fb1, spread, exit_distance[sq], settle_tol, streak)
-            exiting = deciding and kind_k != EXIT_NONE
-            if exiting and i < n:
-                x_exit_out[sq, iq] = x
-                v_swarm_out[sq, iq] = continuation_velocity(kind_k, sums, i < na, fa1, fb1)
-            kind = wp.where(deciding, kind_k, kind)
-            streak = wp.where(deciding, streak_k, streak)
-            has_exited = wp.where(exiting, 1, has_exited)
-            exited = wp.where(exiting, k, exited)
-            still = wp.where(valid and alive == 1 and has_exited == 0, 1.0, 0.0)
-            busy = wp.where(early_exit == 0 or wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
+            sums = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
+            finite = sums.finite
+            if finite == 0.0:
+                alive = 0
+            if early_exit != 0:
+                # the exit conditions of kernels/exit.py from this record's reductions (+1 gather)
+                fa1 = wp.max(float(na), 1.0)
+                fb1 = wp.max(float(n - na), 1.0)
+                spread_i = wp.vec3(0.0, 0.0, 0.0)
+                if i < n:
+                    com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
+                    spread_i = agent_spread(x, v, com_own, i < na, a_i, bs)
+                st = wp.tile(spread_i, preserve_type=True)
+                spread = wp.vec3(0.0, 0.0, 0.0)
+                for j in range(n):
+                    spread = wp.max(spread, wp.tile_extract(st, base + j))
+                if valid and k > 0 and has_exited == 0 and alive == 1:
+                    kind, streak = exit_decision(sums, fa1, fb1, spread, exit_distance[sr], settle_tol, streak)
+                    if kind != EXIT_NONE:
+                        has_exited = 1
+                        exited = k
+                        x_exit = x
+                        v_swarm = continuation_velocity(kind, sums, i < na, fa1, fb1)
+                still = float(0.0)
+                if valid and alive == 1 and has_exited == 0:
+                    still = 1.0
+                busy = wp.where(wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
             if slot >= 0 and i < n:
                 if k % snapshot_stride == 0:
-                    snap_x[slot, k / snapshot_stride, iq] = x
-                    snap_v[slot, k / snapshot_stride, iq] = v
+                    snap_x[slot, k / snapshot_stride, i] = x
+                    snap_v[slot, k / snapshot_stride, i] = v
         if i < n:
             x_out[s, i] = x
             v_out[s, i] = v
+            x_exit_out[s, i] = x_exit
+            v_swarm_out[s, i] = v_swarm
         if valid and i == 0:
             exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
             exit_kind_out[s] = kind
@@ -402,7 +384,7 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
 # {launch-bounds 512, 64, 72} at every size in the H100 occupancy sweep of 2026-12-14 (accurate
 # +25-30 %, fast math +5 %). The cap also keeps MAX_BLOCK-thread blocks launchable (72 x 512 <
 # 64K registers per SM); Warp takes it instead of launch_bounds (not both). Ignored on CPU.
-CUDA_MAX_REGISTERS = {False: 72, True: 72}
+CUDA_MAX_REGISTERS = {False: 72, True: 64}
 
 
 def register_cap(fast_math: bool, max_registers: int | None = None) -> int:
