@@ -198,6 +198,8 @@ def test_sigkilled_driver_claims_are_stale_in_status_and_taken_over_once(campaig
         r"which is no longer running",
         lines[0],
     )
-    assert match and int(match.group(1)) == len(claimed), lines[0]  # a claim left on a written unit too
+    # claims left on units the driver had written (a batch's units are written side by side, so
+    # several may be) are tidied silently; the line counts the pending units taken over
+    assert match and int(match.group(1)) == len(claimed - done), (lines[0], sorted(claimed), sorted(done))
     assert "complete" in resumed.stderr and not _claimed_units(path)
     assert_same_store(path, reference)
