@@ -5,8 +5,9 @@ Data flow (architecture.md): CampaignSpec -> grid cells -> work units (= store c
 -> ``engine.simulate`` on a worker -> arrays back to the driver -> one chunk write per unit, then
 its ``unit_done`` flag. A batch's units are written side by side on ``WRITE_THREADS`` threads (each
 unit its own chunks, so the writes are independent; Zstd encoding releases the GIL): the last
-batch's write is the one the device cannot hide. The engine is deterministic per system whatever the batch, so on CPU a
-resumed or parallel run gives the same store values as an uninterrupted in-process one.
+batch's write is the one the device cannot hide. The engine is deterministic per system whatever
+the batch, so on CPU a resumed or parallel run gives the same store values as an uninterrupted
+in-process one.
 
 A driver computes only units it has claimed (``sweepengine.claims``), claimed lazily as tasks are
 handed to the scheduler, so several drivers fill one store between them. Progress is counted in
