@@ -20,9 +20,11 @@ def launch_shape(
     device: str,
     systems_per_block: int | None = None,
     block_dim: int | None = None,
-    registers: int = 64,
+    *,
+    registers: int,
 ) -> tuple[int, int]:
-    """(systems per block, threads per block) for systems of M padded agents.
+    """(systems per block, threads per block) for systems of M padded agents; ``registers``: the
+    kernel's per-thread cap (``collide.register_cap``), which the CUDA default depends on.
 
     CPU: one system per block of M fibers (more systems per block buys nothing on one core).
     CUDA: ``cuda_launch_shape(M, registers)``, the fewest idle lanes that keep as many agents

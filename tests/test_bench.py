@@ -145,7 +145,7 @@ def test_cuda_launch_shapes_pack_small_systems():
         assert spb * m / B >= m / one - 1e-12
     assert kc.cuda_launch_shape(20) == (8, 160)
     with pytest.raises(ValueError, match="block"):
-        kc.launch_shape(20, warp_devices()[0], systems_per_block=3, block_dim=40)
+        kc.launch_shape(20, warp_devices()[0], systems_per_block=3, block_dim=40, registers=64)
 
 
 def test_bench_quick_end_to_end(tmp_path):
