@@ -16,11 +16,10 @@ resident warps).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
-from sweepengine.bench import environment, initial_state, measure
+from sweepengine.bench import initial_state, measure, write_results
 
 #: agents per swarm -> (systems per block, threads per block) to time besides the default
 SHAPES = {50: [(2, 224), (3, 320), (4, 416), (5, 512)], 100: [(1, 224), (2, 416)], 10: [(8, 160), (12, 256)]}
@@ -45,9 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                 rows.append(r)
                 print(f"N={N:4d} {spb}x{B} regs {r['max_registers']}: {r['pairs_per_s']:.3e} pairs/s "
                       f"(lanes {r['lane_use']:.2f})", flush=True)  # fmt: skip
-    record = {"benchmark": "block_shape", "results": rows, "environment": environment(a.device)}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(record, indent=2) + "\n")
+    write_results(a.out, "block_shape", rows, a.device)
     return 0
 
 

@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import statistics
 import sys
 from pathlib import Path
 
-from sweepengine.bench import environment, initial_state
+from sweepengine.bench import initial_state, write_results
 from sweepengine.bench_delay import DelayWarp, calibrate, default_systems, timed
 from sweepengine.kernels import launch
 
@@ -84,9 +83,7 @@ def main(argv: list[str] | None = None) -> int:
                              "seconds": times[name], "pairs_per_s_steps": pairs,
                              "all_finite": r.all_finite()})  # fmt: skip
                 print(f"N={N:4d} fast={int(fast)} {name:8s} {shape[0]}x{shape[1]}: {pairs:.3e} pairs/s", flush=True)
-    record = {"benchmark": "delay_shape", "results": rows, "environment": environment(a.device)}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(record, indent=2) + "\n")
+    write_results(a.out, "delay_shape", rows, a.device)
     return 0
 
 

@@ -316,6 +316,13 @@ def environment(device: str) -> dict:
     return env
 
 
+def write_results(out: Path, benchmark: str, rows: list[dict], device: str) -> None:
+    """Write a bench script's record to ``out``: {benchmark, results: rows, environment}."""
+    record = {"benchmark": benchmark, "results": rows, "environment": environment(device)}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(record, indent=2) + "\n")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m sweepengine.bench", description=__doc__.split("\n")[0])
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (default cpu)")
