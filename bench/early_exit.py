@@ -51,17 +51,28 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: kernels/launch.py: two N = 100 systems per 416-thread block since 2026-12-23); "_ratio_b224"
 #: the ratio form at the earlier shape. (A "_ratio_compact" variant, compaction of the live
 #: systems between launches, was timed on 2026-12-15 and removed: it bought nothing; the variant
-#: "_ratio_b416" of 2026-12-23 is "_ratio" now.)
-VARIANTS = {"": (True, (200, 1, 224)), "_ratio": (False, None), "_ratio_b224": (False, (200, 1, 224))}
-VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224"}
+#: "_ratio_b416" of 2026-12-23 is "_ratio" now.) "_ratio_noskip" is "_ratio" with every pair
+#: integrated until the exit (``exit.SKIP_OUT_OF_RANGE`` off: the engine before out-of-range
+#: swarms left their cross-swarm pairs out, 2026-12-23).
+VARIANTS = {
+    "": (True, (200, 1, 224), True),
+    "_ratio": (False, None, True),
+    "_ratio_b224": (False, (200, 1, 224), True),
+    "_ratio_noskip": (False, None, False),
+}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip"}
 
 
 @contextlib.contextmanager
-def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None = None):
+def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None = None, skip: bool = True):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
-    systems per shape[2]-thread block). Benchmark switches only."""
+    systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
+    system exits. Benchmark switches only."""
     from sweepengine import engine
+    from sweepengine.kernels import exit as exit_rules
+
+    exit_rules.SKIP_OUT_OF_RANGE = skip
 
     found = engine.exponent_ratio
     launch = None
@@ -76,6 +87,7 @@ def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None
         yield
     finally:
         engine.exponent_ratio = found
+        exit_rules.SKIP_OUT_OF_RANGE = True
         if launch is not None:
             launch.cuda_launch_shape = default
 
@@ -177,6 +189,7 @@ def fig4(
     baseline: bool = True,
     search_points: tuple[int, ...] = (),
     segment_seconds: tuple[float, ...] = (),
+    systems_per_batch: tuple[int, ...] = (),
 ) -> dict:
     from sweepengine.analysis import pipeline
     from sweepengine.runner import run_campaign
@@ -190,19 +203,24 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    fields = ("two_exponentials", "shape")
+    fields = ("two_exponentials", "shape", "skip_out_of_range")
     out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]
-    # (early exit, tag, engine variant, segment seconds): the engine's segments are ~1 s of wall
-    # time each (runner.run_campaign); ``segment_seconds`` adds the engine now at other lengths
-    runs = [(False, "", "", 1.0)] if baseline else []
-    runs += [(True, tag, tag, 1.0) for tag in dense_tags]
-    runs += [(True, f"_ratio_seg{seg:g}", "_ratio", seg) for seg in segment_seconds]
+    # (early exit, tag, engine variant, segment seconds, systems per batch): the engine's segments
+    # are ~1 s of wall time each (runner.run_campaign); ``segment_seconds`` adds the engine now at
+    # other lengths, ``systems_per_batch`` with other engine batches than the campaign's 4096
+    runs = [(False, "", "", 1.0, None)] if baseline else []
+    runs += [(True, tag, tag, 1.0, None) for tag in dense_tags]
+    runs += [(True, f"_ratio_seg{seg:g}", "_ratio", seg, None) for seg in segment_seconds]
+    runs += [(True, f"_ratio_spb{n}", "_ratio", 1.0, n) for n in systems_per_batch]
     outcomes = {}
-    for ee, tag, variant, seg in runs if with_dense else ():
-        spec = parse_campaign(fig4_text(smoke, device, ee, fast_math, pair_loop), source="fig4_timing.toml")
+    for ee, tag, variant, seg, spb in runs if with_dense else ():
+        text = fig4_text(smoke, device, ee, fast_math, pair_loop)
+        if spb is not None:
+            text = re.sub(r"^systems_per_batch = \d+", f"systems_per_batch = {spb}", text, flags=re.M)
+        spec = parse_campaign(text, source="fig4_timing.toml")
         store = work / f"dense-{'on' if ee else 'off'}{tag}.zarr"
         shutil.rmtree(store, ignore_errors=True)
         t0 = time.perf_counter()
@@ -241,7 +259,8 @@ def fig4(
     if with_dense and baseline:
         base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
-        for tag in dense_tags + [f"_ratio_seg{seg:g}" for seg in segment_seconds]:
+        more = [f"_ratio_seg{seg:g}" for seg in segment_seconds] + [f"_ratio_spb{n}" for n in systems_per_batch]
+        for tag in dense_tags + more:
             # against the baseline (same arithmetic for ""; other round-off for "_ratio*", so near
             # the threshold some chaotic outcomes may differ, as between any two float32 arithmetics)
             out["dense_speedup" + tag] = out["dense_no_early_exit_seconds"] / out[f"dense_early_exit{tag}_seconds"]
@@ -318,12 +337,15 @@ def main(argv: list[str] | None = None) -> int:
             default=["prior", "ratio"],
             help=f"fig4 with --fast-math: the engines {what} is timed with: prior (the earlier records' engine; "
             "also the baseline without early exit), ratio (the engine now: the exponent-ratio pair force, 2 N = 100 "
-            "systems per 416-thread block), ratio_b224 (the ratio form, 1 system per 224-thread block)",
+            "systems per 416-thread block), ratio_b224 (the ratio form, 1 system per 224-thread block), "
+            "ratio_noskip (the engine now with every pair integrated until a system exits)",
         )
     p.add_argument("--search-k", type=int, nargs="+", default=[],
                    help="fig4: also the search (engine now) at these fixed k = points_per_round")  # fmt: skip
     p.add_argument("--segment-seconds", type=float, nargs="+", default=[],
                    help="fig4: also the dense grid (engine now) with launch segments of these lengths (s)")  # fmt: skip
+    p.add_argument("--systems-per-batch", type=int, nargs="+", default=[],
+                   help="fig4: also the dense grid (engine now) with engine batches of these sizes")  # fmt: skip
     p.add_argument("--repeats", type=int, default=2, help="cpu: interleaved off/on runs (the fastest of each counts)")
     args = p.parse_args(argv)
     env = environment(args.device)
@@ -333,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         result = fig4(
             args.device, args.smoke, not args.no_search, args.keep, args.fast_math, args.pair_loop,
             not args.no_dense, tuple(args.variants), tuple(args.dense_variants), not args.no_baseline,
-            tuple(args.search_k), tuple(args.segment_seconds),
+            tuple(args.search_k), tuple(args.segment_seconds), tuple(args.systems_per_batch),
         )  # fmt: skip
     record = {"benchmark": f"early_exit {args.what}", "device": args.device, **result, "environment": env}
     record["loadavg_after"] = environment(args.device)["loadavg"]

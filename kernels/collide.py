@@ -12,7 +12,8 @@
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
 # finite flag) is reduced from the gathered state at every save point (kernels/record.py), where
-# early exit also stops systems that are decided (kernels/exit.py). Two builds of the same
+# early exit also stops systems that are decided, and sums only each agent's own swarm while the
+# swarms are out of each other's reach (kernels/exit.py). Two builds of the same
 # source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2),
 # the fast one also in an exponent-ratio form for 1/l = p/q: one exp2 per pair (docs/physics.md §1).
 # Every ordered pair is evaluated by its receiving agent: a Newton's-third-law variant (each pair
@@ -35,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from sweepengine.kernels import exit as exit_rules
 from sweepengine.kernels.buffers import (
     FEATURE_NAMES,
     N_FEATURES,
@@ -45,12 +47,15 @@ from sweepengine.kernels.buffers import (
     record_buffers,
 )
 from sweepengine.kernels.exit import (
+    EARLY_EXIT_ONLY,
+    EARLY_EXIT_SKIP,
     EXIT_NONE,
     SETTLE_TOLERANCE,
     agent_spread,
     continuation_velocity,
     exit_decision,
     rigid_translation,
+    swarms_out_of_reach,
 )
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
 from sweepengine.kernels.options import PAIR_LOOPS
@@ -218,7 +223,10 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         system (kernels/exit.py) stops integrating, its later records follow the rigid-translation
         continuation, exit_index[s] is its exit save point (-1: never), exit_kind_out[s] which
         continuation (each swarm's translation, or a merged flock's), and a block stops stepping
-        once none of its systems integrates; with early_exit = 0 nothing of this runs. A launch
+        once none of its systems integrates; with early_exit = EARLY_EXIT_SKIP (1) an agent whose
+        swarms are out of each other's reach at a save point (``swarms_out_of_reach``) sums only
+        its own swarm's pairs until the next one, with EARLY_EXIT_ONLY (2) always all of them;
+        with early_exit = 0 nothing of this runs. A launch
         can resume a longer run: its save point 0 is the run's save point k_start, and a system
         with exit_start[s] >= 0 exited there earlier, continuing from x_exit_in / v_swarm_in / exit_kind_in
         (the previous launch's x_exit_out / v_swarm_out / exit_kind_out); a system still integrating
@@ -263,6 +271,7 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         busy = int(1)  # some system of this block still integrates (block-uniform)
         kind = int(0)  # exit_kind (kernels/exit.py EXIT_KINDS)
         streak = int(0)  # save points in a row at which the system was a merged flock
+        own_only = int(0)  # this save interval sums only the agent's own swarm (kernels/exit.py)
         x_exit = wp.vec2(0.0, 0.0)
         v_swarm = wp.vec2(0.0, 0.0)  # the continuation's velocity of this agent's swarm
         if valid:
@@ -279,6 +288,13 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
             # stops early; with several, every lane keeps joining the gathers and only the update
             # is masked (a barrier must be reached by the whole block).
             if k > 0 and busy == 1 and (alive == 1 or systems_per_block > 1):
+                # the agents whose pairs this agent sums: its system's, or its own swarm's while
+                # the swarms are out of each other's reach (kernels/exit.py)
+                j0 = base
+                nj = n
+                if own_only == 1:
+                    j0 = wp.where(i < na, base, base + na)
+                    nj = wp.where(i < na, na, n - na)
                 for _step in range(save_every):
                     # classical RK4; stage positions gathered into a block-wide tile at each stage
                     # (one barrier-synchronised gather per stage, nothing else leaves registers).
@@ -302,15 +318,15 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                         if wp.static(ratio is not None):
                             # eight pairs per iteration (spreading the loop's index arithmetic over
                             # them: 15.75 issue slots a pair on sm_90, not 18.75), in the order of the plain loop
-                            for octet in range(n / 8):
-                                first = base + 8 * octet
+                            for octet in range(nj / 8):
+                                first = j0 + 8 * octet
                                 for step8 in range(8):
                                     f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
-                            for rest in range(n - n % 8, n):
-                                f += morse_force_ratio(wp.tile_extract(xt, base + rest) - xs, Cl)
+                            for rest in range(nj - nj % 8, nj):
+                                f += morse_force_ratio(wp.tile_extract(xt, j0 + rest) - xs, Cl)
                         else:
-                            for j in range(n):
-                                d = wp.tile_extract(xt, base + j) - xs
+                            for j in range(nj):
+                                d = wp.tile_extract(xt, j0 + j) - xs
                                 if wp.static(fast):
                                     f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                                 else:
@@ -338,12 +354,12 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 # the exit conditions of kernels/exit.py from this record's reductions (+1 gather)
                 fa1 = wp.max(float(na), 1.0)
                 fb1 = wp.max(float(n - na), 1.0)
-                spread_i = wp.vec3(0.0, 0.0, 0.0)
+                spread_i = wp.vec4(0.0, 0.0, 0.0, 0.0)
                 if i < n:
                     com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
                     spread_i = agent_spread(x, v, com_own, i < na, a_i, bs)
                 st = wp.tile(spread_i, preserve_type=True)
-                spread = wp.vec3(0.0, 0.0, 0.0)
+                spread = wp.vec4(0.0, 0.0, 0.0, 0.0)
                 for j in range(n):
                     spread = wp.max(spread, wp.tile_extract(st, base + j))
                 if valid and k > 0 and has_exited == 0 and alive == 1:
@@ -356,6 +372,10 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 still = float(0.0)
                 if valid and alive == 1 and has_exited == 0:
                     still = 1.0
+                # at every save point, k = 0 included, so that a resumed launch decides as the
+                # single launch did at that save point
+                reach = swarms_out_of_reach(sums, fa1, fb1, spread, exit_distance[sr], float(save_every) * h)
+                own_only = wp.where(early_exit == wp.static(EARLY_EXIT_SKIP) and still > 0.0 and reach, 1, 0)
                 busy = wp.where(wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
             if slot >= 0 and i < n:
                 if k % snapshot_stride == 0:
@@ -447,6 +467,14 @@ def integrate_kernel(
             module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
+
+
+def early_exit_mode(on: bool) -> int:
+    """The kernels' early_exit argument: off, or on with out-of-range pairs left out unless
+    ``exit.SKIP_OUT_OF_RANGE`` is False (a benchmark switch: exits only)."""
+    if not on:
+        return 0
+    return EARLY_EXIT_SKIP if exit_rules.SKIP_OUT_OF_RANGE else EARLY_EXIT_ONLY
 
 
 def run_launch(launch: dict) -> None:
@@ -551,7 +579,7 @@ def integrate(
             dim=[-(-S // spb)],
             inputs=[
                 *first,
-                int(exit_distance is not None),
+                early_exit_mode(exit_distance is not None),
                 device_array(cutoff),
                 device_array(start, np.int32),
                 device_array(kind_in, np.int32),

@@ -37,6 +37,17 @@ for each swarm, and |V_a - V_b| <= tol vbar (vbar: the mean speed of all agents)
 translates at the common mean velocity V, x_i(t) = x_i(t_e) + V (t - t_e), and keeps its exit
 velocity.
 
+**Separating swarms out of range integrate without their cross-swarm pairs** until they exit (while
+they settle, typically half of a scattered collision's integrated time): at a save point where
+conditions (a) and (b) hold, (a) with the gap reduced by the most the swarms can close in the next
+save interval (``swarms_out_of_reach``), each agent sums only its own swarm's pairs until the next
+save point. Approaching swarms keep every pair, so a collision that is captured integrates exactly
+as without early exit. The pairs left out are the ones (a) bounds below float32 resolution of the
+self-propulsion term, so the integration differs from the full one by round-off; it costs half the
+pairs. The closing is bounded by two agents moving head-on at ``SKIP_SPEED_HEADROOM`` times the
+fastest agent's speed at the save point for the whole interval. (A free flock's agents move at v0;
+self-propulsion brakes any agent faster than v0, at 2 v0 by 3 alpha v per unit time.)
+
 Mills do not exit. A continuation that is accurate to a tolerance would need a settled mill
 (centre at rest, every agent on a circle about it at its free speed). Captured swarms are far
 from that within the paper's T = 400: in the most settled snapshot of each mill at N = 25-100,
@@ -61,6 +72,12 @@ MERGED_STREAK = 2
 #: exit_kind values: 0 integrated to the end, 1 apart (conditions a-c), 2 merged flock
 EXIT_NONE, EXIT_APART, EXIT_FLOCK = 0, 1, 2
 EXIT_KINDS = {EXIT_NONE: "none", EXIT_APART: "apart", EXIT_FLOCK: "flock"}
+#: factor on the fastest agent's speed in the closing bound of ``swarms_out_of_reach``
+SKIP_SPEED_HEADROOM = 2.0
+#: kernel early_exit modes: off; exits with out-of-range pairs left out (the engine's); exits only
+EARLY_EXIT_OFF, EARLY_EXIT_SKIP, EARLY_EXIT_ONLY = 0, 1, 2
+#: whether the engine leaves out-of-range pairs out (``EARLY_EXIT_SKIP``); a switch for benchmarks
+SKIP_OUT_OF_RANGE = True
 #: float32 resolution (unit roundoff of one ulp at 1) used for the cutoff of condition (a)
 FLOAT32_RESOLUTION = float(np.finfo(np.float32).eps)
 
@@ -98,12 +115,12 @@ def speed_deviation(v: wp.vec2, alpha: float, beta: float):
 
 
 @wp.func
-def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, cutoff: float, tol: float):
+def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, tol: float):
     """Conditions (a)-(c) of the module doc from one save point's reductions of a system.
 
     sums: the record's per-swarm sums of positions, velocities and speeds (kernels/record.py);
-    n_a, n_b: the swarms' agent counts; spread: (R_a, R_b, largest speed deviation) over the
-    system's agents (``agent_spread``).
+    n_a, n_b: the swarms' agent counts; spread: (R_a, R_b, largest speed deviation, largest
+    speed) over the system's agents (``agent_spread``).
     """
     dc = sums.sxa / n_a - sums.sxb / n_b
     out_of_range = wp.length(dc) - spread[0] - spread[1] > cutoff
@@ -112,7 +129,18 @@ def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, cu
 
 
 @wp.func
-def swarms_settled(sums: RecordSums, spread: wp.vec3, tol: float):
+def swarms_out_of_reach(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, interval: float):
+    """Conditions (a) and (b), (a) for the whole next save ``interval`` (model time): the gap bound
+    less the most two agents can close in it, 2 ``SKIP_SPEED_HEADROOM`` (largest speed) interval,
+    exceeds the cutoff (module doc). Arguments as ``swarms_decided``'s."""
+    dc = sums.sxa / n_a - sums.sxb / n_b
+    closing = wp.static(2.0 * SKIP_SPEED_HEADROOM) * spread[3] * interval
+    out_of_reach = wp.length(dc) - spread[0] - spread[1] - closing > cutoff
+    return out_of_reach and wp.dot(dc, sums.sva / n_a - sums.svb / n_b) > 0.0
+
+
+@wp.func
+def swarms_settled(sums: RecordSums, spread: wp.vec4, tol: float):
     """Condition (c): each swarm's own polarization >= 1 - tol, every speed within tol of v0."""
     return (
         wp.length(sums.sva) >= (1.0 - tol) * sums.sa
@@ -122,7 +150,7 @@ def swarms_settled(sums: RecordSums, spread: wp.vec3, tol: float):
 
 
 @wp.func
-def merged_flock(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, tol: float):
+def merged_flock(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, tol: float):
     """The merged-flock condition of the module doc at this save point (arguments as ``swarms_decided``'s)."""
     overlap = wp.length(sums.sxa / n_a - sums.sxb / n_b) < wp.min(spread[0], spread[1])
     aligned = wp.length(sums.sva / n_a - sums.svb / n_b) <= tol * (sums.sa + sums.sb) / (n_a + n_b)
@@ -130,7 +158,7 @@ def merged_flock(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, tol:
 
 
 @wp.func
-def exit_decision(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec3, cutoff: float, tol: float, streak: int):
+def exit_decision(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, tol: float, streak: int):
     """(kind, streak) at this save point of a system still integrating: kind EXIT_APART if
     conditions (a)-(c) hold, EXIT_FLOCK if the merged-flock condition has held ``MERGED_STREAK``
     save points in a row, else EXIT_NONE; streak, the save points in a row it has held (pass the
@@ -155,12 +183,13 @@ def continuation_velocity(kind: int, sums: RecordSums, in_a: bool, n_a: float, n
 
 @wp.func
 def agent_spread(x: wp.vec2, v: wp.vec2, com_own: wp.vec2, in_a: bool, alpha: float, beta: float):
-    """This agent's share of ``swarms_decided``'s spread: (|x - c| in A or 0, in B or 0, deviation)."""
+    """This agent's share of ``swarms_decided``'s spread: (|x - c| in A or 0, in B or 0, deviation,
+    speed)."""
     rho = wp.length(x - com_own)
     dev = speed_deviation(v, alpha, beta)
     if in_a:
-        return wp.vec3(rho, 0.0, dev)
-    return wp.vec3(0.0, rho, dev)
+        return wp.vec4(rho, 0.0, dev, wp.length(v))
+    return wp.vec4(0.0, rho, dev, wp.length(v))
 
 
 @wp.func

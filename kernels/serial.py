@@ -23,11 +23,13 @@ import warp as wp
 
 from sweepengine.kernels.collide import morse_force, rk4_coefficients, self_propulsion
 from sweepengine.kernels.exit import (
+    EARLY_EXIT_SKIP,
     EXIT_NONE,
     agent_spread,
     continuation_velocity,
     exit_decision,
     rigid_translation,
+    swarms_out_of_reach,
 )
 from sweepengine.kernels.record import record_system
 
@@ -101,6 +103,7 @@ def integrate_serial(
     exited = int(0)
     kind = int(0)
     streak = exit_streak_in[s]
+    own_only = int(0)  # this save interval pairs only agents of one swarm (kernels/exit.py)
     if exit_start[s] >= 0:
         has_exited = 1
         exited = exit_start[s] - k_start
@@ -128,7 +131,9 @@ def integrate_serial(
                     for i in range(n):
                         xi = work[s, XK + i]
                         fi = work[s, F + i]
-                        for j in range(i + 1, n):
+                        # the same pairs as the block kernel: within the system, or within
+                        # the agent's swarm while the swarms are out of reach
+                        for j in range(i + 1, wp.where(own_only == 1 and i < na, na, n)):
                             fij = morse_force(work[s, XK + j] - xi, Cl, inv_l)
                             fi += fij
                             work[s, F + j] = work[s, F + j] - fij
@@ -152,15 +157,21 @@ def integrate_serial(
         if sums.finite == 0.0:
             alive = 0
         # the exit conditions only while it can still exit (the tiled kernel reduces them at every
-        # save point, since every lane of a block must join its gathers)
-        if early_exit != 0 and k > 0 and has_exited == 0 and alive == 1:
+        # save point, since every lane of a block must join its gathers); the reach of the swarms
+        # at every save point, k = 0 included, as that kernel decides it
+        own_only = 0
+        if early_exit != 0 and has_exited == 0 and alive == 1:
             fa1 = wp.max(float(na), 1.0)
             fb1 = wp.max(float(n - na), 1.0)
-            spread = wp.vec3(0.0, 0.0, 0.0)
+            spread = wp.vec4(0.0, 0.0, 0.0, 0.0)
             for i in range(n):
                 com_own = wp.where(i < na, sums.sxa / fa1, sums.sxb / fb1)
                 spread = wp.max(spread, agent_spread(x_out[s, i], v_out[s, i], com_own, i < na, alpha[s, i], bs))
-            kind, streak = exit_decision(sums, fa1, fb1, spread, exit_distance[s], settle_tol, streak)
+            if early_exit == EARLY_EXIT_SKIP:
+                if swarms_out_of_reach(sums, fa1, fb1, spread, exit_distance[s], float(save_every) * h):
+                    own_only = 1
+            if k > 0:
+                kind, streak = exit_decision(sums, fa1, fb1, spread, exit_distance[s], settle_tol, streak)
             if kind != EXIT_NONE:
                 has_exited = 1
                 exited = k

@@ -267,3 +267,71 @@ def test_a_store_made_before_exit_kind_resumes_without_it(tmp_path):
     first = np.isfinite(before.final.values[..., 0])  # the cells of the unit written first
     np.testing.assert_array_equal(after.series.values[first], before.series.values[first])
     assert np.isfinite(after.final.values[..., 0]).all()
+
+
+def reach_mirror(snap_x: np.ndarray, snap_v: np.ndarray, n: int, cutoff: float, interval: float) -> np.ndarray:
+    """NumPy float64 mirror of ``exit.swarms_out_of_reach`` at every save point [K] of one system's
+    snapshots [K, M, 2] (two swarms of n agents): the gap bound less the closing bound above the
+    cutoff, and the centres separating."""
+    from sweepengine.kernels.exit import SKIP_SPEED_HEADROOM
+
+    x, v = snap_x[:, : 2 * n].astype(np.float64), snap_v[:, : 2 * n].astype(np.float64)
+    ca, cb = x[:, :n].mean(1), x[:, n:].mean(1)
+    r_a = np.linalg.norm(x[:, :n] - ca[:, None], axis=-1).max(1)
+    r_b = np.linalg.norm(x[:, n:] - cb[:, None], axis=-1).max(1)
+    closing = 2 * SKIP_SPEED_HEADROOM * np.linalg.norm(v, axis=-1).max(1) * interval
+    gap = np.linalg.norm(ca - cb, axis=-1) - r_a - r_b - closing
+    separating = np.einsum("kd,kd->k", ca - cb, v[:, :n].mean(1) - v[:, n:].mean(1)) > 0
+    return (gap > cutoff) & separating
+
+
+@pytest.mark.parametrize(("device", "pair_loop"), SEGMENT_LOOPS)
+def test_separating_swarms_out_of_reach_leave_out_only_pairs_below_float32_resolution(device, pair_loop, monkeypatch):
+    """Near the threshold scattered swarms settle for ~50-70 time units after they are out of range;
+    meanwhile each agent sums its own swarm only (kernels/exit.py). With the cutoff cut to a
+    quarter (pairs still in range left out) the records leave those of the exit-only run at the
+    save point after the first where the NumPy mirror of the rule holds: that is where the kernel
+    starts. With the true cutoff the pairs left out pull below eps alpha v0 (NumPy U'), and the
+    records, exits and continuations are the exit-only run's to round-off."""
+    from sweepengine import engine
+    from sweepengine.kernels import exit as exit_rules
+
+    N, lam = 20, np.array([0.28, 0.34])
+    kw = dict(
+        n_a=N, n_b=N, alpha_a=1.0, alpha_b=1.0, lam_a=lam, lam_b=lam, beta=5.0, C=10 / 9, l=0.75, theta=0.2,
+        D=25.0, seed=np.array([7, 8]), T=150.0, dt=0.02, save_interval=1.0, device=device, pair_loop=pair_loop,
+        snapshot_systems=(0, 1),
+    )  # fmt: skip
+    cutoff = interaction_cutoff(lam, N, 10 / 9, 0.75, 1.0, 5.0)
+
+    def run(skip: bool, scale: float = 1.0):
+        monkeypatch.setattr(exit_rules, "SKIP_OUT_OF_RANGE", skip)
+        real = engine.exit_cutoffs
+        monkeypatch.setattr(engine, "exit_cutoffs", lambda *a: real(*a) * scale)
+        try:
+            return simulate(CollisionBatch(**kw))
+        finally:
+            monkeypatch.setattr(engine, "exit_cutoffs", real)
+
+    full, skipped = run(False), run(True)
+    near_full, near_skipped = run(False, 0.25), run(True, 0.25)
+    for s in range(2):
+        exit_k = int(full.exit_time[s])
+        assert 90 < exit_k < 150  # a scatter that settles late
+        reach = reach_mirror(full.snapshot_x[s], full.snapshot_v[s], N, cutoff[s], 1.0)
+        k0 = int(np.argmax(reach))
+        assert reach[k0] and exit_k - k0 > 40  # out of reach for most of the time before the exit
+        # the pull the skip leaves out, from the other swarm's agents, on every agent at those save points
+        x = full.snapshot_x[s, k0:exit_k].astype(np.float64)
+        d = np.linalg.norm(x[:, :N, None] - x[:, None, N : 2 * N], axis=-1)
+        pull = lam[s] * np.abs(morse_derivative(d, 10 / 9, 0.75)).sum(-1)
+        assert pull.max() < FLOAT32_RESOLUTION * 1.0 * np.sqrt(1 / 5.0)
+        np.testing.assert_array_equal(skipped.exit_time, full.exit_time)
+        np.testing.assert_array_equal(skipped.exit_kind, full.exit_kind)
+        np.testing.assert_allclose(skipped.features[s], full.features[s], rtol=1e-5, atol=1e-6)
+        # the mechanism itself: a quarter of the cutoff leaves out pulls that matter
+        near = reach_mirror(near_full.snapshot_x[s], near_full.snapshot_v[s], N, cutoff[s] / 4, 1.0)
+        k1 = int(np.argmax(near))
+        assert near[k1] and k1 < k0
+        differs = np.flatnonzero(np.any(near_skipped.features[s] != near_full.features[s], axis=-1))
+        assert differs.size and differs[0] == k1 + 1
