@@ -74,11 +74,11 @@ def test_drivers_joining_a_half_filled_store_being_filled(reference, tmp_path):
     path = tmp_path / "half.zarr"
     first = run_campaign(load_campaign(CAMPAIGN), path, progress=False, max_units=5, log=lambda s: None)
     assert first.units_written == 5
-    a = _start(path)  # resumes the half-filled store ...
-    deadline = time.time() + 300
-    while a.poll() is None and int(xr.open_zarr(path).unit_done.values.sum()) < 6 and time.time() < deadline:
-        time.sleep(0.02)
-    b = _start(path)  # ... and b joins while a is filling it
+    # a resumes the half-filled store and b joins it at once: started together, so that b is not
+    # late for a store that a fills in about two seconds (waiting for a's first write made b
+    # arrive after a had finished once early exit got faster: "campaign already complete")
+    a = _start(path)
+    b = _start(path)
     (_, err_a), (_, err_b) = a.communicate(timeout=600), b.communicate(timeout=600)
     assert a.returncode == 0, err_a
     assert b.returncode == 0, err_b
