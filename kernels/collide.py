@@ -317,13 +317,21 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                         # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
                         if wp.static(ratio is not None):
                             # eight pairs per iteration (spreading the loop's index arithmetic over
-                            # them: 15.75 issue slots a pair on sm_90, not 18.75), in the order of the plain loop
-                            for octet in range(nj / 8):
-                                first = j0 + 8 * octet
+                            # them), in the order of the plain loop, from an even index on so that
+                            # each octet starts on an even slot (16-byte aligned) and two positions
+                            # come per shared load (LDS.128): 15.125 issue slots a pair on sm_90
+                            # (18.75 a pair at a time, 15.75 with a load per pair; bench/README.md)
+                            odd = j0 % 2
+                            if odd == 1 and nj > 0:
+                                f += morse_force_ratio(wp.tile_extract(xt, j0) - xs, Cl)
+                            half = (j0 + odd) / 2
+                            ne = wp.max(nj - odd, 0)
+                            for octet in range(ne / 8):
+                                first = 2 * (half + 4 * octet)
                                 for step8 in range(8):
                                     f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
-                            for rest in range(nj - nj % 8, nj):
-                                f += morse_force_ratio(wp.tile_extract(xt, j0 + rest) - xs, Cl)
+                            for rest in range(ne - ne % 8, ne):
+                                f += morse_force_ratio(wp.tile_extract(xt, 2 * half + rest) - xs, Cl)
                         else:
                             for j in range(nj):
                                 d = wp.tile_extract(xt, j0 + j) - xs

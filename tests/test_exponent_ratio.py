@@ -122,3 +122,29 @@ def test_ratio_groups_run_segmented_with_progress_bit_for_bit(device):
     np.testing.assert_array_equal(seg.exit_time, one.exit_time)
     for name in ("features", "x", "v"):
         assert np.array_equal(getattr(seg, name), getattr(one, name), equal_nan=True), name
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_ratio_loop_from_an_odd_slot_start_sums_every_pair_in_order(device):
+    """Three systems per block with an odd padded size M = 23: the middle system's agents start at
+    tile index 23, where the ratio loop takes its first pair alone so that its octets start on an
+    even index (two positions per shared load on CUDA; kernels/collide.py). The records equal one
+    system per block bit for bit (every pair, in the same order), and the NumPy reference."""
+    from sweepengine.engine import _kernels
+
+    collide = _kernels()
+    rng = np.random.default_rng(5)
+    x0, v0, alpha, lam, n_a, n_b, beta, C, _ = random_systems(rng, [(12, 11), (10, 13), (11, 12)], M=23)
+    l = np.full(3, 0.75)  # noqa: E741
+    common = dict(dt=0.01, n_saves=3, save_every=50, snapshot_slot=np.full(3, -1, np.int32), snapshot_stride=1,
+                  device=device, fast_math=True, exponent_ratio=(4, 3))  # fmt: skip
+    inputs = (x0, v0, alpha, lam, n_a, n_b, beta, C, l, np.full(3, np.inf))
+    one = collide.integrate(*inputs, **common, systems_per_block=1)
+    three = collide.integrate(*inputs, **common, systems_per_block=3)
+    for key in ("features", "x", "v"):
+        np.testing.assert_array_equal(three[key], one[key], err_msg=key)
+    x_ref, v_ref = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C, l, dt=0.01, n_steps=100)
+    mask = agent_mask(n_a, n_b, 23)
+    assert np.abs(x_ref - x0)[mask].max() > 0.1
+    np.testing.assert_allclose(three["x"][mask], x_ref[mask], atol=2e-4, rtol=0)
+    np.testing.assert_allclose(three["v"][mask], v_ref[mask], atol=2e-4, rtol=0)
