@@ -72,8 +72,8 @@ def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None
     from sweepengine import engine
     from sweepengine.kernels import exit as exit_rules
 
+    skipping = exit_rules.SKIP_OUT_OF_RANGE
     exit_rules.SKIP_OUT_OF_RANGE = skip
-
     found = engine.exponent_ratio
     launch = None
     if shape is not None:
@@ -87,7 +87,7 @@ def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None
         yield
     finally:
         engine.exponent_ratio = found
-        exit_rules.SKIP_OUT_OF_RANGE = True
+        exit_rules.SKIP_OUT_OF_RANGE = skipping
         if launch is not None:
             launch.cuda_launch_shape = default
 
@@ -259,8 +259,7 @@ def fig4(
     if with_dense and baseline:
         base = outcomes[False, ""]
         out["collisions_dense"] = int(base.size)
-        more = [f"_ratio_seg{seg:g}" for seg in segment_seconds] + [f"_ratio_spb{n}" for n in systems_per_batch]
-        for tag in dense_tags + more:
+        for tag in [tag for ee, tag, *_ in runs if ee]:
             # against the baseline (same arithmetic for ""; other round-off for "_ratio*", so near
             # the threshold some chaotic outcomes may differ, as between any two float32 arithmetics)
             out["dense_speedup" + tag] = out["dense_no_early_exit_seconds"] / out[f"dense_early_exit{tag}_seconds"]

@@ -47,6 +47,7 @@ from sweepengine.kernels.buffers import (
     record_buffers,
 )
 from sweepengine.kernels.exit import (
+    EARLY_EXIT_OFF,
     EARLY_EXIT_ONLY,
     EARLY_EXIT_SKIP,
     EXIT_NONE,
@@ -481,7 +482,7 @@ def early_exit_mode(on: bool) -> int:
     """The kernels' early_exit argument: off, or on with out-of-range pairs left out unless
     ``exit.SKIP_OUT_OF_RANGE`` is False (a benchmark switch: exits only)."""
     if not on:
-        return 0
+        return EARLY_EXIT_OFF
     return EARLY_EXIT_SKIP if exit_rules.SKIP_OUT_OF_RANGE else EARLY_EXIT_ONLY
 
 

@@ -115,28 +115,34 @@ def speed_deviation(v: wp.vec2, alpha: float, beta: float):
 
 
 @wp.func
-def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, tol: float):
-    """Conditions (a)-(c) of the module doc from one save point's reductions of a system.
+def swarms_apart(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, margin: float):
+    """Conditions (a) and (b) of the module doc from one save point's reductions of a system: the
+    gap bound less ``margin`` exceeds the cutoff, and the centres of mass separate.
 
     sums: the record's per-swarm sums of positions, velocities and speeds (kernels/record.py);
     n_a, n_b: the swarms' agent counts; spread: (R_a, R_b, largest speed deviation, largest
     speed) over the system's agents (``agent_spread``).
     """
     dc = sums.sxa / n_a - sums.sxb / n_b
-    out_of_range = wp.length(dc) - spread[0] - spread[1] > cutoff
+    out_of_range = wp.length(dc) - spread[0] - spread[1] - margin > cutoff
     separating = wp.dot(dc, sums.sva / n_a - sums.svb / n_b) > 0.0
-    return out_of_range and separating and swarms_settled(sums, spread, tol)
+    return out_of_range and separating
+
+
+@wp.func
+def swarms_decided(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, tol: float):
+    """Conditions (a)-(c) of the module doc; tol: the tolerance of (c), the other arguments as
+    ``swarms_apart``'s."""
+    return swarms_apart(sums, n_a, n_b, spread, cutoff, 0.0) and swarms_settled(sums, spread, tol)
 
 
 @wp.func
 def swarms_out_of_reach(sums: RecordSums, n_a: float, n_b: float, spread: wp.vec4, cutoff: float, interval: float):
     """Conditions (a) and (b), (a) for the whole next save ``interval`` (model time): the gap bound
     less the most two agents can close in it, 2 ``SKIP_SPEED_HEADROOM`` (largest speed) interval,
-    exceeds the cutoff (module doc). Arguments as ``swarms_decided``'s."""
-    dc = sums.sxa / n_a - sums.sxb / n_b
+    exceeds the cutoff (module doc). Arguments as ``swarms_apart``'s."""
     closing = wp.static(2.0 * SKIP_SPEED_HEADROOM) * spread[3] * interval
-    out_of_reach = wp.length(dc) - spread[0] - spread[1] - closing > cutoff
-    return out_of_reach and wp.dot(dc, sums.sva / n_a - sums.svb / n_b) > 0.0
+    return swarms_apart(sums, n_a, n_b, spread, cutoff, closing)
 
 
 @wp.func
