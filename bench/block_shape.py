@@ -10,7 +10,8 @@ resident per SM under the 64-register cap. This times the fast build's exponent-
 (l = 0.75) at such packings, S = 16384 systems, as ``sweepengine.bench`` times it, and, with
 ``--registers``, at other per-thread register caps than the build's 64 (``collide.integrate_kernel``
 max_registers; a higher cap gives ptxas room to overlap two pairs' dependency chains, at fewer
-resident warps).
+resident warps). ``--lanes 2 4`` also times the default shape with that many lanes per agent
+(``kernels.launch.lanes_per_agent``; with ``--systems`` below one wave, the latency it buys).
 """
 
 from __future__ import annotations
@@ -33,17 +34,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=1.0)
     p.add_argument("--registers", type=int, nargs="+", default=[None], help="register caps (default: the build's)")
     p.add_argument("--agents", type=int, nargs="+", default=list(SHAPES), help="agents per swarm (keys of SHAPES)")
+    p.add_argument("--lanes", type=int, nargs="+", default=[], help="also: the default shape at these lanes per agent")
     a = p.parse_args(argv)
     rows = []
     for N in a.agents:
         state = initial_state(N, a.systems)
-        for spb, B in SHAPES[N]:
+        shapes = [(spb, B, 1) for spb, B in SHAPES[N]] + [(None, None, L) for L in a.lanes]
+        for spb, B, L in shapes:
             for cap in a.registers:
                 r = measure("warp_fused_fastmath_ratio", N, a.systems, state, a.device, a.seconds,
-                            systems_per_block=spb, block_dim=B, max_registers=cap)  # fmt: skip
+                            systems_per_block=spb, block_dim=B, max_registers=cap, lanes=L)  # fmt: skip
                 rows.append(r)
-                print(f"N={N:4d} {spb}x{B} regs {r['max_registers']}: {r['pairs_per_s']:.3e} pairs/s "
-                      f"(lanes {r['lane_use']:.2f})", flush=True)  # fmt: skip
+                print(f"N={N:4d} {r['systems_per_block']}x{r['block_dim']} x {r['lanes_per_agent']} lanes/agent "
+                      f"regs {r['max_registers']}: {r['pairs_per_s']:.3e} pairs/s (lanes in use "
+                      f"{r['lane_use']:.2f})", flush=True)  # fmt: skip
     write_results(a.out, "block_shape", rows, a.device)
     return 0
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import re
 import shutil
@@ -53,24 +54,39 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: systems between launches, was timed on 2026-12-15 and removed: it bought nothing; the variant
 #: "_ratio_b416" of 2026-12-23 is "_ratio" now.) "_ratio_noskip" is "_ratio" with every pair
 #: integrated until the exit (``exit.SKIP_OUT_OF_RANGE`` off: the engine before out-of-range
-#: swarms left their cross-swarm pairs out, 2026-12-23).
+#: swarms left their cross-swarm pairs out, 2026-12-23). "_ratio_l1" is "_ratio" with one lane per
+#: agent in every batch (the engine before ``launch.lanes_per_agent``, 2026-12-24), "_ratio_l2" with
+#: two in every batch. The fourth field forces the lanes per agent (None: the engine's choice).
 VARIANTS = {
-    "": (True, (200, 1, 224), True),
-    "_ratio": (False, None, True),
-    "_ratio_b224": (False, (200, 1, 224), True),
-    "_ratio_noskip": (False, None, False),
+    "": (True, (200, 1, 224), True, 1),
+    "_ratio": (False, None, True, None),
+    "_ratio_b224": (False, (200, 1, 224), True, 1),
+    "_ratio_noskip": (False, None, False, None),
+    "_ratio_l1": (False, None, True, 1),
+    "_ratio_l2": (False, None, True, 2),
 }
-VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip"}
+VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip",
+                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2"}  # fmt: skip
 
 
 @contextlib.contextmanager
-def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None = None, skip: bool = True):
+def engine_as(
+    two_exponentials: bool = False,
+    shape: tuple[int, int, int] | None = None,
+    skip: bool = True,
+    lanes: int | None = None,
+):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
     systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
-    system exits. Benchmark switches only."""
+    system exits, and/or ``lanes`` lanes per agent in every batch. Benchmark switches only."""
     from sweepengine import engine
     from sweepengine.kernels import exit as exit_rules
+    from sweepengine.kernels import launch as launch_rules
+
+    choose_lanes = launch_rules.lanes_per_agent
+    if lanes is not None:
+        launch_rules.lanes_per_agent = lambda *args, **kw: lanes
 
     skipping = exit_rules.SKIP_OUT_OF_RANGE
     exit_rules.SKIP_OUT_OF_RANGE = skip
@@ -88,6 +104,7 @@ def engine_as(two_exponentials: bool = False, shape: tuple[int, int, int] | None
     finally:
         engine.exponent_ratio = found
         exit_rules.SKIP_OUT_OF_RANGE = skipping
+        launch_rules.lanes_per_agent = choose_lanes
         if launch is not None:
             launch.cuda_launch_shape = default
 
@@ -98,10 +115,12 @@ def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all"
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
-    for ee, two in ((False, False), (True, False), (False, True), (True, True)):
+    # a one-collision batch takes the most lanes per agent (launch.lanes_per_agent): the one-lane
+    # kernels of the large batches are built by the lanes=1 runs
+    for ee, two, lanes in itertools.product((False, True), (False, True), (1, None)):
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        with engine_as(two_exponentials=two):
+        with engine_as(two_exponentials=two, lanes=lanes):
             simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -203,7 +222,7 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    fields = ("two_exponentials", "shape", "skip_out_of_range")
+    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes")
     out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from sweepengine.kernels.collide import morse_force, self_propulsion
+from sweepengine.kernels.forces import morse_force, self_propulsion
 
 wp.config.quiet = True
 
@@ -109,7 +109,7 @@ def accel_naive(
 ):
     """Thread (s, i): acceleration of agent i of system s; positions read from global memory.
 
-    The physics is sweepengine.kernels.collide's own ``morse_force`` and ``self_propulsion``: only the memory
+    The physics is sweepengine.kernels.forces' own ``morse_force`` and ``self_propulsion``: only the memory
     layout and the launch structure differ from the fused kernel.
     """
     s, i = wp.tid()

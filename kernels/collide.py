@@ -7,7 +7,9 @@
 #     U(r)  = C exp(-r / l) - exp(-r)
 #
 # with classical RK4. A thread per agent; on CUDA several small systems share a block
-# (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block.
+# (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block. A
+# batch too small to fill the device gives each agent 2 or 4 lanes (``launch.lanes_per_agent``),
+# each summing one part of the agent's pairs, added through one more gather per RK4 stage.
 # At every RK4 stage the block's stage positions are gathered into shared memory (one barrier)
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
@@ -37,6 +39,7 @@ import numpy as np
 import warp as wp
 
 from sweepengine.kernels import exit as exit_rules
+from sweepengine.kernels import launch as launch_rules
 from sweepengine.kernels.buffers import (
     FEATURE_NAMES,
     N_FEATURES,
@@ -58,12 +61,22 @@ from sweepengine.kernels.exit import (
     rigid_translation,
     swarms_out_of_reach,
 )
+from sweepengine.kernels.forces import (
+    LOG2E,
+    exp2_approx,
+    morse_force,
+    morse_force_fast,
+    morse_force_from,
+    rk4_coefficients,
+    rsqrt_approx,
+    self_propulsion,
+)
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
-from sweepengine.kernels.options import PAIR_LOOPS
+from sweepengine.kernels.options import LANES, PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
 
-__all__ = ["FEATURE_NAMES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
+__all__ = ["FEATURE_NAMES", "LANES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
            "record_buffers", "register_cap", "rk4_coefficients", "run_launch"]  # fmt: skip
 
@@ -74,85 +87,14 @@ wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
 
 
-#: log2(e): e^{-x} = 2^{-x log2 e} in the fast builds
-LOG2E = 1.4426950408889634
-
-
-@wp.func
-def self_propulsion(v: wp.vec2, alpha: float, beta: float):
-    """Rayleigh self-propulsion and friction (alpha - beta |v|^2) v; zero at |v| = sqrt(alpha/beta)."""
-    return (alpha - beta * wp.dot(v, v)) * v
-
-
-@wp.func_native(
-    """
-#if defined(__CUDA_ARCH__)
-    return rsqrtf(x);
-#else
-    return 1.0f / sqrtf(x);
-#endif
-"""
-)
-def rsqrt_approx(x: float) -> float:
-    """1/sqrt(x): the MUFU.RSQ approximation on CUDA (one special-function op), exact on CPU."""
-    ...
-
-
-@wp.func_native("return exp2f(x);")
-def exp2_approx(x: float) -> float:
-    """2^x (Warp 1.19 has no exp2): one MUFU.EX2 under CUDA fast math, libm exp2f on CPU."""
-    ...
-
-
-@wp.func
-def morse_force(d: wp.vec2, C_over_l: float, inv_l: float):
-    """Force on agent i from agent j, d = r_j - r_i: -grad_{r_i} U(|d|) = U'(r) d / r.
-
-    U'(r) = -(C/l) e^{-r/l} + e^{-r}, with 1/l hoisted by the caller (one IEEE division per pair,
-    not two). The 1e-30 keeps r > 0: the self-pair (d = 0 exactly) adds 0 without a branch, and no
-    force with |d| above ~1e-12 changes.
-    """
-    r = wp.sqrt(wp.dot(d, d) + 1.0e-30)
-    return d * ((-C_over_l * wp.exp(-r * inv_l) + wp.exp(-r)) / r)
-
-
-@wp.func
-def morse_force_fast(d: wp.vec2, C_over_l: float, neg_log2e: float, neg_log2e_over_l: float):
-    """``morse_force`` in fast-math form: e^{-x} = 2^{-x log2 e}, one rsqrt and no division per pair.
-
-    Same physics; neg_log2e = -log2(e), neg_log2e_over_l = -log2(e)/l are hoisted by the caller.
-    """
-    r2 = wp.dot(d, d) + 1.0e-30
-    rinv = rsqrt_approx(r2)
-    r = r2 * rinv
-    return morse_force_from(d, rinv, exp2_approx(r * neg_log2e), exp2_approx(r * neg_log2e_over_l), C_over_l)
-
-
-@wp.func
-def morse_force_from(d: wp.vec2, rinv: float, e_att: float, e_rep: float, C_over_l: float):
-    """``morse_force`` from its parts: rinv = 1/r, e_att = e^{-r}, e_rep = e^{-r/l} (fast builds)."""
-    return d * ((e_att - C_over_l * e_rep) * rinv)
-
-
-@wp.func
-def rk4_coefficients(stage: int):
-    """Classical RK4 at stage 0..3: (weight of k_stage in the step's sum, 1, 2, 2, 1; c of the next
-    stage's state x + c h k_stage, 1/2, 1/2, 1, 1 (the last unused)). The step is x + h/6 * sum."""
-    weight = 1.0
-    c = 0.5
-    if stage == 1 or stage == 2:
-        weight = 2.0
-    if stage >= 2:
-        c = 1.0
-    return weight, c
-
-
-def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
+def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int = 1):
     """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
     ``ratio`` = (p, q) (fast only, which ``integrate_kernel`` checks; kernels/options.py
     ``exponent_ratio``) its one-exponential form for systems with 1/l = p/q: u = e^{-r/q} by one
     exp2, e^{-r} = u^q and e^{-r/l} = u^p by max(p, q) - 1 multiplications, two special-function
-    ops per pair instead of three."""
+    ops per pair instead of three. ``lanes`` (``LANES``): lanes per agent, each summing one
+    contiguous part of the agent's pairs; the parts' forces are added in lane order through one
+    more block-wide gather per stage, and every lane of an agent steps the same state."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
     n_low = min(p_rep, q_att) - 1  # multiplications: u -> u^min(p, q) -> u^max(p, q)
     n_high = abs(p_rep - q_att)
@@ -218,7 +160,8 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         """Advance systems_per_block systems per block n_saves-1 save intervals, recording features.
 
         Lane ``lane`` of block ``b`` is agent i = lane % slot_size of system
-        s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count). Lanes
+        s = b * systems_per_block + lane // slot_size (slot_size = M, the padded agent count); with
+        lanes > 1, lane = (g lanes + part) M + i, and ``part`` sums the part-th run of i's pairs. Lanes
         of no system (s >= n_systems, or past the last full slot) hold n = 0 agents: they take part
         in the block-wide tile gathers but compute and write nothing. With early_exit != 0 a decided
         system (kernels/exit.py) stops integrating, its later records follow the rigid-translation
@@ -238,7 +181,13 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
         b, lane = wp.tid()
         g = lane / slot_size
         i = lane - g * slot_size
-        base = g * slot_size
+        part = int(0)  # which part of agent i's pairs this lane sums (lanes > 1)
+        if wp.static(lanes > 1):  # system g spans lanes * slot_size lanes, part-major
+            g = lane / (wp.static(lanes) * slot_size)
+            part = (lane - g * wp.static(lanes) * slot_size) / slot_size
+            i = lane - g * wp.static(lanes) * slot_size - part * slot_size
+        base = g * wp.static(lanes) * slot_size  # the system's first lane; its agents' part-0 lanes
+        lead = part == 0  # the lane that writes agent i's outputs
         s = b * systems_per_block + g
         valid = g < systems_per_block and s < n_systems
         sr = wp.where(valid, s, 0)
@@ -296,6 +245,12 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 if own_only == 1:
                     j0 = wp.where(i < na, base, base + na)
                     nj = wp.where(i < na, na, n - na)
+                if has_exited == 1 or alive == 0:
+                    nj = 0  # a stopped system of a shared block only joins the gathers
+                if wp.static(lanes > 1):  # this lane's part: an even-sized run of the pairs
+                    size = ((nj + wp.static(lanes) - 1) / wp.static(lanes) + 1) / 2 * 2
+                    j0 = j0 + part * size
+                    nj = wp.max(wp.min(nj - part * size, size), 0)
                 for _step in range(save_every):
                     # classical RK4; stage positions gathered into a block-wide tile at each stage
                     # (one barrier-synchronised gather per stage, nothing else leaves registers).
@@ -340,6 +295,12 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                                     f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
                                 else:
                                     f += morse_force(d, Cl, inv_l)
+                        if wp.static(lanes > 1):  # the parts' sums, added in part order by every lane
+                            ft = wp.tile(f, preserve_type=True)
+                            own = wp.where(g < systems_per_block, base + i, lane)  # in range for idle lanes
+                            f = wp.tile_extract(ft, own)
+                            for other in range(1, wp.static(lanes)):
+                                f += wp.tile_extract(ft, wp.where(g < systems_per_block, own + other * slot_size, lane))
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight, c = rk4_coefficients(stage)
@@ -355,7 +316,7 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 x = rigid_translation(x_exit, v_swarm, float(k - exited) * (float(save_every) * h))
 
             # ---- feature record at save point k (kernels/record.py; lane i = 0 writes it) ----
-            sums = record_features(x, v, base, n, na, valid, valid and i == 0, s, k, speed_limit[sr], features)
+            sums = record_features(x, v, base, n, na, valid, valid and i == 0 and lead, s, k, speed_limit[sr], features)
             finite = sums.finite
             if finite == 0.0:
                 alive = 0
@@ -386,16 +347,16 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None):
                 reach = swarms_out_of_reach(sums, fa1, fb1, spread, exit_distance[sr], float(save_every) * h)
                 own_only = wp.where(early_exit == wp.static(EARLY_EXIT_SKIP) and still > 0.0 and reach, 1, 0)
                 busy = wp.where(wp.tile_max(wp.tile(still))[0] > 0.0, 1, 0)
-            if slot >= 0 and i < n:
+            if slot >= 0 and i < n and lead:
                 if k % snapshot_stride == 0:
                     snap_x[slot, k / snapshot_stride, i] = x
                     snap_v[slot, k / snapshot_stride, i] = v
-        if i < n:
+        if i < n and lead:
             x_out[s, i] = x
             v_out[s, i] = v
             x_exit_out[s, i] = x_exit
             v_swarm_out[s, i] = v_swarm
-        if valid and i == 0:
+        if valid and i == 0 and lead:
             exit_index[s] = wp.where(has_exited == 1, exited + k_start, -1)
             exit_kind_out[s] = kind
             exit_streak_out[s] = streak
@@ -446,16 +407,20 @@ def integrate_kernel(
     max_registers: int | None = None,
     pair_loop: str = "all",
     exponent_ratio: tuple[int, int] | None = None,
+    lanes: int = 1,
 ) -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
     (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
     pair loop ``pair_loop`` (``PAIR_LOOPS``); ``exponent_ratio`` (p, q) selects the fast build's
-    one-exponential pair force, for systems whose 1/l is p/q (kernels/options.py)."""
+    one-exponential pair force, for systems whose 1/l is p/q (kernels/options.py); ``lanes``
+    (``LANES``) lanes per agent."""
+    if lanes not in LANES:
+        raise ValueError(f"lanes={lanes!r} is not one of {', '.join(map(str, LANES))}")
     if pair_loop not in PAIR_LOOPS:
         raise ValueError(f"pair_loop={pair_loop!r} is not one of {', '.join(map(repr, PAIR_LOOPS))}")
     if pair_loop == "serial":  # one build, CPU only (kernels/serial.py)
-        if exponent_ratio is not None:
-            raise ValueError("pair_loop='serial' has no exponent-ratio form")
+        if exponent_ratio is not None or lanes != 1:
+            raise ValueError("pair_loop='serial' has no exponent-ratio form and one thread per system")
         from sweepengine.kernels.serial import integrate_serial
 
         return integrate_serial
@@ -464,11 +429,12 @@ def integrate_kernel(
     if ratio is not None and not fast:
         raise ValueError("exponent_ratio needs fast_math=True (the accurate build keeps both exponentials)")
     key = (fast, max_registers) if ratio is None else (fast, max_registers, ratio)
+    key += () if lanes == 1 else (("lanes", lanes),)
     if key not in _VARIANTS:
         cap = register_cap(fast, max_registers)
-        tag = "" if ratio is None else f"_p{ratio[0]}q{ratio[1]}"
+        tag = ("" if ratio is None else f"_p{ratio[0]}q{ratio[1]}") + ("" if lanes == 1 else f"_l{lanes}")
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(fast, ratio),
+            _make_integrate(fast, ratio, lanes),
             name=f"integrate_collisions_f{int(fast)}_r{cap}{tag}",
             enable_backward=False,
             cuda_max_registers=cap,
@@ -522,6 +488,7 @@ def integrate(
     k_start: int = 0,
     pair_loop: str = "all",
     exponent_ratio: tuple[int, int] | None = None,
+    lanes: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -544,7 +511,10 @@ def integrate(
     "serial" integrates each system in one CPU thread (kernels/serial.py; ``fast_math`` and the
     launch-shape arguments do not apply to it). ``exponent_ratio`` (p, q), fast_math only: the
     one-exponential pair force, valid when every system's 1/l is p/q (ValueError naming the first
-    system that is not; kernels/options.py ``exponent_ratio``).
+    system that is not; kernels/options.py ``exponent_ratio``). ``lanes``: lanes per agent
+    (``LANES``); None takes ``launch.lanes_per_agent`` for the batch, or 1 where
+    ``systems_per_block`` or ``block_dim`` is given. More than one lane changes the order in which an
+    agent's pairs are summed, so records agree with one lane's to round-off, not bit for bit.
     """
     S, M = x0.shape[:2]
     if exponent_ratio is not None:  # checked once per distinct l, not per system
@@ -560,11 +530,17 @@ def integrate(
             raise ValueError(f"pair_loop='serial' runs on the CPU only, not on {device}")
         from sweepengine.kernels.serial import SCRATCH_ROWS
 
-        kernel, spb, B = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio), 1, 1
+        kernel = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio, lanes=lanes or 1)
+        spb, B = 1, 1
     else:
         cap = register_cap(fast_math, max_registers)
-        spb, B = launch_shape(M, device, systems_per_block, block_dim, registers=cap)
-        kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio)
+        if lanes is None:
+            forced = systems_per_block is not None or block_dim is not None
+            lanes = 1 if forced else launch_rules.lanes_per_agent(S, M, device, cap, exit_distance is not None)
+        if lanes * M > MAX_BLOCK:
+            raise ValueError(f"lanes={lanes} x M={M} agents exceeds the kernel's block limit {MAX_BLOCK}")
+        kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes)
+        spb, B = launch_shape(lanes * M, device, systems_per_block, block_dim, registers=cap)
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)
@@ -606,5 +582,5 @@ def integrate(
         )
         run_launch(launch)
         if arrays:
-            return {**out, "launch": launch}
+            return {**out, "launch": launch, "lanes": lanes or 1}
         return {name: a.numpy() for name, a in out.items()}

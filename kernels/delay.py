@@ -51,13 +51,10 @@ from sweepengine.kernels.collide import (
     device_array,
     launch_shape,
     leading_inputs,
-    morse_force,
-    morse_force_fast,
     record_buffers,
     register_cap,
-    rk4_coefficients,
-    self_propulsion,
 )
+from sweepengine.kernels.forces import morse_force, morse_force_fast, rk4_coefficients, self_propulsion
 from sweepengine.kernels.options import history_bytes_per_system, history_length, lag_steps
 from sweepengine.kernels.record import record_features
 

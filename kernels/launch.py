@@ -2,12 +2,15 @@
 
 A thread per agent; on CUDA several small systems share a block (the fewest idle lanes), on CPU
 one system per block. ``MAX_BLOCK`` is the most threads a block may hold (and so the most agents
-per system).
+per system). A batch too small to fill a CUDA device several times over gives each agent several
+lanes (``lanes_per_agent``, kernels/collide.py only), each summing a part of its pairs.
 """
 
 from __future__ import annotations
 
 import warp as wp
+
+from sweepengine.kernels.options import LANES
 
 MAX_BLOCK = 512
 #: per-SM limits of sm_80 / sm_90 (the CUDA occupancy calculator's): resident threads, 32-bit
@@ -96,3 +99,28 @@ def resident_systems(M: int, sm_count: int, registers: int) -> int:
     """
     spb, B = cuda_launch_shape(M, registers)
     return int(sm_count) * int(blocks_per_sm(B, registers)) * int(spb)
+
+
+def lanes_per_agent(S: int, M: int, device: str, registers: int, early_exit: bool) -> int:
+    """Lanes per agent for a batch of S systems of M padded agents on ``device``: 1 on a CPU,
+    ``cuda_lanes`` on CUDA."""
+    dev = wp.get_device(device)
+    return cuda_lanes(S, M, dev.sm_count, registers, early_exit) if dev.is_cuda else 1
+
+
+def cuda_lanes(S: int, M: int, sm_count: int, registers: int, early_exit: bool) -> int:
+    """Lanes per agent on a CUDA device of ``sm_count`` SMs, for S systems of M padded agents.
+
+    With L lanes an agent's pair sum is split in L parts, so a system steps up to L times faster
+    while the device's throughput stays what it was: L times fewer systems are resident
+    (``resident_systems`` of L M lanes). A batch that fills the device once or more gains nothing;
+    one that fills it less gains up to L. The largest L in ``LANES`` with L M <= MAX_BLOCK whose
+    resident systems hold the batch in one wave, or in two with early exit, where the slots of the
+    systems that exit early (most scatters, at ~1/4 of T) take the second wave's. A λ_min search
+    round (one wave at one lane per agent, ``search.choose_points``) is the case this is for.
+    """
+    best = 1
+    for L in LANES:
+        if L * M <= MAX_BLOCK and S <= (2 if early_exit else 1) * resident_systems(L * M, sm_count, registers):
+            best = L
+    return best

@@ -8,12 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAX_RATIO_TERM", "PAIR_LOOPS", "exponent_ratio", "history_bytes_per_system", "history_length", "lag_steps"]
+__all__ = ["LANES", "MAX_RATIO_TERM", "PAIR_LOOPS", "exponent_ratio", "history_bytes_per_system", "history_length",
+           "lag_steps"]  # fmt: skip
 
 #: the integrator's pair loop (kernels/collide.py): "all", every ordered pair i != j summed by its
 #: receiving agent; "serial", the CPU path: a thread per system, Newton's third law
 #: (kernels/serial.py, CPU only). A block "newton" loop was measured slower on the GPU and removed.
 PAIR_LOOPS: tuple[str, ...] = ("all", "serial")
+
+#: lanes per agent the block integrator is built for (kernels/collide.py ``integrate_kernel``;
+#: kernels/launch.py ``lanes_per_agent`` chooses among them for a batch)
+LANES: tuple[int, ...] = (1, 2, 4)
 
 #: the largest p and q of ``exponent_ratio``: the fast build's pair force then costs one exponential
 #: and max(p, q) - 1 multiplications instead of two exponentials (kernels/collide.py)

@@ -1,6 +1,6 @@
 """Flock relaxation (docs/physics.md §2): each swarm relaxed in isolation by FIRE to max|F| < tolerance.
 
-The Morse pair force is ``collide.morse_force``, or ``collide.morse_force_fast`` in the fast-math
+The Morse pair force is ``forces.morse_force``, or ``forces.morse_force_fast`` in the fast-math
 build (one place per physical term). One swarm per block, one thread per agent; Warp + NumPy only.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from sweepengine.kernels.collide import morse_force, morse_force_fast
+from sweepengine.kernels.forces import morse_force, morse_force_fast
 
 # ---- flock relaxation (docs/physics.md §2): FIRE descent of the Morse energy ----------------------
 # FIRE (Bitzek, Koskinen, Gähler, Moseler, Gumbsch, Phys. Rev. Lett. 97, 170201 (2006)), with the

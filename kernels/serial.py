@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import warp as wp
 
-from sweepengine.kernels.collide import morse_force, rk4_coefficients, self_propulsion
 from sweepengine.kernels.exit import (
     EARLY_EXIT_SKIP,
     EXIT_NONE,
@@ -31,6 +30,7 @@ from sweepengine.kernels.exit import (
     rigid_translation,
     swarms_out_of_reach,
 )
+from sweepengine.kernels.forces import morse_force, rk4_coefficients, self_propulsion
 from sweepengine.kernels.record import record_system
 
 __all__ = ["SCRATCH_ROWS", "integrate_serial"]

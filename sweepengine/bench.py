@@ -94,6 +94,7 @@ class FusedWarp:
         max_registers=None,
         pair_loop="all",
         exponent_ratio=None,
+        lanes=None,
     ):
         import warp as wp
 
@@ -125,8 +126,10 @@ class FusedWarp:
             max_registers=max_registers,
             pair_loop=pair_loop,
             exponent_ratio=exponent_ratio,
+            lanes=lanes,
         )
         self.out, self.launch = out, out["launch"]
+        self.lanes = int(out["lanes"])
         self.systems_per_block = int(self.launch["inputs"][-1])
         self.block_dim = int(self.launch["block_dim"])
         build = "warp_fused_fastmath" if fast_math else "warp_fused"
@@ -221,7 +224,8 @@ def measure(impl, N, S, state, device, target_s, **kw) -> dict:
         rec.update(
             systems_per_block=runner.systems_per_block,
             block_dim=runner.block_dim,
-            lane_use=runner.systems_per_block * M / runner.block_dim,
+            lanes_per_agent=runner.lanes,
+            lane_use=runner.systems_per_block * M * runner.lanes / runner.block_dim,
             max_registers=runner.max_registers,
             bytes_per_system=runner.kc.bytes_per_system(M, 2, runner.pair_loop),
             pair_loop=runner.pair_loop,

@@ -234,6 +234,7 @@ def simulate(
         fast_math=batch.fast_math,
         early_exit=batch.early_exit,
         pair_loop=batch.pair_loop,
+        lanes=batch.lanes,
         tau=batch.tau,
         noise=batch.noise,
         delay_scope=batch.delay_scope,
@@ -316,6 +317,7 @@ def integrate(
     fast_math: bool = False,
     early_exit: bool = True,
     pair_loop: str = "all",
+    lanes: int | None = 1,
     tau: np.ndarray | float = 0.0,
     noise: np.ndarray | float = 0.0,
     delay_scope: str = "all",
@@ -331,7 +333,9 @@ def integrate(
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
     with a delay or noise always run to the end. pair_loop: "all" or "serial" (CPU only, a thread
-    per system; specs.PAIR_LOOPS); systems with a delay or noise always use "all". tau (delay,
+    per system; specs.PAIR_LOOPS); systems with a delay or noise always use "all". lanes: lanes per
+    agent of the block loop on CUDA (``CollisionBatch.lanes``; None: the batch's choice,
+    ``kernels.launch.lanes_per_agent``; the delay kernel always uses one). tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
     ``integrate_collisions`` (bit-identical to a batch without delay), the others in
     ``kernels/delay.py``, split into launches whose history fits ``history_budget`` bytes (default:
@@ -399,6 +403,8 @@ def integrate(
     launch = dict(
         snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
     )
+    if pair_loop == "all":
+        launch["lanes"] = lanes
     started = time.perf_counter()
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
     if plain.all() and len(groups) == 1:

@@ -90,7 +90,8 @@ def choose_points(
     systems are used up (``kernels.launch.resident_systems``: threads, registers and blocks per
     SM; or ``resident`` where given), and a second wave doubles it: k = resident systems / (R x
     open cells), at least 1 and at most 15, and no more than the widest open bracket
-    (hi/lo = ``widest``) needs to reach rel_tol in this round.
+    (hi/lo = ``widest``) needs to reach rel_tol in this round. (The round then runs with the lanes
+    per agent that its size leaves room for, ``run_round``: k counts one-lane resident systems.)
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
@@ -251,6 +252,10 @@ def run_round(
     flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
     seeds = cell_seeds(base).reshape(-1)[flat]
     kwargs = batch_kwargs(base, flat, engine_seeds(seeds, seed_rule)) | {"lam_a": lam, "lam_b": lam}
+    # lanes per agent as the round's size leaves room for (kernels/launch.py): a round of one
+    # wave at one lane runs as up to two at two lanes, half as long each, the scatters' early
+    # exits refilled (bench/README.md); CPU: one
+    kwargs["lanes"] = None if base.pair_loop == "all" else 1
     if base.fast_math is not None:
         kwargs["fast_math"] = base.fast_math
     started = time.time()

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sweepengine.kernels.options import PAIR_LOOPS, history_bytes_per_system, history_length, lag_steps  # noqa: F401 (re-exported)
+from sweepengine.kernels.options import LANES, PAIR_LOOPS, history_bytes_per_system, history_length, lag_steps  # noqa: F401 (re-exported)
 
 _DEVICE = re.compile(r"^(cpu|cuda|cuda:\d+)$")
 
@@ -121,7 +121,11 @@ class CollisionBatch:
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
     ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
     pair once, the default's results bit for bit; kernels/serial.py); systems with a delay or
-    noise always use "all".
+    noise always use "all". lanes: lanes per agent on CUDA, each summing a part of its agent's pairs
+    (kernels/launch.py): 1 (the default: a system's records are its own whatever batch it is in),
+    2 or 4 (2 x M or 4 x M at most MAX_BLOCK threads), or None: as many as the batch's size leaves
+    room for on the device (``launch.lanes_per_agent``; the λ_min search's rounds), so that the
+    records of a system depend at round-off on how many share its batch. The CPU uses one lane.
     """
 
     n_a: np.ndarray
@@ -150,6 +154,7 @@ class CollisionBatch:
     noise: np.ndarray = 0.0
     delay_scope: str = "all"
     pair_loop: str = "all"
+    lanes: int | None = 1
 
     def __post_init__(self) -> None:
         arrays = {}
@@ -192,6 +197,10 @@ class CollisionBatch:
         if not isinstance(self.fast_math, bool):
             raise ValueError(f"fast_math must be True or False, got {self.fast_math!r}")
         check_pair_loop(self.pair_loop, self.device)
+        if self.lanes is not None and (isinstance(self.lanes, bool) or self.lanes not in LANES):
+            raise ValueError(f"lanes must be one of {', '.join(map(str, LANES))} or None, got {self.lanes!r}")
+        if self.lanes not in (None, 1) and self.pair_loop == "serial":
+            raise ValueError(f"lanes={self.lanes} needs pair_loop 'all' (the serial loop is a thread per system)")
         if not isinstance(self.early_exit, bool):
             raise ValueError(f"early_exit must be True or False, got {self.early_exit!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:

@@ -71,7 +71,7 @@ def test_engine_records_the_radius_of_the_flocks_it_used(C, device):
 
 @pytest.mark.parametrize("device", device_params())
 def test_fast_math_relaxation_converges_to_the_accurate_flock(device):
-    """The fast-math build (``collide.morse_force_fast``) meets the same tolerance, confirmed in
+    """The fast-math build (``forces.morse_force_fast``) meets the same tolerance, confirmed in
     float64 (its own residual comes from its approximate forces). On CPU, where it only rearranges
     the arithmetic, it relaxes to the accurate build's flock, round-off apart; on CUDA (approximate
     exp2/rsqrt) the float64 residual must stay under the classifier's 1e-3 and the radius agree."""
