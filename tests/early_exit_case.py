@@ -45,6 +45,28 @@ def initial_state(device: str = "cpu") -> tuple[np.ndarray, np.ndarray, tuple, d
     return x0, v0, args, dict(dt=b.dt, n_steps=b.n_steps, save_every=b.save_every)
 
 
+def kernel_inputs(T: float = 150.0) -> tuple[tuple, dict]:
+    """CPU: (positional, keyword) arguments of ``kernels.collide.integrate`` for the batch of
+    ``scatter_and_mill_kwargs`` with early exit on (its exit cutoffs), no snapshots."""
+    from sweepengine.engine import exit_cutoffs, per_agent, prepare_initial_state
+
+    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=T))
+    x0, v0, _, _ = prepare_initial_state(batch)
+    M = x0.shape[1]
+    alpha = per_agent(batch.alpha_a, batch.alpha_b, batch.n_a, M)
+    lam = per_agent(batch.lam_a, batch.lam_b, batch.n_a, M)
+    args = (x0, v0, alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l, np.full(batch.size, 1e30))
+    kw = dict(
+        dt=batch.dt,
+        n_saves=batch.n_saves,
+        save_every=batch.save_every,
+        snapshot_slot=np.full(batch.size, -1, np.int32),
+        snapshot_stride=1,
+        exit_distance=exit_cutoffs(alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l),
+    )
+    return args, kw
+
+
 def integrate_kwargs(device: str = "cpu") -> dict:
     """Keywords of ``engine.integrate`` for the committed initial state, early exit off."""
     ref = np.load(FIXTURE)

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import device_loop_params, device_params
-from early_exit_case import FIXTURE, integrate_kwargs, scatter_and_mill_kwargs
+from early_exit_case import FIXTURE, integrate_kwargs, kernel_inputs, scatter_and_mill_kwargs
 
 from sweepengine.analysis.classify import Outcome, classify, window_statistics
-from sweepengine.engine import exit_cutoffs, integrate, per_agent, prepare_initial_state, simulate
+from sweepengine.engine import integrate, simulate
 from sweepengine.features import feature_record, swarm_labels
 from sweepengine.kernels.exit import EXIT_APART, EXIT_FLOCK, EXIT_NONE, FLOAT32_RESOLUTION, interaction_cutoff
 from sweepengine.kernels.reference import morse_derivative
@@ -117,20 +117,7 @@ def test_a_block_of_several_systems_exits_with_its_last_system():
     """CPU, four systems per block: the same exits and records as one system per block."""
     import sweepengine.kernels.collide as collide
 
-    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
-    x0, v0, _, _ = prepare_initial_state(batch)
-    M = x0.shape[1]
-    alpha = per_agent(batch.alpha_a, batch.alpha_b, batch.n_a, M)
-    lam = per_agent(batch.lam_a, batch.lam_b, batch.n_a, M)
-    args = (x0, v0, alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l, np.full(batch.size, 1e30))
-    kw = dict(
-        dt=batch.dt,
-        n_saves=batch.n_saves,
-        save_every=batch.save_every,
-        snapshot_slot=np.full(batch.size, -1, np.int32),
-        snapshot_stride=1,
-        exit_distance=exit_cutoffs(alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l),
-    )
+    args, kw = kernel_inputs(T=150.0)
     one = collide.integrate(*args, **kw, systems_per_block=1)
     four = collide.integrate(*args, **kw, systems_per_block=4)
     assert (one["exit_index"][:6] > 0).all() and (one["exit_index"][6:] == -1).all()

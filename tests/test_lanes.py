@@ -71,21 +71,11 @@ def test_lanes_per_agent_keep_early_exits_and_leave_out_pairs_as_one_lane_does()
     sum only their own pairs while out of reach before that), and their records agree to float32
     round-off; the captured four agree until t = 20, after which their chaotic internal motion
     amplifies round-off (as between the fast and accurate builds)."""
-    from early_exit_case import scatter_and_mill_kwargs
+    from early_exit_case import kernel_inputs
 
     import sweepengine.kernels.collide as collide
-    from sweepengine.engine import exit_cutoffs, per_agent, prepare_initial_state
-    from sweepengine.specs import CollisionBatch
 
-    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=150.0))
-    x0, v0, _, _ = prepare_initial_state(batch)
-    M = x0.shape[1]
-    alpha = per_agent(batch.alpha_a, batch.alpha_b, batch.n_a, M)
-    lam = per_agent(batch.lam_a, batch.lam_b, batch.n_a, M)
-    args = (x0, v0, alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l, np.full(batch.size, 1e30))
-    kw = dict(dt=batch.dt, n_saves=batch.n_saves, save_every=batch.save_every,
-              snapshot_slot=np.full(batch.size, -1, np.int32), snapshot_stride=1,
-              exit_distance=exit_cutoffs(alpha, lam, batch.n_a, batch.n_b, batch.beta, batch.C, batch.l))  # fmt: skip
+    args, kw = kernel_inputs(T=150.0)
     one = collide.integrate(*args, **kw, lanes=1)
     assert (one["exit_index"][:6] > 0).all() and (one["exit_kind"][:6] == 1).all()
     for lanes in (2, 4):
