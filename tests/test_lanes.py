@@ -99,3 +99,17 @@ def test_lanes_refused_past_the_block_or_outside_the_builds():
         collide.integrate(z, z, np.ones((1, 300)), np.ones((1, 300)), np.array([150]), np.array([150]),
                           np.ones(1), np.ones(1), np.ones(1), np.ones(1), dt=0.01, n_saves=1, save_every=1,
                           snapshot_slot=np.full(1, -1, np.int32), snapshot_stride=1, lanes=2)  # fmt: skip
+
+
+def test_a_batch_refuses_lanes_it_has_no_build_for():
+    from early_exit_case import scatter_and_mill_kwargs
+
+    from sweepengine.specs import CollisionBatch
+
+    kw = scatter_and_mill_kwargs("cpu")
+    assert CollisionBatch(**kw).lanes == 1 and CollisionBatch(**kw, lanes=None).lanes is None
+    for bad in (3, 0, True, "2"):
+        with pytest.raises(ValueError, match="lanes must be one of 1, 2, 4 or None"):
+            CollisionBatch(**kw, lanes=bad)
+    with pytest.raises(ValueError, match="pair_loop 'all'"):
+        CollisionBatch(**kw, lanes=2, pair_loop="serial")
