@@ -69,6 +69,13 @@ from sweepengine.specs import CollisionBatch
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit", "unrelaxed")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
+#: lanes per agent of a round's batch on CUDA (``CollisionBatch.lanes``). None would take as many as
+#: the round's size leaves room for (kernels/launch.py ``lanes_per_agent``: a round of one wave at
+#: one lane as up to two waves at two lanes, each half as long, the early exits' slots refilled);
+#: it stays 1 until that path has run on a GPU against the reference and been timed there
+#: (bench/gpu_lanes.sh; bench/README.md). CPU: always one.
+ROUND_LANES: int | None = 1
+
 #: outcome codes [S] of series [S, K, F] at times [K], keywords flock_radius and relax_residual [S, 2]
 Classify = Callable[..., np.ndarray]
 
@@ -90,8 +97,8 @@ def choose_points(
     systems are used up (``kernels.launch.resident_systems``: threads, registers and blocks per
     SM; or ``resident`` where given), and a second wave doubles it: k = resident systems / (R x
     open cells), at least 1 and at most 15, and no more than the widest open bracket
-    (hi/lo = ``widest``) needs to reach rel_tol in this round. (The round then runs with the lanes
-    per agent that its size leaves room for, ``run_round``: k counts one-lane resident systems.)
+    (hi/lo = ``widest``) needs to reach rel_tol in this round. (k counts one-lane resident
+    systems; ``ROUND_LANES``.)
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
@@ -252,10 +259,7 @@ def run_round(
     flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
     seeds = cell_seeds(base).reshape(-1)[flat]
     kwargs = batch_kwargs(base, flat, engine_seeds(seeds, seed_rule)) | {"lam_a": lam, "lam_b": lam}
-    # lanes per agent as the round's size leaves room for (kernels/launch.py): a round of one
-    # wave at one lane runs as up to two at two lanes, half as long each, the scatters' early
-    # exits refilled (bench/README.md); CPU: one
-    kwargs["lanes"] = None if base.pair_loop == "all" else 1
+    kwargs["lanes"] = ROUND_LANES if base.pair_loop == "all" else 1
     if base.fast_math is not None:
         kwargs["fast_math"] = base.fast_math
     started = time.time()

@@ -454,3 +454,26 @@ def test_a_search_classifies_with_the_flocks_it_relaxed_and_leaves_unrelaxed_cel
             assert "not determined: no replica's flocks relaxed (unrelaxed" in text
             assert "cells without a crossing in [0.1, 3]: 0" in text
             assert "cells left out, no replica's flocks relaxed: 1 (NaN)" in text
+
+
+@pytest.mark.parametrize("round_lanes", [1, None])
+def test_a_round_asks_the_engine_for_round_lanes(monkeypatch, round_lanes):
+    """``search.ROUND_LANES`` reaches the round's batch (None: the engine chooses for the round's
+    size, kernels/launch.py); the stored collisions are what the engine returned for that batch."""
+    import sweepengine.engine as engine
+    from sweepengine import search
+
+    spec = parse_search(SEARCH.replace("T = 100.0", "T = 2.0"))
+    seen = []
+    real = engine.simulate
+
+    def spy(batch, **kw):
+        seen.append(batch.lanes)
+        return real(batch, **kw)
+
+    monkeypatch.setattr(engine, "simulate", spy)
+    monkeypatch.setattr(search, "ROUND_LANES", round_lanes)
+    plan = [(0, 0.2), (0, 0.3)]
+    out = search.run_round(spec, plan, 0, lambda series, times, **kw: np.zeros(series.shape[0], np.int8))
+    assert seen == [round_lanes]
+    assert out["data"]["lam"][1].tolist() == [0.2] * spec.replicas + [0.3] * spec.replicas
