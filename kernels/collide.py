@@ -8,8 +8,9 @@
 #
 # with classical RK4. A thread per agent; on CUDA several small systems share a block
 # (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block. A
-# batch too small to fill the device gives each agent 2 or 4 lanes (``launch.lanes_per_agent``),
-# each summing one part of the agent's pairs, added through one more gather per RK4 stage.
+# batch may give each agent 2 or 4 lanes instead (``lanes``; ``launch.lanes_per_agent`` chooses for
+# a batch too small to fill the device), each summing one part of the agent's pairs, the parts
+# added through one more gather per RK4 stage.
 # At every RK4 stage the block's stage positions are gathered into shared memory (one barrier)
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
@@ -488,7 +489,7 @@ def integrate(
     k_start: int = 0,
     pair_loop: str = "all",
     exponent_ratio: tuple[int, int] | None = None,
-    lanes: int | None = None,
+    lanes: int | None = 1,
 ) -> dict[str, np.ndarray]:
     """Launch ``integrate_collisions`` once for the whole batch; NumPy in, NumPy out.
 
@@ -513,7 +514,7 @@ def integrate(
     one-exponential pair force, valid when every system's 1/l is p/q (ValueError naming the first
     system that is not; kernels/options.py ``exponent_ratio``). ``lanes``: lanes per agent
     (``LANES``); None takes ``launch.lanes_per_agent`` for the batch, or 1 where
-    ``systems_per_block`` or ``block_dim`` is given. More than one lane changes the order in which an
+    ``systems_per_block`` or ``block_dim`` is given (CPU: 1). More than one lane changes the order in which an
     agent's pairs are summed, so records agree with one lane's to round-off, not bit for bit.
     """
     S, M = x0.shape[:2]

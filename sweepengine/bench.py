@@ -94,7 +94,7 @@ class FusedWarp:
         max_registers=None,
         pair_loop="all",
         exponent_ratio=None,
-        lanes=None,
+        lanes=1,
     ):
         import warp as wp
 
