@@ -79,7 +79,7 @@ from sweepengine.kernels.record import record_features
 
 __all__ = ["FEATURE_NAMES", "LANES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
-           "record_buffers", "register_cap", "rk4_coefficients", "run_launch"]  # fmt: skip
+           "record_buffers", "register_cap", "run_launch"]  # fmt: skip
 
 # Tile-sharing kernels need cooperative CPU blocks: without this, Warp forces block_dim = 1 on the
 # CPU and a CPU launch silently runs one thread per block (wrong sums, no error).
@@ -180,14 +180,18 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
         is then the run's save point too.
         """
         b, lane = wp.tid()
-        g = lane / slot_size
-        i = lane - g * slot_size
+        span = slot_size * wp.static(lanes)  # lanes of one system, part-major
+        g = lane / span
+        i = lane - g * span
         part = int(0)  # which part of agent i's pairs this lane sums (lanes > 1)
-        if wp.static(lanes > 1):  # system g spans lanes * slot_size lanes, part-major
-            g = lane / (wp.static(lanes) * slot_size)
-            part = (lane - g * wp.static(lanes) * slot_size) / slot_size
-            i = lane - g * wp.static(lanes) * slot_size - part * slot_size
-        base = g * wp.static(lanes) * slot_size  # the system's first lane; its agents' part-0 lanes
+        base = g * span  # the system's first lane; its agents' part-0 lanes
+        if wp.static(lanes > 1):
+            part = i / slot_size
+            i = i - part * slot_size
+            # where the lane reads its agent's part sums: part p at part_0 + p part_stride (a lane
+            # of no system reads its own slot, which is in range)
+            part_0 = wp.where(g < systems_per_block, base + i, lane)
+            part_stride = wp.where(g < systems_per_block, slot_size, 0)
         lead = part == 0  # the lane that writes agent i's outputs
         s = b * systems_per_block + g
         valid = g < systems_per_block and s < n_systems
@@ -298,10 +302,9 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
                                     f += morse_force(d, Cl, inv_l)
                         if wp.static(lanes > 1):  # the parts' sums, added in part order by every lane
                             ft = wp.tile(f, preserve_type=True)
-                            own = wp.where(g < systems_per_block, base + i, lane)  # in range for idle lanes
-                            f = wp.tile_extract(ft, own)
+                            f = wp.tile_extract(ft, part_0)
                             for other in range(1, wp.static(lanes)):
-                                f += wp.tile_extract(ft, wp.where(g < systems_per_block, own + other * slot_size, lane))
+                                f += wp.tile_extract(ft, part_0 + other * part_stride)
                         kv = self_propulsion(vk, a_i, bs) + lam_i * f
                         kx = vk
                         weight, c = rk4_coefficients(stage)
@@ -531,7 +534,8 @@ def integrate(
             raise ValueError(f"pair_loop='serial' runs on the CPU only, not on {device}")
         from sweepengine.kernels.serial import SCRATCH_ROWS
 
-        kernel = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio, lanes=lanes or 1)
+        lanes = lanes or 1
+        kernel = integrate_kernel(pair_loop=pair_loop, exponent_ratio=exponent_ratio, lanes=lanes)
         spb, B = 1, 1
     else:
         cap = register_cap(fast_math, max_registers)
@@ -583,5 +587,5 @@ def integrate(
         )
         run_launch(launch)
         if arrays:
-            return {**out, "launch": launch, "lanes": lanes or 1}
+            return {**out, "launch": launch, "lanes": lanes}
         return {name: a.numpy() for name, a in out.items()}

@@ -2,8 +2,8 @@
 
 A thread per agent; on CUDA several small systems share a block (the fewest idle lanes), on CPU
 one system per block. ``MAX_BLOCK`` is the most threads a block may hold (and so the most agents
-per system). A batch too small to fill a CUDA device several times over gives each agent several
-lanes (``lanes_per_agent``, kernels/collide.py only), each summing a part of its pairs.
+per system). kernels/collide.py can also give each agent several lanes, each summing a part of its
+pairs; ``lanes_per_agent`` chooses how many for a batch too small to fill a CUDA device.
 """
 
 from __future__ import annotations

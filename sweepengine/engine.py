@@ -401,10 +401,13 @@ def integrate(
     timing = dict(dt=dt, n_saves=n_saves, save_every=save_every, snapshot_stride=snapshot_stride, device=device)
     plain = (tau == 0) & (noise == 0)
     launch = dict(
-        snapshot_slot=slot, fast_math=bool(fast_math), exit_distance=exit_distance, pair_loop=pair_loop, **timing
+        snapshot_slot=slot,
+        fast_math=bool(fast_math),
+        exit_distance=exit_distance,
+        pair_loop=pair_loop,
+        lanes=lanes,
+        **timing,
     )
-    if pair_loop == "all":
-        launch["lanes"] = lanes
     started = time.perf_counter()
     groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
     if plain.all() and len(groups) == 1:

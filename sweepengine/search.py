@@ -259,7 +259,7 @@ def run_round(
     flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
     seeds = cell_seeds(base).reshape(-1)[flat]
     kwargs = batch_kwargs(base, flat, engine_seeds(seeds, seed_rule)) | {"lam_a": lam, "lam_b": lam}
-    kwargs["lanes"] = ROUND_LANES if base.pair_loop == "all" else 1
+    kwargs["lanes"] = ROUND_LANES
     if base.fast_math is not None:
         kwargs["fast_math"] = base.fast_math
     started = time.time()
