@@ -56,7 +56,9 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: integrated until the exit (``exit.SKIP_OUT_OF_RANGE`` off: the engine before out-of-range
 #: swarms left their cross-swarm pairs out, 2026-12-23). "_ratio_l1" is "_ratio" with one lane per
 #: agent in every batch, "_ratio_l2" with two in every batch, "_ratio_auto" with the search's rounds
-#: at the lanes their size leaves room for (``search.ROUND_LANES`` None; 2026-12-24). The fourth
+#: at the lanes their size leaves room for (``search.ROUND_LANES`` None, the default since
+#: 2026-12-24; that day's H200 run timed it, under the two-wave rule since dropped, beside rounds
+#: at one lane, then the default). The fourth
 #: field forces the lanes per agent of every batch, or "auto" for the search's rounds (None: as is).
 VARIANTS = {
     "": (True, (200, 1, 224), True, 1),
@@ -241,7 +243,7 @@ def fig4(
     out["variants_search"] = [t or "_prior" for t in tags]
     # (early exit, tag, engine variant, segment seconds, systems per batch): the engine's segments
     # are ~1 s of wall time each (runner.run_campaign); ``segment_seconds`` adds the engine now at
-    # other lengths, ``systems_per_batch`` with other engine batches than the campaign's 4096
+    # other lengths, ``systems_per_batch`` with other engine batches than the campaign's 8192
     runs = [(False, "", "", 1.0, None)] if baseline else []
     runs += [(True, tag, tag, 1.0, None) for tag in dense_tags]
     runs += [(True, f"_ratio_seg{seg:g}", "_ratio", seg, None) for seg in segment_seconds]

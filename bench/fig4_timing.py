@@ -84,7 +84,7 @@ def campaign_text(smoke: bool, device: str, fast_math: bool = False) -> str:
         text = re.sub(r"seeds = 4", "seeds = 1", text)
         text = re.sub(r"N = \[100\]", "N = [5]", text)
         text = re.sub(r"T = 400.0", "T = 2.0", text)
-        text = re.sub(r"systems_per_batch = 4096", "systems_per_batch = 2", text)
+        text = re.sub(r"systems_per_batch = \d+", "systems_per_batch = 2", text)
         text = re.sub(r"cells_per_unit = 256", "cells_per_unit = 1", text)
     return text
 

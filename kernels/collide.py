@@ -541,7 +541,7 @@ def integrate(
         cap = register_cap(fast_math, max_registers)
         if lanes is None:
             forced = systems_per_block is not None or block_dim is not None
-            lanes = 1 if forced else launch_rules.lanes_per_agent(S, M, device, cap, exit_distance is not None)
+            lanes = 1 if forced else launch_rules.lanes_per_agent(S, M, device, cap)
         if lanes * M > MAX_BLOCK:
             raise ValueError(f"lanes={lanes} x M={M} agents exceeds the kernel's block limit {MAX_BLOCK}")
         kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes)

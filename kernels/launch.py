@@ -101,26 +101,27 @@ def resident_systems(M: int, sm_count: int, registers: int) -> int:
     return int(sm_count) * int(blocks_per_sm(B, registers)) * int(spb)
 
 
-def lanes_per_agent(S: int, M: int, device: str, registers: int, early_exit: bool) -> int:
+def lanes_per_agent(S: int, M: int, device: str, registers: int) -> int:
     """Lanes per agent for a batch of S systems of M padded agents on ``device``: 1 on a CPU,
     ``cuda_lanes`` on CUDA."""
     dev = wp.get_device(device)
-    return cuda_lanes(S, M, dev.sm_count, registers, early_exit) if dev.is_cuda else 1
+    return cuda_lanes(S, M, dev.sm_count, registers) if dev.is_cuda else 1
 
 
-def cuda_lanes(S: int, M: int, sm_count: int, registers: int, early_exit: bool) -> int:
+def cuda_lanes(S: int, M: int, sm_count: int, registers: int) -> int:
     """Lanes per agent on a CUDA device of ``sm_count`` SMs, for S systems of M padded agents.
 
-    With L lanes an agent's pair sum is split in L parts, so a system steps up to L times faster
-    while the device's throughput stays what it was: L times fewer systems are resident
-    (``resident_systems`` of L M lanes). A batch that fills the device once or more gains nothing;
-    one that fills it less gains up to L. The largest L in ``LANES`` with L M <= MAX_BLOCK whose
-    resident systems hold the batch in one wave, or in two with early exit, where the slots of the
-    systems that exit early (most scatters, at ~1/4 of T) take the second wave's. A λ_min search
-    round (one wave at one lane per agent, ``search.choose_points``) is the case this is for.
+    With L lanes an agent's pair sum is split in L parts, so a system steps faster while L times
+    fewer systems are resident (``resident_systems`` of L M lanes). A batch that fills the device
+    once or more gains nothing; one that fills it less steps each system faster (measured on an
+    H200, N = 100 + 100, 264 systems: 1.31x the one-lane steps a second at two lanes; bench/README.md
+    "Lanes per agent"). The largest L in ``LANES`` with L M <= MAX_BLOCK whose resident systems hold
+    the batch in one wave. Not two: a λ_min search round of 512 such collisions at two lanes (two
+    waves of 264) took as long as at one (1.37 s against 1.34 s), as more than half of a round's
+    collisions are captured and run to T, so the early exits' slots cannot shorten it.
     """
     best = 1
     for L in LANES:
-        if L * M <= MAX_BLOCK and S <= (2 if early_exit else 1) * resident_systems(L * M, sm_count, registers):
+        if L * M <= MAX_BLOCK and S <= resident_systems(L * M, sm_count, registers):
             best = L
     return best

@@ -69,12 +69,11 @@ from sweepengine.specs import CollisionBatch
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit", "unrelaxed")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
-#: lanes per agent of a round's batch on CUDA (``CollisionBatch.lanes``). None would take as many as
-#: the round's size leaves room for (kernels/launch.py ``lanes_per_agent``: a round of one wave at
-#: one lane as up to two waves at two lanes, each half as long, the early exits' slots refilled);
-#: it stays 1 until that path has run on a GPU against the reference and been timed there
-#: (bench/gpu_lanes.sh; bench/README.md). CPU: always one.
-ROUND_LANES: int | None = 1
+#: lanes per agent of a round's batch on CUDA (``CollisionBatch.lanes``): None, as many as fit the
+#: round in one wave (kernels/launch.py ``lanes_per_agent``). A Fig.-4 round (512 collisions of
+#: N = 100 + 100) fills the device at one lane and keeps it; a round of up to 264 such collisions
+#: takes two, each stepping 1.31x as fast (H200, bench/README.md "Lanes per agent"). CPU: one.
+ROUND_LANES: int | None = None
 
 #: outcome codes [S] of series [S, K, F] at times [K], keywords flock_radius and relax_residual [S, 2]
 Classify = Callable[..., np.ndarray]

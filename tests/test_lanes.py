@@ -15,24 +15,27 @@ from sweepengine.kernels.reference import agent_mask, integrate_reference
 DEVICES = device_params()
 
 
-def test_lanes_fill_the_device_once_or_twice_with_early_exit():
+def test_lanes_fill_the_device_in_one_wave():
     """H100/H200 (132 SMs), 64 registers (the fast build): an N = 100 + 100 system (M = 200) has 528
-    resident systems at one lane and 264 at two. A λ_min search round of 512 collisions with early
-    exit takes two lanes; the same batch without early exit, and any batch over 528, one; four
-    lanes would need 800 threads a system, over MAX_BLOCK. Small systems take four."""
+    resident systems at one lane and 264 at two. A batch of up to 264 takes two lanes; a λ_min
+    search round of 512 collisions, or any batch over 264, one (two waves at two lanes were no
+    faster there: bench/README.md); four lanes would need 800 threads a system, over MAX_BLOCK.
+    Small systems take four while 4 M threads a system still fit one wave."""
     assert resident_systems(200, 132, 64) == 528 and resident_systems(400, 132, 64) == 264
-    assert cuda_lanes(512, 200, 132, 64, early_exit=True) == 2
-    assert cuda_lanes(528, 200, 132, 64, early_exit=True) == 2
-    assert cuda_lanes(529, 200, 132, 64, early_exit=True) == 1
-    assert cuda_lanes(512, 200, 132, 64, early_exit=False) == 1
-    assert cuda_lanes(264, 200, 132, 64, early_exit=False) == 2
-    assert cuda_lanes(16384, 200, 132, 64, early_exit=True) == 1  # the dense Fig.-4 batches
-    assert cuda_lanes(100, 20, 132, 64, early_exit=False) == 4
-    assert cuda_lanes(100, 400, 132, 64, early_exit=True) == 1  # 2 x 400 > MAX_BLOCK
+    assert cuda_lanes(264, 200, 132, 64) == 2
+    assert cuda_lanes(265, 200, 132, 64) == 1
+    assert cuda_lanes(512, 200, 132, 64) == 1  # the Fig.-4 search round
+    assert cuda_lanes(16384, 200, 132, 64) == 1  # the dense Fig.-4 batches
+    assert cuda_lanes(100, 20, 132, 64) == 4
+    assert cuda_lanes(100, 400, 132, 64) == 1  # 2 x 400 > MAX_BLOCK
     for S in (1, 50, 300, 1000, 5000):
         for M in (20, 23, 100, 200, 256, 400):
-            L = cuda_lanes(S, M, 132, 64, early_exit=True)
+            L = cuda_lanes(S, M, 132, 64)
             assert L in LANES and L * M <= MAX_BLOCK
+            assert L == 1 or S <= resident_systems(L * M, 132, 64)  # one wave
+            if L < max(LANES):  # the next lane count would not fit one wave or one block
+                nxt = LANES[LANES.index(L) + 1]
+                assert nxt * M > MAX_BLOCK or S > resident_systems(nxt * M, 132, 64)
 
 
 @pytest.mark.parametrize("fast_math", [False, True])
