@@ -55,11 +55,10 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: "_ratio_b416" of 2026-12-23 is "_ratio" now.) "_ratio_noskip" is "_ratio" with every pair
 #: integrated until the exit (``exit.SKIP_OUT_OF_RANGE`` off: the engine before out-of-range
 #: swarms left their cross-swarm pairs out, 2026-12-23). "_ratio_l1" is "_ratio" with one lane per
-#: agent in every batch, "_ratio_l2" with two in every batch, "_ratio_auto" with the search's rounds
-#: at the lanes their size leaves room for (``search.ROUND_LANES`` None, the default since
-#: 2026-12-24; that day's H200 run timed it, under the two-wave rule since dropped, beside rounds
-#: at one lane, then the default). The fourth
-#: field forces the lanes per agent of every batch, or "auto" for the search's rounds (None: as is).
+#: agent in every batch, "_ratio_l2" with two in every batch. (A "_ratio_auto" variant, the
+#: search's rounds at ``launch.lanes_per_agent`` while rounds ran one lane, timed on 2026-12-24
+#: under the two-wave rule since dropped, is "_ratio" now that rounds take the engine's choice.)
+#: The fourth field forces the lanes per agent of every batch (None: the engine's choice).
 VARIANTS = {
     "": (True, (200, 1, 224), True, 1),
     "_ratio": (False, None, True, None),
@@ -67,10 +66,9 @@ VARIANTS = {
     "_ratio_noskip": (False, None, False, None),
     "_ratio_l1": (False, None, True, 1),
     "_ratio_l2": (False, None, True, 2),
-    "_ratio_auto": (False, None, True, "auto"),
 }
 VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip",
-                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2", "ratio_auto": "_ratio_auto"}  # fmt: skip
+                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2"}  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -78,22 +76,18 @@ def engine_as(
     two_exponentials: bool = False,
     shape: tuple[int, int, int] | None = None,
     skip: bool = True,
-    lanes: int | str | None = None,
+    lanes: int | None = None,
 ):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
     systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
-    system exits, and/or ``lanes`` lanes per agent in every batch ("auto": the search's rounds take
-    ``launch.lanes_per_agent``). Benchmark switches only."""
+    system exits, and/or ``lanes`` lanes per agent in every batch. Benchmark switches only."""
     from sweepengine import engine
-    from sweepengine import search as search_rules
     from sweepengine.kernels import collide
     from sweepengine.kernels import exit as exit_rules
 
-    integrate, round_lanes = collide.integrate, search_rules.ROUND_LANES
-    if lanes == "auto":
-        search_rules.ROUND_LANES = None
-    elif lanes is not None:
+    integrate = collide.integrate
+    if lanes is not None:
 
         def forced(*args, **kw):  # every block-loop launch of the engine, whatever its batch asks
             if kw.get("pair_loop", "all") == "all":
@@ -119,7 +113,6 @@ def engine_as(
         engine.exponent_ratio = found
         exit_rules.SKIP_OUT_OF_RANGE = skipping
         collide.integrate = integrate
-        search_rules.ROUND_LANES = round_lanes
         if launch is not None:
             launch.cuda_launch_shape = default
 
@@ -130,7 +123,7 @@ def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all"
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
-    # the one- and two-lane kernels (a search round of ``ratio_auto`` takes two lanes)
+    # the one- and two-lane kernels (``ratio_l2`` runs two in every batch)
     for ee, two, lanes in itertools.product((False, True), (False, True), (1, 2)):
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip

@@ -3,8 +3,8 @@
 # ``lanes_per_agent``): the CUDA tests of the lanes and of the kernels they touch; the Fig.-4 cell's
 # dense run without early exit (the baseline), with early exit as the campaign is, at two lanes
 # (ratio_l2) and in batches of 4096 (the campaign's size before 2026-12-24); the lambda_min(theta)
-# search as the engine runs it and with its rounds at lanes_per_agent (ratio_auto; ROUND_LANES
-# None, the default since 2026-12-24: the same unless a rule changes); then the pair throughput at
+# search as the engine runs it and with two lanes in every round (ratio_l2; the 05:49 run below timed
+# this as ratio_auto, rounds at lanes_per_agent under the two-wave rule); then the pair throughput at
 # N = 100 per swarm, one and two lanes, below one wave (S = 264) and far above it (S = 16384).
 # Run 2026-12-24 05:49 UTC on an H200 (bench/README.md "Lanes per agent"). Results under $OUT: gpu.txt,
 # cuda-tests.log, early-exit-gpu.json, block-shape-lanes-264.json, block-shape-lanes-16384.json.
@@ -13,7 +13,7 @@ here=$(cd "$(dirname "$0")" && pwd)
 export OUT PYTHONUNBUFFERED=1
 TESTS="tests/test_lanes.py tests/test_exponent_ratio.py tests/test_early_exit.py" TESTS_S=${TESTS_S:-100} \
   bash "$here/gpu_ratio.sh" tests
-VARIANTS="ratio ratio_auto" DENSE_VARIANTS=${DENSE_VARIANTS:-"ratio ratio_l2"} \
+VARIANTS="ratio ratio_l2" DENSE_VARIANTS=${DENSE_VARIANTS:-"ratio ratio_l2"} \
   FIG4_ARGS=${FIG4_ARGS:-"--systems-per-batch 4096"} EARLY_S=${EARLY_S:-330} bash "$here/gpu_ratio.sh" fig4
 ( export SWEEPENGINE_SRC=/tmp/se-lanes; source "$here/gpu_env.sh"
   for S in 264 16384; do

@@ -69,12 +69,6 @@ from sweepengine.specs import CollisionBatch
 STATUS = ("open", "converged", "captures_at_low", "scatters_at_high", "round_limit", "unrelaxed")
 STATE_VARIABLES = ("cell", "lam", "outcome")  # of a stored round: all that a cell's bracket needs
 
-#: lanes per agent of a round's batch on CUDA (``CollisionBatch.lanes``): None, as many as fit the
-#: round in one wave (kernels/launch.py ``lanes_per_agent``). A Fig.-4 round (512 collisions of
-#: N = 100 + 100) fills the device at one lane and keeps it; a round of up to 264 such collisions
-#: takes two, each stepping 1.31x as fast (H200, bench/README.md "Lanes per agent"). CPU: one.
-ROUND_LANES: int | None = None
-
 #: outcome codes [S] of series [S, K, F] at times [K], keywords flock_radius and relax_residual [S, 2]
 Classify = Callable[..., np.ndarray]
 
@@ -97,7 +91,7 @@ def choose_points(
     SM; or ``resident`` where given), and a second wave doubles it: k = resident systems / (R x
     open cells), at least 1 and at most 15, and no more than the widest open bracket
     (hi/lo = ``widest``) needs to reach rel_tol in this round. (k counts one-lane resident
-    systems; ``ROUND_LANES``.)
+    systems; ``run_round`` leaves the lanes per agent to the engine.)
     """
     if spec.points_per_round is not None:
         return spec.points_per_round
@@ -258,7 +252,11 @@ def run_round(
     flat = np.ravel_multi_index([idx[a] for a in base.grid_axes], base.shape)
     seeds = cell_seeds(base).reshape(-1)[flat]
     kwargs = batch_kwargs(base, flat, engine_seeds(seeds, seed_rule)) | {"lam_a": lam, "lam_b": lam}
-    kwargs["lanes"] = ROUND_LANES
+    # lanes per agent: as many as fit the round in one wave (kernels/launch.py ``lanes_per_agent``).
+    # A Fig.-4 round (512 collisions of N = 100 + 100) fills the device at one lane and keeps it; a
+    # round of up to 264 such collisions takes two, each stepping 1.31x as fast (H200, bench/README.md
+    # "lanes per agent"). CPU: one.
+    kwargs["lanes"] = None
     if base.fast_math is not None:
         kwargs["fast_math"] = base.fast_math
     started = time.time()

@@ -456,10 +456,9 @@ def test_a_search_classifies_with_the_flocks_it_relaxed_and_leaves_unrelaxed_cel
             assert "cells left out, no replica's flocks relaxed: 1 (NaN)" in text
 
 
-@pytest.mark.parametrize("round_lanes", [1, None])
-def test_a_round_asks_the_engine_for_round_lanes(monkeypatch, round_lanes):
-    """``search.ROUND_LANES`` reaches the round's batch (None: the engine chooses for the round's
-    size, kernels/launch.py); the stored collisions are what the engine returned for that batch."""
+def test_a_round_leaves_its_lanes_to_the_engine(monkeypatch):
+    """A round's batch asks for lanes=None (the engine chooses for the round's size,
+    kernels/launch.py); the stored collisions are what the engine returned for that batch."""
     import sweepengine.engine as engine
     from sweepengine import search
 
@@ -472,8 +471,7 @@ def test_a_round_asks_the_engine_for_round_lanes(monkeypatch, round_lanes):
         return real(batch, **kw)
 
     monkeypatch.setattr(engine, "simulate", spy)
-    monkeypatch.setattr(search, "ROUND_LANES", round_lanes)
     plan = [(0, 0.2), (0, 0.3)]
     out = search.run_round(spec, plan, 0, lambda series, times, **kw: np.zeros(series.shape[0], np.int8))
-    assert seen == [round_lanes]
+    assert seen == [None]
     assert out["data"]["lam"][1].tolist() == [0.2] * spec.replicas + [0.3] * spec.replicas
