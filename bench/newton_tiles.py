@@ -9,10 +9,10 @@ never leaves the streaming multiprocessor and no atomic is used, so the sums kee
 
 - each system occupies W whole warps (agent i in lane i % 32 of warp i // 32; lanes past the
   system's n agents sit at a far position, where every pair force is exactly 0);
-- warp w evaluates its **diagonal tile** (pairs inside the warp at lane offsets 1..16) and the
-  off-diagonal tiles with warps w+1 .. w+D (mod W), D = (W - 1) // 2, plus w + W/2 for w < W/2
-  when W is even: each unordered pair of agents exactly once (offset 16 of a diagonal tile: once
-  per direction, no reaction);
+- warp w evaluates its **diagonal tile** (its c agents on a circle of c lanes, offsets
+  1..(c - 1) // 2, and c / 2 for even c) and the off-diagonal tiles with warps w+1 .. w+D
+  (mod W), D = (W - 1) // 2, plus w + W/2 for w < W/2 when W is even: each unordered pair of
+  agents exactly once (offset c / 2 of a diagonal tile: once per direction, no reaction);
 - in a tile, lane l holds its own agent's force and a **guest accumulator** for agent
   (l + s) % 32 of the other warp at step s, which moves one lane down after every step
   (``__shfl_sync``): after a full round it is back in its agent's lane;
@@ -187,21 +187,33 @@ def make_tiles(W: int, rotate: bool = False, emulate: bool = False):
         for _rep in range(reps):
             xt = wp.tile(x, preserve_type=True)
             f = wp.vec2(0.0, 0.0)
-            # diagonal tile: offsets 1..15 with the guest's reaction, 16 once per direction
+            # diagonal tile: the warp's c agents on a circle of c lanes, offsets 1..H = (c - 1) // 2
+            # with the guest's reaction, and offset c / 2 (even c) once per direction; the guest's
+            # position travels with its sum (one system per warp at N = 10 uses 10 steps, not 16)
+            c = wp.clamp(n - w * 32, 0, 32)
+            H = (c - 1) / 2
+            nxt = wp.where(l + 1 < c, l + 1, 0)
+            if l >= c:
+                nxt = l  # a padded lane keeps its own (far, force-free) values
+            home = wp.where(l < c, (l + c - H - 1) % wp.max(c, 1), l)  # lane holding agent l's guest sum
             guest = wp.vec2(0.0, 0.0)
-            xg = x  # rotate: the guest's position
-            if wp.static(rotate):
-                xg = lane_swap(x, down, own)
-            for st in range(1, 16):
-                if wp.static(not rotate):
-                    xg = wp.tile_extract(xt, own + ((l + st) & 31))
-                force = pair_force(xg - x, C_over_l)
-                f += force
-                guest = lane_swap(guest - force, down, own)
-                if wp.static(rotate):
-                    xg = lane_swap(xg, down, own)
-            f += pair_force(wp.tile_extract(xt, own + ((l + 16) & 31)) - x, C_over_l)
-            f += lane_swap(guest, (l + 16) & 31, own)  # lane l + 16 holds agent l's guest sum
+            xg = lane_swap(x, nxt, own)
+            if wp.static(emulate):  # block-wide swaps: every warp takes the most steps, masked
+                for st in range(15):
+                    on = st < H
+                    force = wp.where(on, pair_force(xg - x, C_over_l), wp.vec2(0.0, 0.0))
+                    f += force
+                    guest = wp.where(on, lane_swap(guest - force, nxt, own), guest)
+                    xg = wp.where(on, lane_swap(xg, nxt, own), xg)
+            else:
+                for _st in range(H):  # warp-uniform
+                    force = pair_force(xg - x, C_over_l)
+                    f += force
+                    guest = lane_swap(guest - force, nxt, own)
+                    xg = lane_swap(xg, nxt, own)
+            if c % 2 == 0 and c > 0:
+                f += pair_force(xg - x, C_over_l)  # offset c / 2: agent (l + c / 2) % c
+            f += lane_swap(guest, home, own)
             sums = guest_vec()
             for t in range(wp.static(len(plan))):
                 # tile_plan's entry t: offset t + 1; the halved one (even W) only for warps w < W/2,
