@@ -306,13 +306,20 @@ class Case:
         return float(np.abs(f - ref).max() / np.abs(ref).max())
 
     def time(self, seconds: float, repeats: int = 3) -> dict:
-        self.launch(2, 1e-7)  # compile and warm up
-        wp.synchronize_device(self.device)
-        t0 = time.perf_counter()
+        """Best of ``repeats`` launches of about ``seconds`` each (reps doubled from 16 until a
+        launch takes a quarter of it, then scaled), compile and first touch before the clock."""
         self.launch(2, 1e-7)
-        wp.synchronize_device(self.device)
-        per_rep = max((time.perf_counter() - t0) / 2, 1e-6)
-        reps = max(2, int(seconds / per_rep))
+        reps = 16
+        while True:
+            wp.synchronize_device(self.device)
+            t0 = time.perf_counter()
+            self.launch(reps, 1e-7)
+            wp.synchronize_device(self.device)
+            elapsed = time.perf_counter() - t0
+            if elapsed >= seconds / 4:
+                break
+            reps *= 2
+        reps = max(2, int(reps * seconds / elapsed))
         best = np.inf
         for _ in range(repeats):
             t0 = time.perf_counter()
