@@ -42,8 +42,9 @@ import numpy as np
 import warp as wp
 
 from sweepengine.bench import write_results
-from sweepengine.kernels.forces import LOG2E, exp2_approx, morse_force_from, rsqrt_approx
+from sweepengine.kernels.forces import LOG2E, make_morse_force_ratio
 from sweepengine.kernels.launch import cuda_launch_shape
+from sweepengine.kernels.reference import interaction_forces
 
 wp.config.enable_cpu_blocks = True  # cooperative CPU blocks for the emulated tiles (kernels/collide.py)
 
@@ -53,14 +54,8 @@ KINDS = ("direct", "tiles", "tiles_rotate")  # the engine's loop; warp tiles, gu
 FAR = 1.0e18  # position of a lane past a system's agents: its pair forces are exactly 0
 
 
-@wp.func
-def pair_force(d: wp.vec2, C_over_l: float):
-    """The engine's exponent-ratio Morse force at p/q = 4/3 on scaled d (kernels/collide.py)."""
-    r2 = d[0] * d[0] + (d[1] * d[1] + 1.0e-30)
-    rinv = rsqrt_approx(r2)
-    u = exp2_approx(-(r2 * rinv))
-    u3 = u * u * u
-    return morse_force_from(d, rinv, u3, u3 * u, C_over_l)
+#: the engine's exponent-ratio Morse force at p/q = 4/3 on scaled d (kernels/collide.py)
+pair_force = make_morse_force_ratio(4, 3)
 
 
 @wp.func_native(
@@ -183,19 +178,19 @@ def make_tiles(W: int, rotate: bool = False, emulate: bool = False):
         base = g * wp.static(32 * W)
         own = base + w * 32  # this warp's first lane
         down = (l + 1) & 31  # the lane the guest sums come from at each step
+        # diagonal tile: the warp's c agents on a circle of c lanes, offsets 1..H = (c - 1) // 2
+        # with the guest's reaction, and offset c / 2 (even c) once per direction; the guest's
+        # position travels with its sum (one system per warp at N = 10 uses 10 steps, not 16)
+        c = wp.clamp(n - w * 32, 0, 32)
+        H = (c - 1) / 2
+        nxt = wp.where(l + 1 < c, l + 1, 0)
+        if l >= c:
+            nxt = l  # a padded lane keeps its own (far, force-free) values
+        home = wp.where(l < c, (l + c - H - 1) % wp.max(c, 1), l)  # lane holding agent l's guest sum
         f = wp.vec2(0.0, 0.0)
         for _rep in range(reps):
             xt = wp.tile(x, preserve_type=True)
             f = wp.vec2(0.0, 0.0)
-            # diagonal tile: the warp's c agents on a circle of c lanes, offsets 1..H = (c - 1) // 2
-            # with the guest's reaction, and offset c / 2 (even c) once per direction; the guest's
-            # position travels with its sum (one system per warp at N = 10 uses 10 steps, not 16)
-            c = wp.clamp(n - w * 32, 0, 32)
-            H = (c - 1) / 2
-            nxt = wp.where(l + 1 < c, l + 1, 0)
-            if l >= c:
-                nxt = l  # a padded lane keeps its own (far, force-free) values
-            home = wp.where(l < c, (l + c - H - 1) % wp.max(c, 1), l)  # lane holding agent l's guest sum
             guest = wp.vec2(0.0, 0.0)
             xg = lane_swap(x, nxt, own)
             if wp.static(emulate):  # block-wide swaps: every warp takes the most steps, masked
@@ -248,17 +243,11 @@ def make_tiles(W: int, rotate: bool = False, emulate: bool = False):
 
 
 def reference_forces(xs: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Float64 forces [S, M, 2] of scaled positions xs [S, M, 2]: sum_j e_ij (e^{-r} - C/l e^{-r/l})."""
-    out = np.zeros(xs.shape, dtype=np.float64)
-    for s in range(xs.shape[0]):
-        x = xs[s, : n[s]].astype(np.float64) / SCALE
-        d = x[None, :, :] - x[:, None, :]  # d[i, j] = x_j - x_i
-        r = np.sqrt((d**2).sum(-1))
-        np.fill_diagonal(r, 1.0)
-        mag = np.exp(-r) - C / L * np.exp(-r / L)
-        np.fill_diagonal(mag, 0.0)
-        out[s, : n[s]] = (d / r[..., None] * mag[..., None]).sum(1)
-    return out
+    """Float64 forces [S, M, 2] on the agents of scaled positions xs [S, M, 2] (n [S] agents each):
+    the NumPy reference ``kernels.reference.interaction_forces`` in unscaled units, whose unit
+    vectors and magnitudes the kernels' scaled-unit forces are."""
+    mask = np.arange(xs.shape[1])[None, :] < np.asarray(n)[:, None]
+    return interaction_forces(xs.astype(np.float64) / SCALE, mask, C, L)
 
 
 def flock_positions(S: int, M: int, rng: np.random.Generator) -> np.ndarray:

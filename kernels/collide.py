@@ -64,12 +64,10 @@ from sweepengine.kernels.exit import (
 )
 from sweepengine.kernels.forces import (
     LOG2E,
-    exp2_approx,
+    make_morse_force_ratio,
     morse_force,
     morse_force_fast,
-    morse_force_from,
     rk4_coefficients,
-    rsqrt_approx,
     self_propulsion,
 )
 from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
@@ -97,26 +95,7 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
     contiguous part of the agent's pairs; the parts' forces are added in lane order through one
     more block-wide gather per stage, and every lane of an agent steps the same state."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
-    n_low = min(p_rep, q_att) - 1  # multiplications: u -> u^min(p, q) -> u^max(p, q)
-    n_high = abs(p_rep - q_att)
-    att_is_low = q_att <= p_rep
-
-    @wp.func
-    def morse_force_ratio(d: wp.vec2, C_over_l: float):
-        """``morse_force`` in the exponent-ratio form, d in scaled units a (r_j - r_i), a = log2(e)/q:
-        u = 2^{-|d|} = e^{-r/q} by one exp2, the two exponentials its powers (``_make_integrate``)."""
-        r2 = d[0] * d[0] + (d[1] * d[1] + 1.0e-30)  # two fused multiply-adds, not dot + add
-        rinv = rsqrt_approx(r2)
-        u = exp2_approx(-(r2 * rinv))
-        low = u
-        for _m in range(wp.static(n_low)):
-            low = low * u
-        high = low
-        for _m in range(wp.static(n_high)):
-            high = high * u
-        if wp.static(att_is_low):
-            return morse_force_from(d, rinv, low, high, C_over_l)
-        return morse_force_from(d, rinv, high, low, C_over_l)
+    morse_force_ratio = make_morse_force_ratio(p_rep, q_att)
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),

@@ -69,6 +69,33 @@ def morse_force_from(d: wp.vec2, rinv: float, e_att: float, e_rep: float, C_over
     return d * ((e_att - C_over_l * e_rep) * rinv)
 
 
+def make_morse_force_ratio(p: int, q: int):
+    """``morse_force`` in the fast build's exponent-ratio form for 1/l = p/q (kernels/options.py
+    ``exponent_ratio``), as a Warp function of (d, C/l), d in scaled units a (r_j - r_i) with
+    a = log2(e)/q: u = 2^{-|d|} = e^{-r/q} by one exp2, e^{-r} = u^q and e^{-r/l} = u^p by
+    max(p, q) - 1 multiplications; rsqrt and exp2 are its two special-function ops a pair."""
+    n_low = min(p, q) - 1  # multiplications: u -> u^min(p, q) -> u^max(p, q)
+    n_high = abs(p - q)
+    att_is_low = q <= p
+
+    @wp.func
+    def morse_force_ratio(d: wp.vec2, C_over_l: float):
+        r2 = d[0] * d[0] + (d[1] * d[1] + 1.0e-30)  # two fused multiply-adds, not dot + add
+        rinv = rsqrt_approx(r2)
+        u = exp2_approx(-(r2 * rinv))
+        low = u
+        for _m in range(wp.static(n_low)):
+            low = low * u
+        high = low
+        for _m in range(wp.static(n_high)):
+            high = high * u
+        if wp.static(att_is_low):
+            return morse_force_from(d, rinv, low, high, C_over_l)
+        return morse_force_from(d, rinv, high, low, C_over_l)
+
+    return morse_force_ratio
+
+
 @wp.func
 def rk4_coefficients(stage: int):
     """Classical RK4 at stage 0..3: (weight of k_stage in the step's sum, 1, 2, 2, 1; c of the next
