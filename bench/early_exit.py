@@ -58,17 +58,20 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: agent in every batch, "_ratio_l2" with two in every batch. (A "_ratio_auto" variant, the
 #: search's rounds at ``launch.lanes_per_agent`` while rounds ran one lane, timed on 2026-12-24
 #: under the two-wave rule since dropped, is "_ratio" now that rounds take the engine's choice.)
-#: The fourth field forces the lanes per agent of every batch (None: the engine's choice).
+#: "_tiles" is "_ratio" with pair_loop "tiles" in every block-loop batch (Newton's third law in warp
+#: tiles, kernels/tiles.py). The fourth field forces the lanes per agent of every batch (None: the
+#: engine's choice), the fifth the pair loop (None: the campaign's).
 VARIANTS = {
-    "": (True, (200, 1, 224), True, 1),
-    "_ratio": (False, None, True, None),
-    "_ratio_b224": (False, (200, 1, 224), True, 1),
-    "_ratio_noskip": (False, None, False, None),
-    "_ratio_l1": (False, None, True, 1),
-    "_ratio_l2": (False, None, True, 2),
+    "": (True, (200, 1, 224), True, 1, None),
+    "_ratio": (False, None, True, None, None),
+    "_ratio_b224": (False, (200, 1, 224), True, 1, None),
+    "_ratio_noskip": (False, None, False, None, None),
+    "_ratio_l1": (False, None, True, 1, None),
+    "_ratio_l2": (False, None, True, 2, None),
+    "_tiles": (False, None, True, None, "tiles"),
 }
 VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip",
-                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2"}  # fmt: skip
+                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2", "tiles": "_tiles"}  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -77,21 +80,26 @@ def engine_as(
     shape: tuple[int, int, int] | None = None,
     skip: bool = True,
     lanes: int | None = None,
+    pair_loop: str | None = None,
 ):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
     systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
-    system exits, and/or ``lanes`` lanes per agent in every batch. Benchmark switches only."""
+    system exits, and/or ``lanes`` lanes per agent in every batch, and/or ``pair_loop`` instead of
+    "all" in every block-loop batch. Benchmark switches only."""
     from sweepengine import engine
     from sweepengine.kernels import collide
     from sweepengine.kernels import exit as exit_rules
 
     integrate = collide.integrate
-    if lanes is not None:
+    if lanes is not None or pair_loop is not None:
 
         def forced(*args, **kw):  # every block-loop launch of the engine, whatever its batch asks
             if kw.get("pair_loop", "all") == "all":
-                kw["lanes"] = lanes
+                if pair_loop is not None:
+                    kw["pair_loop"] = pair_loop
+                if lanes is not None:
+                    kw["lanes"] = lanes
             return integrate(*args, **kw)
 
         collide.integrate = forced
@@ -123,11 +131,12 @@ def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all"
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
-    # the one- and two-lane kernels (``ratio_l2`` runs two in every batch)
-    for ee, two, lanes in itertools.product((False, True), (False, True), (1, 2)):
+    # the one- and two-lane kernels (``ratio_l2`` runs two in every batch), and the tiles'
+    for ee, two, lanes, loop in [*itertools.product((False, True), (False, True), (1, 2), (None,)),
+                                 (False, False, None, "tiles"), (True, False, None, "tiles")]:  # fmt: skip
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        with engine_as(two_exponentials=two, lanes=lanes):
+        with engine_as(two_exponentials=two, lanes=lanes, pair_loop=loop):
             simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -229,7 +238,7 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes")
+    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop")
     out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
@@ -363,7 +372,8 @@ def main(argv: list[str] | None = None) -> int:
             help=f"fig4 with --fast-math: the engines {what} is timed with: prior (the earlier records' engine; "
             "also the baseline without early exit), ratio (the engine now: the exponent-ratio pair force, 2 N = 100 "
             "systems per 416-thread block), ratio_b224 (the ratio form, 1 system per 224-thread block), "
-            "ratio_noskip (the engine now with every pair integrated until a system exits)",
+            "ratio_noskip (the engine now with every pair integrated until a system exits), tiles (ratio with "
+            "pair_loop 'tiles': Newton's third law in warp tiles)",
         )
     p.add_argument("--search-k", type=int, nargs="+", default=[],
                    help="fig4: also the search (engine now) at these fixed k = points_per_round")  # fmt: skip

@@ -19,9 +19,8 @@
 # swarms are out of each other's reach (kernels/exit.py). Two builds of the same
 # source: accurate (IEEE exp/sqrt/division) and fast_math (CUDA --use_fast_math, rsqrt, exp2),
 # the fast one also in an exponent-ratio form for 1/l = p/q: one exp2 per pair (docs/physics.md §1).
-# Every ordered pair is evaluated by its receiving agent: a Newton's-third-law variant (each pair
-# once, the reaction scattered through atomics) ran at 0.25-0.7x of this loop on an H100 and was
-# removed (bench/README.md); on the CPU, kernels/serial.py applies the third law per thread.
+# Every ordered pair is evaluated by its receiving agent, or with pair_loop "tiles" each pair once
+# in warp tiles (kernels/tiles.py); on the CPU, kernels/serial.py applies the third law per thread.
 #
 # Reference publications
 #   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
@@ -74,6 +73,7 @@ from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shap
 from sweepengine.kernels.options import LANES, PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, TILE_SKIP, make_newton_forces, warps_of
 
 __all__ = ["FEATURE_NAMES", "LANES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
@@ -86,16 +86,22 @@ wp.config.quiet = True
 wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
 
 
-def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int = 1):
+def _make_integrate(
+    fast: bool, ratio: tuple[int, int] | None = None, lanes: int = 1, warps: int = 0, emulate: bool = False
+):
     """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
     ``ratio`` = (p, q) (fast only, which ``integrate_kernel`` checks; kernels/options.py
     ``exponent_ratio``) its one-exponential form for systems with 1/l = p/q: u = e^{-r/q} by one
     exp2, e^{-r} = u^q and e^{-r/l} = u^p by max(p, q) - 1 multiplications, two special-function
     ops per pair instead of three. ``lanes`` (``LANES``): lanes per agent, each summing one
     contiguous part of the agent's pairs; the parts' forces are added in lane order through one
-    more block-wide gather per stage, and every lane of an agent steps the same state."""
+    more block-wide gather per stage, and every lane of an agent steps the same state. ``warps`` > 0:
+    pair_loop "tiles" (kernels/tiles.py) for slots of 32 warps lanes, ``emulate`` its CPU build."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
     morse_force_ratio = make_morse_force_ratio(p_rep, q_att)
+    tiled = warps > 0
+    if tiled:
+        newton_forces = make_newton_forces(warps, fast, morse_force_ratio if ratio is not None else None, emulate)
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -185,6 +191,7 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
         inv_l = 1.0 / ls
         nlog2e = wp.static(-LOG2E)  # e^{-r} = 2^{-r log2 e}
         nlog2e_l = nlog2e / ls
+        pp = wp.vec3(Cl, wp.where(wp.static(fast), nlog2e, inv_l), nlog2e_l)  # kernels/tiles.py make_pair_force
         bs = beta[sr]
         h = dt
         x = wp.vec2(0.0, 0.0)
@@ -235,6 +242,9 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
                     size = ((nj + wp.static(lanes) - 1) / wp.static(lanes) + 1) / 2 * 2
                     j0 = j0 + part * size
                     nj = wp.max(wp.min(nj - part * size, size), 0)
+                tile_mode = wp.where(own_only == 1, TILE_OWN, TILE_ALL)  # pair_loop "tiles"
+                if nj == 0:
+                    tile_mode = TILE_SKIP
                 for _step in range(save_every):
                     # classical RK4; stage positions gathered into a block-wide tile at each stage
                     # (one barrier-synchronised gather per stage, nothing else leaves registers).
@@ -252,33 +262,37 @@ def _make_integrate(fast: bool, ratio: tuple[int, int] | None = None, lanes: int
                         xs = xk
                         if wp.static(ratio is not None):
                             xs = xk * wp.static(LOG2E / float(q_att))
-                        xt = wp.tile(xs, preserve_type=True)
                         f = wp.vec2(0.0, 0.0)
-                        # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
-                        if wp.static(ratio is not None):
-                            # eight pairs per iteration (spreading the loop's index arithmetic over
-                            # them), in the order of the plain loop, from an even index on so that
-                            # each octet starts on an even slot (16-byte aligned) and two positions
-                            # come per shared load (LDS.128): 15.125 issue slots a pair on sm_90
-                            # (18.75 a pair at a time, 15.75 with a load per pair; bench/README.md)
-                            odd = j0 % 2
-                            if odd == 1 and nj > 0:
-                                f += morse_force_ratio(wp.tile_extract(xt, j0) - xs, Cl)
-                            half = (j0 + odd) / 2
-                            ne = wp.max(nj - odd, 0)
-                            for octet in range(ne / 8):
-                                first = 2 * (half + 4 * octet)
-                                for step8 in range(8):
-                                    f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
-                            for rest in range(ne - ne % 8, ne):
-                                f += morse_force_ratio(wp.tile_extract(xt, 2 * half + rest) - xs, Cl)
+                        if wp.static(tiled):  # each pair once (kernels/tiles.py); padded lanes sit far away
+                            xf = wp.where(i < n, xs, wp.vec2(wp.static(FAR), wp.static(FAR)))
+                            f = newton_forces(xf, i & 31, i / 32, base, n, na, tile_mode, pp)
                         else:
-                            for j in range(nj):
-                                d = wp.tile_extract(xt, j0 + j) - xs
-                                if wp.static(fast):
-                                    f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                                else:
-                                    f += morse_force(d, Cl, inv_l)
+                            xt = wp.tile(xs, preserve_type=True)
+                            # tile_extract, not xt[...]: a subscript adds a negative-index wrap per pair
+                            if wp.static(ratio is not None):
+                                # eight pairs per iteration (spreading the loop's index arithmetic over
+                                # them), in the order of the plain loop, from an even index on so that
+                                # each octet starts on an even slot (16-byte aligned) and two positions
+                                # come per shared load (LDS.128): 15.125 issue slots a pair on sm_90
+                                # (18.75 a pair at a time, 15.75 with a load per pair; bench/README.md)
+                                odd = j0 % 2
+                                if odd == 1 and nj > 0:
+                                    f += morse_force_ratio(wp.tile_extract(xt, j0) - xs, Cl)
+                                half = (j0 + odd) / 2
+                                ne = wp.max(nj - odd, 0)
+                                for octet in range(ne / 8):
+                                    first = 2 * (half + 4 * octet)
+                                    for step8 in range(8):
+                                        f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
+                                for rest in range(ne - ne % 8, ne):
+                                    f += morse_force_ratio(wp.tile_extract(xt, 2 * half + rest) - xs, Cl)
+                            else:
+                                for j in range(nj):
+                                    d = wp.tile_extract(xt, j0 + j) - xs
+                                    if wp.static(fast):
+                                        f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
+                                    else:
+                                        f += morse_force(d, Cl, inv_l)
                         if wp.static(lanes > 1):  # the parts' sums, added in part order by every lane
                             ft = wp.tile(f, preserve_type=True)
                             f = wp.tile_extract(ft, part_0)
@@ -391,12 +405,15 @@ def integrate_kernel(
     pair_loop: str = "all",
     exponent_ratio: tuple[int, int] | None = None,
     lanes: int = 1,
+    warps: int = 1,
+    emulate: bool = False,
 ) -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
     (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
     pair loop ``pair_loop`` (``PAIR_LOOPS``); ``exponent_ratio`` (p, q) selects the fast build's
     one-exponential pair force, for systems whose 1/l is p/q (kernels/options.py); ``lanes``
-    (``LANES``) lanes per agent."""
+    (``LANES``) lanes per agent; ``warps``: pair_loop "tiles" only, warps per system (kernels/tiles.py
+    ``warps_of``), ``emulate`` its CPU build (lane exchanges through shared memory)."""
     if lanes not in LANES:
         raise ValueError(f"lanes={lanes!r} is not one of {', '.join(map(str, LANES))}")
     if pair_loop not in PAIR_LOOPS:
@@ -407,17 +424,22 @@ def integrate_kernel(
         from sweepengine.kernels.serial import integrate_serial
 
         return integrate_serial
+    if pair_loop == "tiles" and lanes != 1:
+        raise ValueError("pair_loop='tiles' runs one lane per agent")
     fast = bool(fast_math)
     ratio = None if exponent_ratio is None else (int(exponent_ratio[0]), int(exponent_ratio[1]))
     if ratio is not None and not fast:
         raise ValueError("exponent_ratio needs fast_math=True (the accurate build keeps both exponentials)")
     key = (fast, max_registers) if ratio is None else (fast, max_registers, ratio)
     key += () if lanes == 1 else (("lanes", lanes),)
+    tiled = int(warps) if pair_loop == "tiles" else 0
+    key += () if not tiled else (("tiles", tiled, bool(emulate)),)
     if key not in _VARIANTS:
         cap = register_cap(fast, max_registers)
         tag = ("" if ratio is None else f"_p{ratio[0]}q{ratio[1]}") + ("" if lanes == 1 else f"_l{lanes}")
+        tag += "" if not tiled else f"_tiles{tiled}{'e' if emulate else ''}"
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(fast, ratio, lanes),
+            _make_integrate(fast, ratio, lanes, tiled, bool(emulate)),
             name=f"integrate_collisions_f{int(fast)}_r{cap}{tag}",
             enable_backward=False,
             cuda_max_registers=cap,
@@ -519,12 +541,19 @@ def integrate(
     else:
         cap = register_cap(fast_math, max_registers)
         if lanes is None:
-            forced = systems_per_block is not None or block_dim is not None
+            forced = systems_per_block is not None or block_dim is not None or pair_loop == "tiles"
             lanes = 1 if forced else launch_rules.lanes_per_agent(S, M, device, cap)
         if lanes * M > MAX_BLOCK:
             raise ValueError(f"lanes={lanes} x M={M} agents exceeds the kernel's block limit {MAX_BLOCK}")
-        kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes)
-        spb, B = launch_shape(lanes * M, device, systems_per_block, block_dim, registers=cap)
+        if pair_loop == "tiles":  # systems in whole warps, blocks of whole systems (kernels/tiles.py)
+            W = warps_of(M)
+            cuda = wp.get_device(device).is_cuda
+            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, 1, W, not cuda)
+            spb, B = launch_shape(32 * W, device, systems_per_block, block_dim, registers=cap)
+            B = spb * 32 * W
+        else:
+            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes)
+            spb, B = launch_shape(lanes * M, device, systems_per_block, block_dim, registers=cap)
     with wp.ScopedDevice(device):
         out = record_buffers(S, M, n_saves, snapshot_slot, snapshot_stride)  # in the kernel's output order
         out["exit_index"] = wp.full(S, -1, dtype=int)
@@ -543,6 +572,8 @@ def integrate(
         cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(np.float32).max)
         first = leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit,
                                dt, n_saves, save_every, snapshot_slot, snapshot_stride)  # fmt: skip
+        if pair_loop == "tiles":
+            first[-1] = 32 * W  # the kernel's slot: whole warps (the arrays stay [S, M])
         launch = dict(
             kernel=kernel,
             dim=[-(-S // spb)],

@@ -332,8 +332,9 @@ def integrate(
     every ``save_every`` steps (t = 0 included); n_steps must be a multiple of save_every.
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
-    with a delay or noise always run to the end. pair_loop: "all" or "serial" (CPU only, a thread
-    per system; specs.PAIR_LOOPS); systems with a delay or noise always use "all". lanes: lanes per
+    with a delay or noise always run to the end. pair_loop: "all", "serial" (CPU only, a thread
+    per system) or "tiles" (Newton's third law in warp tiles; specs.PAIR_LOOPS); systems with a
+    delay or noise always use "all". lanes: lanes per
     agent of the block loop on CUDA (``CollisionBatch.lanes``; None: the batch's choice,
     ``kernels.launch.lanes_per_agent``; the delay kernel always uses one). tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in
@@ -409,7 +410,7 @@ def integrate(
         **timing,
     )
     started = time.perf_counter()
-    groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop == "all")
+    groups = ratio_groups(per_sys["l"], plain, bool(fast_math) and pair_loop != "serial")
     if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
         if on_segment is not None and n_saves > 1:

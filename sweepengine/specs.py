@@ -120,8 +120,9 @@ class CollisionBatch:
     caps the FIRE iterations of each flock's relaxation, which stops earlier once max|F| <
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
     ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
-    pair once, the default's results bit for bit; kernels/serial.py); systems with a delay or
-    noise always use "all". lanes: lanes per agent on CUDA, each summing a part of its agent's pairs
+    pair once, the default's results bit for bit; kernels/serial.py) or "tiles" (each pair once in
+    warp tiles, kernels/tiles.py: for CUDA; a CPU runs it emulated, for checking); systems with a
+    delay or noise always use "all". lanes: lanes per agent on CUDA, each summing a part of its agent's pairs
     (kernels/launch.py): 1 (the default: a system's records are its own whatever batch it is in),
     2 or 4 (2 x M or 4 x M at most MAX_BLOCK threads), or None: as many as the batch's size leaves
     room for on the device (``launch.lanes_per_agent``; the λ_min search's rounds), so that the
@@ -199,8 +200,10 @@ class CollisionBatch:
         check_pair_loop(self.pair_loop, self.device)
         if self.lanes is not None and (isinstance(self.lanes, bool) or self.lanes not in LANES):
             raise ValueError(f"lanes must be one of {', '.join(map(str, LANES))} or None, got {self.lanes!r}")
-        if self.lanes not in (None, 1) and self.pair_loop == "serial":
-            raise ValueError(f"lanes={self.lanes} needs pair_loop 'all' (the serial loop is a thread per system)")
+        if self.lanes not in (None, 1) and self.pair_loop != "all":
+            raise ValueError(
+                f"lanes={self.lanes} needs pair_loop 'all' (pair_loop {self.pair_loop!r} runs one lane per agent)"
+            )
         if not isinstance(self.early_exit, bool):
             raise ValueError(f"early_exit must be True or False, got {self.early_exit!r}")
         if not isinstance(self.relax_iterations, int) or self.relax_iterations < 0:

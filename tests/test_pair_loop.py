@@ -24,8 +24,8 @@ TINY = Path(__file__).parent / "data" / "campaigns" / "tiny.toml"
 
 
 def test_bad_pair_loop_is_refused():
-    assert PAIR_LOOPS == ("all", "serial")
-    with pytest.raises(ValueError, match="pair_loop='pairs' is not one of 'all', 'serial'"):
+    assert PAIR_LOOPS == ("all", "serial", "tiles")
+    with pytest.raises(ValueError, match="pair_loop='pairs' is not one of 'all', 'serial', 'tiles'"):
         collision_batch([0.1, 0.2], theta=0.1, seed=[1, 2], device="cpu", pair_loop="pairs")
     with pytest.raises(ValueError, match="pair_loop"):
         collision_batch([0.1, 0.2], theta=0.1, seed=[1, 2], device="cpu", pair_loop=None)
@@ -51,7 +51,7 @@ def test_campaign_pair_loop_key():
     flat = np.arange(2)
     assert CollisionBatch(**batch_kwargs(serial, flat, cell_seeds(serial).reshape(-1)[flat])).pair_loop == "serial"
     for bad in ('"Serial"', "1", "true"):
-        with pytest.raises(CampaignError, match=r"\[run\]\.pair_loop: .* is not one of 'all', 'serial'") as e:
+        with pytest.raises(CampaignError, match=r"\[run\]\.pair_loop: .* is not one of 'all', 'serial', 'tiles'") as e:
             parse_campaign(text.replace("[run]", f"[run]\npair_loop = {bad}"))
         assert "\n" not in str(e.value)
     with pytest.raises(CampaignError, match=r'"newton" was removed: slower than "all" on the GPU') as e:

@@ -1,0 +1,264 @@
+###########################################################################
+# Newton's third law in warp tiles: each unordered pair of a system evaluated once
+#
+# The pair loop of the integrator's pair_loop "tiles" (kernels/collide.py). A system occupies W
+# whole warps of 32 lanes (agent i in lane i % 32 of warp i // 32; lanes past its n agents sit at
+# FAR, where every pair force is exactly 0). At every RK4 stage warp w evaluates
+#
+#   - its diagonal tile: its c agents on a circle of c lanes, offsets 1 .. (c - 1) // 2 with the
+#     reaction, and offset c / 2 (even c) once per direction;
+#   - the off-diagonal tiles with warps w + 1 .. w + (W - 1) // 2 (mod W), and w + W / 2 for
+#     w < W / 2 when W is even,
+#
+# so that every unordered pair is evaluated exactly once (offset c / 2: once per direction, as
+# the plain loop does). In a tile, lane l holds its own agent's force and a guest accumulator for
+# the other warp's agent (l + s) % 32 at step s; accumulator and guest position move one lane down
+# after every step (warp shuffles), so a tile needs no shared memory and no atomics, and the sums
+# keep one fixed order. The guest sums of the off-diagonal tiles are published once per stage
+# through one shared tile (one barrier) and each agent adds the ones addressed to it, in tile
+# order. Per unordered pair: the pair force (two special-function ops in the exponent-ratio form),
+# four fused multiply-adds and four shuffles, instead of twice the pair force
+# (bench/README.md "Newton's third law in warp tiles").
+#
+# While a system's swarms are out of each other's reach (kernels/exit.py, early exit's
+# own-swarm-only mode), tiles between warps of different swarms are skipped and the tiles of the
+# warp holding both swarms' agents mask their cross-swarm pairs. ``emulate`` builds the same
+# schedule with every lane exchange through shared memory, for a CPU: there a block's lanes run
+# as one cooperative block, so nothing may branch per warp, and the masks stand in for branches.
+#
+# Reference publications
+#   L. Nyland, M. Harris, J. Prins, "Fast N-body simulation with CUDA", GPU Gems 3, ch. 31 (2007).
+#   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
+#   "Critical transition for colliding swarms", Phys. Rev. E 103, 062602 (2021).
+###########################################################################
+"""Warp-tile pair sums with Newton's third law for the block integrator (kernels/collide.py)."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from sweepengine.kernels.forces import morse_force, morse_force_fast
+
+__all__ = ["FAR", "MAX_WARPS", "TILE_ALL", "TILE_OWN", "TILE_SKIP", "make_newton_forces", "tile_plan", "warps_of"]
+
+FAR = 1.0e18  # position of a lane past a system's agents: its pair forces are exactly 0
+MAX_WARPS = 16  # warps per system: 512 agents, the block integrator's limit (kernels/launch.py)
+
+#: what a warp does with a tile: nothing (a stopped system), every pair, or only the pairs of one
+#: swarm (early exit's own-swarm-only mode)
+TILE_SKIP, TILE_ALL, TILE_OWN = wp.constant(0), wp.constant(1), wp.constant(2)
+
+
+def warps_of(M: int) -> int:
+    """Warps per system for systems of up to M agents: ceil(M / 32) (ValueError past MAX_WARPS)."""
+    W = max(1, -(-int(M) // 32))
+    if W > MAX_WARPS:
+        raise ValueError(f"pair_loop='tiles' takes at most {32 * MAX_WARPS} agents per system, not {M}")
+    return W
+
+
+def tile_plan(W: int) -> list[tuple[int, bool]]:
+    """Off-diagonal tiles of warp w of a W-warp system: (guest warp offset, only for w < W/2)."""
+    plan = [(dd, False) for dd in range(1, (W - 1) // 2 + 1)]
+    if W % 2 == 0 and W > 1:
+        plan.append((W // 2, True))
+    return plan
+
+
+@wp.func_native(
+    """
+#if defined(__CUDA_ARCH__)
+    return wp::vec_t<2, float>(__shfl_sync(0xffffffffu, v[0], src), __shfl_sync(0xffffffffu, v[1], src));
+#else
+    return v;
+#endif
+"""
+)
+def shuffle(v: wp.vec2, src: int, own: int) -> wp.vec2:
+    """The value of v in lane ``src`` of the calling warp (CUDA; every lane of the warp must call;
+    ``own``, the warp's first thread in the block, is ``shared_swap``'s)."""
+    ...
+
+
+@wp.func
+def shared_swap(v: wp.vec2, src: int, own: int):
+    """``shuffle`` through a shared tile (a barrier each): the same values on any device."""
+    return wp.tile_extract(wp.tile(v, preserve_type=True), own + src)
+
+
+def make_pair_force(fast: bool, ratio_force=None):
+    """The build's pair force as f(d, pp): pp = (C/l, -log2 e, -log2(e)/l) in the fast build,
+    (C/l, 1/l, 0) in the accurate one, (C/l, 0, 0) with the exponent-ratio force ``ratio_force``
+    (kernels/forces.py; d then in its scaled units)."""
+
+    @wp.func
+    def pair_force(d: wp.vec2, pp: wp.vec3):
+        if wp.static(ratio_force is not None):
+            return ratio_force(d, pp[0])
+        if wp.static(fast):
+            return morse_force_fast(d, pp[0], pp[1], pp[2])
+        return morse_force(d, pp[0], pp[1])
+
+    return pair_force
+
+
+@wp.func
+def same_swarm(lane_a: int, split_a: int, lane_b: int, split_b: int):
+    """1.0 if lane_a of a warp whose swarm B starts at lane split_a and lane_b of one whose starts at
+    split_b hold agents of one swarm, else 0.0."""
+    return wp.where((lane_a < split_a) == (lane_b < split_b), 1.0, 0.0)
+
+
+def _make_diagonal(pair_force, masked: bool, emulate: bool):
+    """The diagonal tile of a warp: (force on this lane's agent, its reaction sums) on a circle of c."""
+    swap = shared_swap if emulate else shuffle
+    steps = 15 if emulate else 0  # emulated: every warp the most steps, masked past its own
+
+    @wp.func
+    def diagonal(x: wp.vec2, l: int, c: int, split: int, mode: int, pp: wp.vec3, own: int):
+        H = (c - 1) / 2
+        nxt = wp.where(l + 1 < c, l + 1, 0)
+        if l >= c:
+            nxt = l  # a padded lane keeps its own (far, force-free) values
+        home = wp.where(l < c, (l + c - H - 1) % wp.max(c, 1), l)  # lane holding agent l's guest sum
+        f = wp.vec2(0.0, 0.0)
+        guest = wp.vec2(0.0, 0.0)
+        xg = swap(x, nxt, own)
+        jl = nxt  # the guest's lane
+        n_steps = H
+        if wp.static(emulate):
+            n_steps = steps
+        for st in range(n_steps):
+            force = pair_force(xg - x, pp)
+            if wp.static(masked):
+                keep = wp.where(st < H and mode != TILE_SKIP, 1.0, 0.0)
+                if mode == TILE_OWN:
+                    keep *= same_swarm(l, split, jl, split)
+                force = keep * force
+            f += force
+            moved = swap(guest - force, nxt, own)
+            moved_x = swap(xg, nxt, own)
+            if wp.static(emulate):  # past this warp's H steps nothing moves
+                guest = wp.where(st < H, moved, guest)
+                xg = wp.where(st < H, moved_x, xg)
+            else:
+                guest = moved
+                xg = moved_x
+            if wp.static(masked):
+                if st < H:
+                    jl = wp.where(jl + 1 < c, jl + 1, 0)
+        if c % 2 == 0 and c > 0:  # offset c / 2: agent (l + c / 2) % c, once per direction
+            force = pair_force(xg - x, pp)
+            if wp.static(masked):
+                keep = wp.where(mode != TILE_SKIP, 1.0, 0.0)
+                if mode == TILE_OWN:
+                    keep *= same_swarm(l, split, jl, split)
+                force = keep * force
+            f += force
+        return f + swap(guest, home, own)
+
+    return diagonal
+
+
+def _make_offdiagonal(pair_force, masked: bool, emulate: bool):
+    """An off-diagonal tile: (force on this lane's agent from the guest warp, the guests' reactions)."""
+    swap = shared_swap if emulate else shuffle
+
+    @wp.func
+    def offdiagonal(x: wp.vec2, xg: wp.vec2, l: int, split: int, split_g: int, mode: int, pp: wp.vec3, own: int):
+        down = (l + 1) & 31  # the lane the guest sums come from at each step
+        f = wp.vec2(0.0, 0.0)
+        guest = wp.vec2(0.0, 0.0)
+        for st in range(32):
+            force = pair_force(xg - x, pp)
+            if wp.static(masked):
+                keep = wp.where(mode != TILE_SKIP, 1.0, 0.0)
+                if mode == TILE_OWN:
+                    keep *= same_swarm(l, split, (l + st) & 31, split_g)
+                force = keep * force
+            f += force
+            guest = swap(guest - force, down, own)
+            xg = swap(xg, down, own)
+        return f, guest
+
+    return offdiagonal
+
+
+@wp.func
+def tile_mode(mode: int, w: int, g: int, na: int, n: int):
+    """What warp w does with its tile with warp g: ``mode`` (TILE_SKIP / TILE_ALL / TILE_OWN) of
+    the system, where own-swarm-only becomes TILE_SKIP between warps of different swarms, TILE_ALL
+    inside one swarm and stays TILE_OWN for a warp holding agents of both."""
+    if mode != TILE_OWN:
+        return mode
+    a_w = (w + 1) * 32 <= na  # warp w holds swarm-A agents only
+    b_w = w * 32 >= na
+    a_g = (g + 1) * 32 <= na
+    b_g = g * 32 >= na
+    if (a_w and b_g) or (b_w and a_g):
+        return TILE_SKIP
+    if (a_w and a_g) or (b_w and b_g):
+        return TILE_ALL
+    return TILE_OWN
+
+
+def make_newton_forces(W: int, fast: bool, ratio_force=None, emulate: bool = False):
+    """The tile pair sum of systems of W warps as a Warp function
+    ``newton_forces(xs, l, w, base, n, na, mode, pp) -> f``: the pair force on this lane's agent
+    from all others of its system (vec2, the pair force's units). xs: this lane's position (scaled
+    as the pair force wants; FAR past the system's n agents), l its lane in warp w of the system,
+    base the system's first lane in the block, na its swarm-A agents, mode TILE_SKIP / TILE_ALL /
+    TILE_OWN (uniform over the system), pp ``make_pair_force``'s parameters. Every lane of the
+    block must call it (two block-wide gathers)."""
+    pair_force = make_pair_force(fast, ratio_force)
+    plan = tile_plan(W)
+    D = len(plan)
+    halved = W // 2 if W % 2 == 0 and W > 1 else -1  # the offset whose tile only warps w < W/2 run
+    guest_vec = wp.types.vector(length=2 * max(D, 1), dtype=float)
+    diag_all = _make_diagonal(pair_force, False, emulate)
+    diag_own = _make_diagonal(pair_force, True, emulate)
+    off_all = _make_offdiagonal(pair_force, False, emulate)
+    off_own = _make_offdiagonal(pair_force, True, emulate)
+
+    @wp.func
+    def newton_forces(xs: wp.vec2, l: int, w: int, base: int, n: int, na: int, mode: int, pp: wp.vec3):
+        own = base + w * 32  # this warp's first lane
+        split = na - w * 32  # the lane where this warp's swarm-B agents start
+        c = wp.clamp(n - w * 32, 0, 32)
+        xt = wp.tile(xs, preserve_type=True)
+        f = wp.vec2(0.0, 0.0)
+        m = tile_mode(mode, w, w, na, n)
+        if wp.static(emulate):
+            f = diag_own(xs, l, c, split, m, pp, own)
+        else:  # warp-uniform branches
+            if m == TILE_ALL:
+                f = diag_all(xs, l, c, split, m, pp, own)
+            elif m == TILE_OWN:
+                f = diag_own(xs, l, c, split, m, pp, own)
+        sums = guest_vec()
+        for t in range(wp.static(D)):
+            g = (w + t + 1) % wp.static(W)
+            m = tile_mode(mode, w, g, na, n)
+            if t + 1 == wp.static(halved) and w >= wp.static(W // 2):
+                m = TILE_SKIP
+            xg = wp.tile_extract(xt, base + g * 32 + l)
+            ft = wp.vec2(0.0, 0.0)
+            guest = wp.vec2(0.0, 0.0)
+            if wp.static(emulate):
+                ft, guest = off_own(xs, xg, l, split, na - g * 32, m, pp, own)
+            else:
+                if m == TILE_ALL:
+                    ft, guest = off_all(xs, xg, l, split, na - g * 32, m, pp, own)
+                elif m == TILE_OWN:
+                    ft, guest = off_own(xs, xg, l, split, na - g * 32, m, pp, own)
+            f += ft
+            sums[2 * t] = guest[0]
+            sums[2 * t + 1] = guest[1]
+        if wp.static(D > 0):
+            published = wp.tile(sums, preserve_type=True)
+            for t in range(wp.static(D)):
+                src = base + ((w - t - 1 + wp.static(W)) % wp.static(W)) * 32 + l  # the writer of my sums
+                f += wp.vec2(wp.tile_extract(published, src, 2 * t), wp.tile_extract(published, src, 2 * t + 1))
+        return f
+
+    return newton_forces
