@@ -7,8 +7,9 @@ count and self-propulsion; without them swarm B has N and alpha), and ``seeds`` 
 ``[fixed]`` holds what all cells share (friction beta, initial distance D, duration T, step dt,
 save_interval of the decimated series, optional snapshot_interval); ``[run]`` holds how to run it
 (device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
-decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, or "serial": the
-CPU path, a thread per system, the default's results bit for bit).
+decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, "serial": the
+CPU path, a thread per system, the default's results bit for bit, or "tiles": each pair once in
+warp tiles, kernels/tiles.py).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
 e.g. ``campaign.toml: [grid].lam: empty axis``. ``CampaignSpec.canonical`` is the campaign's
@@ -79,8 +80,8 @@ class CampaignSpec:
     agents; tau delay, noise D_xi, default [0.0]: docs/delay-noise.md); seeds: replicas per cell;
     beta, D, T, dt, save_interval, snapshot_interval, relax_iterations, speed_limit_factor,
     delay_scope ("all" | "inter"): the [fixed] table in model units; device,
-    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "serial", the
-    last CPU only): the [run] table.
+    systems_per_batch, cells_per_unit, fast_math, early_exit, pair_loop ("all" | "serial" |
+    "tiles", "serial" CPU only): the [run] table.
     """
 
     axes: dict[str, tuple]
