@@ -239,8 +239,8 @@ def make_newton_forces(W: int, fast: bool, ratio_force=None, emulate: bool = Fal
         for t in range(wp.static(D)):
             g = (w + t + 1) % wp.static(W)
             m = tile_mode(mode, w, g, na, n)
-            if t + 1 == wp.static(halved) and w >= wp.static(W // 2):
-                m = TILE_SKIP
+            if (t + 1 == wp.static(halved) and w >= wp.static(W // 2)) or c == 0 or n <= g * 32:
+                m = TILE_SKIP  # the halved tile's other half, or a warp of padding only
             xg = wp.tile_extract(xt, base + g * 32 + l)
             ft = wp.vec2(0.0, 0.0)
             guest = wp.vec2(0.0, 0.0)

@@ -94,8 +94,8 @@ def force_kernel(W: int, ratio: bool, emulate: bool):
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("M", [20, 50, 100, 200])
 def test_tile_forces_match_the_reference_for_all_pairs_and_own_swarms(device, M):
-    """Forces on every agent of 5 systems (n from M - 7 to M agents, swarm A of 20-80 % of them, so
-    that the swarms' boundary falls inside a warp) against the float64 NumPy reference: of every
+    """Forces on every agent of 5 systems (n from M - 7 to M agents, and M / 3; swarm A of 20-80 %
+    of them, so that the swarms' boundary falls inside a warp) against the float64 NumPy reference: of every
     other agent (TILE_ALL), and of its own swarm's agents only (TILE_OWN), in the exponent-ratio
     and the two-exponential fast forms; one warp (20), two (50: the halved tile), four (100) and
     seven (200: three off-diagonal tiles a warp); blocks of several systems where W < 8."""
@@ -105,7 +105,7 @@ def test_tile_forces_match_the_reference_for_all_pairs_and_own_swarms(device, M)
     W = warps_of(M)
     S, spb = 5, max(1, 256 // (32 * W))
     n = rng.integers(M - 7, M + 1, S)
-    n[0] = M
+    n[0], n[-1] = M, max(2, M // 3)  # the last with warps of padding only where W > 2
     na = np.maximum(1, (n * rng.uniform(0.2, 0.8, S)).astype(int))
     r = 0.55 * np.sqrt(M) * np.sqrt(rng.random((S, 32 * W)))
     phi = 2 * np.pi * rng.random((S, 32 * W))
