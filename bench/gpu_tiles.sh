@@ -22,7 +22,11 @@ for stage in "$@"; do
         timeout ${NEWTON_S:-200} python3 -P "$here/newton_tiles.py" --device cuda:0 --seconds ${SECONDS_EACH:-1} \
           --out "$OUT/newton-tiles.json" ) 2>&1 | grep -v "^Module" | tail -8 ;;
     fig4)
-      VARIANTS=${VARIANTS:-"ratio tiles"} DENSE_VARIANTS=${DENSE_VARIANTS:-"ratio tiles"} EARLY_S=${EARLY_S:-560} \
+      v="ratio tiles"
+      if grep -qE "(FAILED|ERROR).*test_(tiles|newton_tiles)" "$OUT/cuda-tests.log" 2> /dev/null; then
+        v="ratio"; echo "fig4: the tiles failed their CUDA tests; timing the default loop only"
+      fi
+      VARIANTS=${VARIANTS:-$v} DENSE_VARIANTS=${DENSE_VARIANTS:-$v} EARLY_S=${EARLY_S:-560} \
         bash "$here/gpu_ratio.sh" fig4 ;;
     *) echo "unknown stage $stage (tests, pairs, fig4)"; exit 2 ;;
   esac
