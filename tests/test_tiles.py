@@ -156,11 +156,11 @@ def test_tiles_integrator_matches_the_numpy_reference_and_conserves_momentum(dev
 
 
 def test_tiles_exit_the_collisions_the_default_loop_exits():
-    """The scatter-and-mill batch (10 + 10 agents, T = 150) with early exit: the systems that fly
+    """The scatter-and-mill batch (10 + 10 agents, T = 115) with early exit: the systems that fly
     apart exit at the same save point as with the default loop (between their swarms' leaving each
     other's reach and the exit both sum each swarm's own pairs only), and the records of the first
     30 time units agree to round-off."""
-    kw = scatter_and_mill_kwargs("cpu", T=150.0)
+    kw = scatter_and_mill_kwargs("cpu", T=115.0) | {"dt": 0.04}
     default = simulate(CollisionBatch(**kw))
     tiles = simulate(CollisionBatch(**kw, pair_loop="tiles"))
     apart = default.exit_kind == EXIT_APART
@@ -172,9 +172,13 @@ def test_tiles_exit_the_collisions_the_default_loop_exits():
 
 
 def test_a_segmented_tiles_run_equals_one_launch():
-    batch = CollisionBatch(**scatter_and_mill_kwargs("cpu", T=60.0), pair_loop="tiles")
+    """14 launches of one save interval each (4 time units) against one launch, with two exits."""
+    kw = scatter_and_mill_kwargs("cpu", T=56.0) | {"save_interval": 4.0, "dt": 0.04}
+    batch = CollisionBatch(**kw, pair_loop="tiles")
     one = simulate(batch)
-    seg = simulate(batch, on_segment=lambda done, total: None, segment_seconds=0.0)
+    calls = []
+    seg = simulate(batch, on_segment=lambda done, total: calls.append(done), segment_seconds=0.0)
+    assert len(calls) == 14 and np.isfinite(one.exit_time).sum() >= 2
     for name in ("features", "x", "v", "exit_kind"):
         assert np.array_equal(getattr(seg, name), getattr(one, name)), name
     np.testing.assert_array_equal(seg.exit_time, one.exit_time)
