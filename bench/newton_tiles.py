@@ -37,7 +37,7 @@ from sweepengine.bench import write_results
 from sweepengine.kernels.forces import LOG2E, make_morse_force_ratio
 from sweepengine.kernels.launch import cuda_launch_shape
 from sweepengine.kernels.reference import interaction_forces
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_SKIP, make_newton_forces
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_SKIP, make_newton_forces, make_pair_force
 
 wp.config.enable_cpu_blocks = True  # cooperative CPU blocks for the emulated tiles (kernels/collide.py)
 
@@ -104,7 +104,7 @@ def make_direct():
 def make_tiles(W: int, emulate: bool = False):
     """The engine's tile pair sum (kernels/tiles.py ``make_newton_forces``, every pair of the
     system: TILE_ALL) for systems of W warps in the harness; ``emulate``: its CPU build."""
-    newton_forces = make_newton_forces(W, True, pair_force, emulate)
+    newton_forces = make_newton_forces(W, make_pair_force(True, pair_force), emulate)
 
     def tiles(
         xs: wp.array2d(dtype=wp.vec2),

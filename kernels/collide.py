@@ -64,8 +64,6 @@ from sweepengine.kernels.exit import (
 from sweepengine.kernels.forces import (
     LOG2E,
     make_morse_force_ratio,
-    morse_force,
-    morse_force_fast,
     rk4_coefficients,
     self_propulsion,
 )
@@ -73,7 +71,7 @@ from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shap
 from sweepengine.kernels.options import LANES, PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, TILE_SKIP, make_newton_forces, warps_of
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, TILE_SKIP, make_newton_forces, make_pair_force, warps_of
 
 __all__ = ["FEATURE_NAMES", "LANES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
@@ -98,10 +96,11 @@ def _make_integrate(
     more block-wide gather per stage, and every lane of an agent steps the same state. ``warps`` > 0:
     pair_loop "tiles" (kernels/tiles.py) for slots of 32 warps lanes, ``emulate`` its CPU build."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
-    morse_force_ratio = make_morse_force_ratio(p_rep, q_att)
+    # the build's pair force f(d, pp) (kernels/tiles.py ``make_pair_force``), for both pair loops
+    pair_force = make_pair_force(fast, make_morse_force_ratio(p_rep, q_att) if ratio is not None else None)
     tiled = warps > 0
     if tiled:
-        newton_forces = make_newton_forces(warps, fast, morse_force_ratio if ratio is not None else None, emulate)
+        newton_forces = make_newton_forces(warps, pair_force, emulate)
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -191,7 +190,7 @@ def _make_integrate(
         inv_l = 1.0 / ls
         nlog2e = wp.static(-LOG2E)  # e^{-r} = 2^{-r log2 e}
         nlog2e_l = nlog2e / ls
-        pp = wp.vec3(Cl, wp.where(wp.static(fast), nlog2e, inv_l), nlog2e_l)  # kernels/tiles.py make_pair_force
+        pp = wp.vec3(Cl, wp.where(wp.static(fast), nlog2e, inv_l), nlog2e_l)  # pair_force's parameters
         bs = beta[sr]
         h = dt
         x = wp.vec2(0.0, 0.0)
@@ -277,22 +276,18 @@ def _make_integrate(
                                 # (18.75 a pair at a time, 15.75 with a load per pair; bench/README.md)
                                 odd = j0 % 2
                                 if odd == 1 and nj > 0:
-                                    f += morse_force_ratio(wp.tile_extract(xt, j0) - xs, Cl)
+                                    f += pair_force(wp.tile_extract(xt, j0) - xs, pp)
                                 half = (j0 + odd) / 2
                                 ne = wp.max(nj - odd, 0)
                                 for octet in range(ne / 8):
                                     first = 2 * (half + 4 * octet)
                                     for step8 in range(8):
-                                        f += morse_force_ratio(wp.tile_extract(xt, first + step8) - xs, Cl)
+                                        f += pair_force(wp.tile_extract(xt, first + step8) - xs, pp)
                                 for rest in range(ne - ne % 8, ne):
-                                    f += morse_force_ratio(wp.tile_extract(xt, 2 * half + rest) - xs, Cl)
+                                    f += pair_force(wp.tile_extract(xt, 2 * half + rest) - xs, pp)
                             else:
                                 for j in range(nj):
-                                    d = wp.tile_extract(xt, j0 + j) - xs
-                                    if wp.static(fast):
-                                        f += morse_force_fast(d, Cl, nlog2e, nlog2e_l)
-                                    else:
-                                        f += morse_force(d, Cl, inv_l)
+                                    f += pair_force(wp.tile_extract(xt, j0 + j) - xs, pp)
                         if wp.static(lanes > 1):  # the parts' sums, added in part order by every lane
                             ft = wp.tile(f, preserve_type=True)
                             f = wp.tile_extract(ft, part_0)
@@ -405,7 +400,7 @@ def integrate_kernel(
     pair_loop: str = "all",
     exponent_ratio: tuple[int, int] | None = None,
     lanes: int = 1,
-    warps: int = 1,
+    warps: int | None = None,
     emulate: bool = False,
 ) -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
@@ -425,7 +420,9 @@ def integrate_kernel(
 
         return integrate_serial
     if pair_loop == "tiles" and lanes != 1:
-        raise ValueError("pair_loop='tiles' runs one lane per agent")
+        raise ValueError(f"pair_loop='tiles' runs one lane per agent, not lanes={lanes}")
+    if pair_loop == "tiles" and warps is None:
+        raise ValueError("pair_loop='tiles' needs warps, the warps per system (kernels/tiles.py warps_of)")
     fast = bool(fast_math)
     ratio = None if exponent_ratio is None else (int(exponent_ratio[0]), int(exponent_ratio[1]))
     if ratio is not None and not fast:
@@ -548,7 +545,7 @@ def integrate(
         if pair_loop == "tiles":  # systems in whole warps, blocks of whole systems (kernels/tiles.py)
             W = warps_of(M)
             cuda = wp.get_device(device).is_cuda
-            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, 1, W, not cuda)
+            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes, W, not cuda)
             spb, B = launch_shape(32 * W, device, systems_per_block, block_dim, registers=cap)
             B = spb * 32 * W
         else:

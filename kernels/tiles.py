@@ -38,11 +38,14 @@ from __future__ import annotations
 import warp as wp
 
 from sweepengine.kernels.forces import morse_force, morse_force_fast
+from sweepengine.kernels.launch import MAX_BLOCK
 
-__all__ = ["FAR", "MAX_WARPS", "TILE_ALL", "TILE_OWN", "TILE_SKIP", "make_newton_forces", "tile_plan", "warps_of"]
+__all__ = ["FAR", "MAX_WARPS", "TILE_ALL", "TILE_OWN", "TILE_SKIP", "make_newton_forces", "make_pair_force",
+           "tile_plan", "warps_of"]  # fmt: skip
 
 FAR = 1.0e18  # position of a lane past a system's agents: its pair forces are exactly 0
-MAX_WARPS = 16  # warps per system: 512 agents, the block integrator's limit (kernels/launch.py)
+MAX_WARPS = MAX_BLOCK // 32  # warps per system: the block integrator's limit (kernels/launch.py)
+MAX_DIAGONAL_STEPS = 15  # (32 - 1) // 2: the diagonal tile's steps with the reaction in a full warp
 
 #: what a warp does with a tile: nothing (a stopped system), every pair, or only the pairs of one
 #: swarm (early exit's own-swarm-only mode)
@@ -103,16 +106,19 @@ def make_pair_force(fast: bool, ratio_force=None):
 
 
 @wp.func
-def same_swarm(lane_a: int, split_a: int, lane_b: int, split_b: int):
-    """1.0 if lane_a of a warp whose swarm B starts at lane split_a and lane_b of one whose starts at
-    split_b hold agents of one swarm, else 0.0."""
-    return wp.where((lane_a < split_a) == (lane_b < split_b), 1.0, 0.0)
+def kept(mode: int, lane_a: int, split_a: int, lane_b: int, split_b: int):
+    """1.0 if a tile in ``mode`` keeps the pair of lane_a of a warp whose swarm B starts at lane
+    split_a and lane_b of one whose starts at split_b, else 0.0: TILE_SKIP keeps none, TILE_ALL
+    every pair, TILE_OWN those of two agents of one swarm."""
+    keep = wp.where(mode != TILE_SKIP, 1.0, 0.0)
+    if mode == TILE_OWN and (lane_a < split_a) != (lane_b < split_b):
+        keep = 0.0
+    return keep
 
 
 def _make_diagonal(pair_force, masked: bool, emulate: bool):
     """The diagonal tile of a warp: (force on this lane's agent, its reaction sums) on a circle of c."""
     swap = shared_swap if emulate else shuffle
-    steps = 15 if emulate else 0  # emulated: every warp the most steps, masked past its own
 
     @wp.func
     def diagonal(x: wp.vec2, l: int, c: int, split: int, mode: int, pp: wp.vec3, own: int):
@@ -126,15 +132,12 @@ def _make_diagonal(pair_force, masked: bool, emulate: bool):
         xg = swap(x, nxt, own)
         jl = nxt  # the guest's lane
         n_steps = H
-        if wp.static(emulate):
-            n_steps = steps
+        if wp.static(emulate):  # every warp the most steps, masked past its own
+            n_steps = wp.static(MAX_DIAGONAL_STEPS)
         for st in range(n_steps):
             force = pair_force(xg - x, pp)
             if wp.static(masked):
-                keep = wp.where(st < H and mode != TILE_SKIP, 1.0, 0.0)
-                if mode == TILE_OWN:
-                    keep *= same_swarm(l, split, jl, split)
-                force = keep * force
+                force = wp.where(st < H, kept(mode, l, split, jl, split), 0.0) * force
             f += force
             moved = swap(guest - force, nxt, own)
             moved_x = swap(xg, nxt, own)
@@ -150,10 +153,7 @@ def _make_diagonal(pair_force, masked: bool, emulate: bool):
         if c % 2 == 0 and c > 0:  # offset c / 2: agent (l + c / 2) % c, once per direction
             force = pair_force(xg - x, pp)
             if wp.static(masked):
-                keep = wp.where(mode != TILE_SKIP, 1.0, 0.0)
-                if mode == TILE_OWN:
-                    keep *= same_swarm(l, split, jl, split)
-                force = keep * force
+                force = kept(mode, l, split, jl, split) * force
             f += force
         return f + swap(guest, home, own)
 
@@ -172,10 +172,7 @@ def _make_offdiagonal(pair_force, masked: bool, emulate: bool):
         for st in range(32):
             force = pair_force(xg - x, pp)
             if wp.static(masked):
-                keep = wp.where(mode != TILE_SKIP, 1.0, 0.0)
-                if mode == TILE_OWN:
-                    keep *= same_swarm(l, split, (l + st) & 31, split_g)
-                force = keep * force
+                force = kept(mode, l, split, (l + st) & 31, split_g) * force
             f += force
             guest = swap(guest - force, down, own)
             xg = swap(xg, down, own)
@@ -185,7 +182,7 @@ def _make_offdiagonal(pair_force, masked: bool, emulate: bool):
 
 
 @wp.func
-def tile_mode(mode: int, w: int, g: int, na: int, n: int):
+def tile_mode(mode: int, w: int, g: int, na: int):
     """What warp w does with its tile with warp g: ``mode`` (TILE_SKIP / TILE_ALL / TILE_OWN) of
     the system, where own-swarm-only becomes TILE_SKIP between warps of different swarms, TILE_ALL
     inside one swarm and stays TILE_OWN for a warp holding agents of both."""
@@ -202,15 +199,14 @@ def tile_mode(mode: int, w: int, g: int, na: int, n: int):
     return TILE_OWN
 
 
-def make_newton_forces(W: int, fast: bool, ratio_force=None, emulate: bool = False):
+def make_newton_forces(W: int, pair_force, emulate: bool = False):
     """The tile pair sum of systems of W warps as a Warp function
     ``newton_forces(xs, l, w, base, n, na, mode, pp) -> f``: the pair force on this lane's agent
     from all others of its system (vec2, the pair force's units). xs: this lane's position (scaled
     as the pair force wants; FAR past the system's n agents), l its lane in warp w of the system,
     base the system's first lane in the block, na its swarm-A agents, mode TILE_SKIP / TILE_ALL /
-    TILE_OWN (uniform over the system), pp ``make_pair_force``'s parameters. Every lane of the
-    block must call it (two block-wide gathers)."""
-    pair_force = make_pair_force(fast, ratio_force)
+    TILE_OWN (uniform over the system), pp the parameters of ``pair_force`` (``make_pair_force``).
+    Every lane of the block must call it (two block-wide gathers)."""
     plan = tile_plan(W)
     D = len(plan)
     halved = W // 2 if W % 2 == 0 and W > 1 else -1  # the offset whose tile only warps w < W/2 run
@@ -227,7 +223,7 @@ def make_newton_forces(W: int, fast: bool, ratio_force=None, emulate: bool = Fal
         c = wp.clamp(n - w * 32, 0, 32)
         xt = wp.tile(xs, preserve_type=True)
         f = wp.vec2(0.0, 0.0)
-        m = tile_mode(mode, w, w, na, n)
+        m = tile_mode(mode, w, w, na)
         if wp.static(emulate):
             f = diag_own(xs, l, c, split, m, pp, own)
         else:  # warp-uniform branches
@@ -238,7 +234,7 @@ def make_newton_forces(W: int, fast: bool, ratio_force=None, emulate: bool = Fal
         sums = guest_vec()
         for t in range(wp.static(D)):
             g = (w + t + 1) % wp.static(W)
-            m = tile_mode(mode, w, g, na, n)
+            m = tile_mode(mode, w, g, na)
             if (t + 1 == wp.static(halved) and w >= wp.static(W // 2)) or c == 0 or n <= g * 32:
                 m = TILE_SKIP  # the halved tile's other half, or a warp of padding only
             xg = wp.tile_extract(xt, base + g * 32 + l)

@@ -23,7 +23,7 @@ from sweepengine.engine import integrate, simulate
 from sweepengine.kernels.exit import EXIT_APART
 from sweepengine.kernels.forces import LOG2E, make_morse_force_ratio
 from sweepengine.kernels.reference import agent_mask, integrate_reference, interaction_forces
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, make_newton_forces, tile_plan, warps_of
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, make_newton_forces, make_pair_force, tile_plan, warps_of
 from sweepengine.specs import CollisionBatch
 
 DEVICES = device_params()
@@ -66,7 +66,8 @@ def test_tile_schedule_evaluates_every_pair_once(n):
 @functools.cache
 def force_kernel(W: int, ratio: bool, emulate: bool):
     """``newton_forces`` of W-warp systems, one call per lane, its force written per agent."""
-    newton_forces = make_newton_forces(W, True, make_morse_force_ratio(4, 3) if ratio else None, emulate)
+    pair_force = make_pair_force(True, make_morse_force_ratio(4, 3) if ratio else None)
+    newton_forces = make_newton_forces(W, pair_force, emulate)
 
     def forces(xs: wp.array2d(dtype=wp.vec2), n_agents: wp.array(dtype=int), n_a: wp.array(dtype=int),
                spb: int, S: int, mode: int, pp: wp.vec3, f_out: wp.array2d(dtype=wp.vec2)):  # fmt: skip
@@ -187,3 +188,7 @@ def test_a_segmented_tiles_run_equals_one_launch():
 def test_tiles_refuse_more_than_one_lane():
     with pytest.raises(ValueError, match="lanes=2 needs pair_loop 'all'"):
         CollisionBatch(**scatter_and_mill_kwargs("cpu"), pair_loop="tiles", lanes=2)
+    x0, v0, alpha, lam, n_a, n_b, beta, C_, l_ = random_systems(np.random.default_rng(1), [(5, 5)], M=10)
+    with pytest.raises(ValueError, match="pair_loop='tiles' runs one lane per agent, not lanes=2"):
+        integrate(x0, v0, alpha, lam, n_a, n_b, beta, C_, l_, dt=0.01, n_steps=1, save_every=1, pair_loop="tiles",
+                  lanes=2)  # fmt: skip
