@@ -165,20 +165,71 @@ def _make_offdiagonal(pair_force, masked: bool, emulate: bool):
     swap = shared_swap if emulate else shuffle
 
     @wp.func
-    def offdiagonal(x: wp.vec2, xg: wp.vec2, l: int, split: int, split_g: int, mode: int, pp: wp.vec3, own: int):
+    def offdiagonal(x: wp.vec2, xg: wp.vec2, l: int, hm: int, gm: int, split: int, split_g: int, mode: int,
+                    pp: wp.vec3, own: int, q: int):  # fmt: skip
+        # hm, gm: 31, or q - 1 for the side holding a remainder of at most q <= 16 agents in
+        # replicas (lane l: agent l & (q - 1)); q: the tile's steps (32, or that q)
         down = (l + 1) & 31  # the lane the guest sums come from at each step
         f = wp.vec2(0.0, 0.0)
         guest = wp.vec2(0.0, 0.0)
-        for st in range(32):
+        n_steps = q
+        if wp.static(emulate):  # every warp the most steps, masked past its own
+            n_steps = 32
+        for st in range(n_steps):
             force = pair_force(xg - x, pp)
             if wp.static(masked):
-                force = kept(mode, l, split, (l + st) & 31, split_g) * force
+                force = kept(mode, l & hm, split, ((l + st) & 31) & gm, split_g) * force
+            if wp.static(emulate):
+                force = wp.where(st < q, 1.0, 0.0) * force
             f += force
-            guest = swap(guest - force, down, own)
-            xg = swap(xg, down, own)
+            moved = swap(guest - force, down, own)
+            moved_x = swap(xg, down, own)
+            if wp.static(emulate):
+                guest = wp.where(st < q, moved, guest)
+                xg = wp.where(st < q, moved_x, xg)
+            else:
+                guest = moved
+                xg = moved_x
+        if wp.static(emulate) or q < 32:  # a remainder tile: sum the replicas' parts
+            for k in range(5):
+                m = 16 >> k  # lanes l and l ^ m hold parts of one agent's sum for m >= q
+                f_other = swap(f, l ^ m, own)
+                g_other = swap(guest, l ^ m, own)
+                if m >= q:
+                    if hm != 31:
+                        f = f + f_other
+                    if gm != 31:
+                        guest = guest + g_other
+            # a full guest warp's sums after q steps sit q lanes below their home lane
+            home = swap(guest, (l - q) & 31, own)
+            if hm != 31:
+                guest = home
         return f, guest
 
     return offdiagonal
+
+
+def remainder_lanes(n: int) -> tuple[int, int]:
+    """(r, q) of a system of n >= 1 agents: its last warp r holds c = n - 32 r agents, and q is
+    the segment they are replicated in for its off-diagonal tiles: the least power of two >= c
+    where c <= 16 (32 / q replicas; a tile with it takes q steps), else 32 (no replicas)."""
+    r = (n - 1) // 32
+    c = n - 32 * r
+    return r, (1 << (c - 1).bit_length()) if c <= 16 else 32
+
+
+@wp.func
+def remainder_segment(n: int):
+    """``remainder_lanes`` in a kernel: (r, q) of a system of n agents (n = 0: (0, 32))."""
+    r = wp.max(n - 1, 0) / 32
+    c = n - 32 * r
+    q = int(32)
+    if c <= 16:
+        q = int(1)
+        for _k in range(4):
+            if q < c:
+                q = q * 2
+    return r, q
 
 
 @wp.func
@@ -232,21 +283,27 @@ def make_newton_forces(W: int, pair_force, emulate: bool = False):
             elif m == TILE_OWN:
                 f = diag_own(xs, l, c, split, m, pp, own)
         sums = guest_vec()
+        r, q = remainder_segment(n)
         for t in range(wp.static(D)):
             g = (w + t + 1) % wp.static(W)
             m = tile_mode(mode, w, g, na)
             if (t + 1 == wp.static(halved) and w >= wp.static(W // 2)) or c == 0 or n <= g * 32:
                 m = TILE_SKIP  # the halved tile's other half, or a warp of padding only
-            xg = wp.tile_extract(xt, base + g * 32 + l)
+            # a remainder of at most 16 agents (warp r) takes part in replicas: q steps, not 32
+            hm = wp.where(w == r and q < 32, q - 1, 31)
+            gm = wp.where(g == r and q < 32, q - 1, 31)
+            steps = wp.where(hm != 31 or gm != 31, q, 32)
+            xh = wp.tile_extract(xt, own + (l & hm))
+            xg = wp.tile_extract(xt, base + g * 32 + (l & gm))
             ft = wp.vec2(0.0, 0.0)
             guest = wp.vec2(0.0, 0.0)
             if wp.static(emulate):
-                ft, guest = off_own(xs, xg, l, split, na - g * 32, m, pp, own)
+                ft, guest = off_own(xh, xg, l, hm, gm, split, na - g * 32, m, pp, own, steps)
             else:
                 if m == TILE_ALL:
-                    ft, guest = off_all(xs, xg, l, split, na - g * 32, m, pp, own)
+                    ft, guest = off_all(xh, xg, l, hm, gm, split, na - g * 32, m, pp, own, steps)
                 elif m == TILE_OWN:
-                    ft, guest = off_own(xs, xg, l, split, na - g * 32, m, pp, own)
+                    ft, guest = off_own(xh, xg, l, hm, gm, split, na - g * 32, m, pp, own, steps)
             f += ft
             sums[2 * t] = guest[0]
             sums[2 * t + 1] = guest[1]
@@ -255,6 +312,6 @@ def make_newton_forces(W: int, pair_force, emulate: bool = False):
             for t in range(wp.static(D)):
                 src = base + ((w - t - 1 + wp.static(W)) % wp.static(W)) * 32 + l  # the writer of my sums
                 f += wp.vec2(wp.tile_extract(published, src, 2 * t), wp.tile_extract(published, src, 2 * t + 1))
-        return f
+        return wp.where(l < c, f, wp.vec2(0.0, 0.0))  # a replica's sums are not a padded lane's
 
     return newton_forces

@@ -23,21 +23,40 @@ from sweepengine.engine import integrate, simulate
 from sweepengine.kernels.exit import EXIT_APART
 from sweepengine.kernels.forces import LOG2E, make_morse_force_ratio
 from sweepengine.kernels.reference import agent_mask, integrate_reference, interaction_forces
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, make_newton_forces, make_pair_force, tile_plan, warps_of
+from sweepengine.kernels.tiles import (
+    FAR,
+    TILE_ALL,
+    TILE_OWN,
+    make_newton_forces,
+    make_pair_force,
+    remainder_lanes,
+    tile_plan,
+    warps_of,
+)
 from sweepengine.specs import CollisionBatch
 
 DEVICES = device_params()
 C, L = 10 / 9, 0.75
 
 
-@pytest.mark.parametrize("n", [1, 2, 7, 20, 32, 33, 50, 64, 100, 193, 200, 256, 512])
+@pytest.mark.parametrize("n", [1, 2, 7, 20, 32, 33, 34, 40, 48, 49, 50, 64, 100, 193, 200, 208, 209, 256, 512])
 def test_tile_schedule_evaluates_every_pair_once(n):
     """Replaying the schedule for a system of n agents in W = ceil(n / 32) warps (each warp's c
     agents on a circle of c lanes, offsets 1..(c - 1) // 2 with the reaction and c / 2 once per
-    direction; the off-diagonal tiles of tile_plan with the guest at lane (l + s) % 32) adds the
-    force of each agent on each other agent exactly once, and none of an agent on itself."""
+    direction; the off-diagonal tiles of tile_plan with the guest at lane (l + s) % 32, for 32
+    steps, or for q steps where one side is the last warp's remainder of c <= 16 agents held in
+    replicas, lane l holding agent l % q, q the least power of two >= c) adds the force of each
+    agent on each other agent exactly once, and none of an agent on itself."""
     W = warps_of(n)
+    last = (n - 1) // 32
+    c_last = n - 32 * last
+    q = 32 if c_last > 16 else int(2 ** np.ceil(np.log2(c_last)))
+    assert remainder_lanes(n) == (last, q)
     count = np.zeros((32 * W, 32 * W), dtype=int)  # count[i, j]: times the force of j on i is added
+
+    def agent(warp: int, lane: int, replicated: bool) -> int:
+        return 32 * warp + (lane % q if replicated else lane)
+
     for w in range(W):
         c = min(max(n - 32 * w, 0), 32)
         for lane in range(c):
@@ -48,15 +67,18 @@ def test_tile_schedule_evaluates_every_pair_once(n):
                 count[j, i] += 1  # the guest's reaction
             if c % 2 == 0 and c > 0:
                 count[i, 32 * w + (lane + c // 2) % c] += 1
-        for lane in range(32):
-            i = 32 * w + lane
-            for dd, halved in tile_plan(W):
-                if halved and w >= W // 2:
-                    continue
-                for s in range(32):
-                    j = 32 * ((w + dd) % W) + (lane + s) % 32
-                    count[i, j] += 1
-                    count[j, i] += 1
+        for dd, halved in tile_plan(W):
+            g = (w + dd) % W
+            if (halved and w >= W // 2) or c == 0 or n <= 32 * g:
+                continue
+            host_rep, guest_rep = q < 32 and w == last, q < 32 and g == last
+            for lane in range(32):
+                i = agent(w, lane, host_rep)
+                for s in range(q if host_rep or guest_rep else 32):
+                    j = agent(g, (lane + s) % 32, guest_rep)
+                    if i < n and j < n:
+                        count[i, j] += 1
+                        count[j, i] += 1
     real = count[:n, :n]  # pairs with a padded lane add exactly 0 (its far position)
     np.testing.assert_array_equal(real, np.ones((n, n), dtype=int) - np.eye(n, dtype=int))
     with pytest.raises(ValueError, match="at most 512 agents"):
@@ -93,7 +115,7 @@ def force_kernel(W: int, ratio: bool, emulate: bool):
 
 
 @pytest.mark.parametrize("device", DEVICES)
-@pytest.mark.parametrize("M", [20, 50, 100, 200])
+@pytest.mark.parametrize("M", [20, 33, 48, 50, 81, 100, 200])
 def test_tile_forces_match_the_reference_for_all_pairs_and_own_swarms(device, M):
     """Forces on every agent of 5 systems (n from M - 7 to M agents, and M / 3; swarm A of 20-80 %
     of them, so that the swarms' boundary falls inside a warp) against the float64 NumPy reference: of every
