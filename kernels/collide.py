@@ -177,6 +177,9 @@ def _make_integrate(
             part_0 = wp.where(g < systems_per_block, base + i, lane)
             part_stride = wp.where(g < systems_per_block, slot_size, 0)
         lead = part == 0  # the lane that writes agent i's outputs
+        stage_0 = 0  # the RK4 stage loop's start: a constant, so that Warp unrolls the loop ...
+        if wp.static(tiled):  # ... except with tiles: a runtime 0 (save_every >= 1) keeps one copy of
+            stage_0 = wp.min(save_every, 0)  # their ~7k-instruction stage body, not four
         s = b * systems_per_block + g
         valid = g < systems_per_block and s < n_systems
         sr = wp.where(valid, s, 0)
@@ -254,7 +257,7 @@ def _make_integrate(
                     vk = v
                     sum_kx = wp.vec2(0.0, 0.0)
                     sum_kv = wp.vec2(0.0, 0.0)
-                    for stage in range(4):
+                    for stage in range(stage_0, 4):
                         # the ratio form gathers scaled positions xs = a x, a = log2(e)/q: then
                         # u = e^{-r/q} = 2^{-|xs_j - xs_i|} takes no multiplication, and the force
                         # d (e_att - C/l e_rep) / r is the same in scaled units (d/r = a d / (a r))
