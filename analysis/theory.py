@@ -35,14 +35,21 @@ _S_NODES, _S_WEIGHTS = np.polynomial.legendre.leggauss(48)
 _N_PHI = 96
 
 
+def morse_with_derivative(r: np.ndarray, C: float, l: float) -> tuple[np.ndarray, np.ndarray]:
+    """U(r) = C e^{-r/l} - e^{-r} (energy per pair, lengths in units of the attraction length) and
+    U'(r) = -(C/l) e^{-r/l} + e^{-r}, from one evaluation of the two exponentials."""
+    repulsion, attraction = np.exp(-r / l), np.exp(-r)
+    return C * repulsion - attraction, -(C / l) * repulsion + attraction
+
+
 def morse(r: np.ndarray, C: float, l: float) -> np.ndarray:
-    """U(r) = C e^{-r/l} - e^{-r} (energy per pair, lengths in units of the attraction length)."""
-    return C * np.exp(-r / l) - np.exp(-r)
+    """U(r) of ``morse_with_derivative``."""
+    return morse_with_derivative(r, C, l)[0]
 
 
 def morse_derivative(r: np.ndarray, C: float, l: float) -> np.ndarray:
-    """U'(r) = -(C/l) e^{-r/l} + e^{-r}."""
-    return -(C / l) * np.exp(-r / l) + np.exp(-r)
+    """U'(r) of ``morse_with_derivative``."""
+    return morse_with_derivative(r, C, l)[1]
 
 
 def disk_overlap(s: np.ndarray, r1: float, r2: float) -> np.ndarray:
@@ -88,9 +95,10 @@ def _average(d: np.ndarray, z: np.ndarray, w: np.ndarray, C: float, l: float) ->
         dx = flat[a : a + step, None] + z[:, 0]
         dy = np.broadcast_to(z[:, 1], dx.shape)
         r = np.hypot(dx, dy)
-        value[a : a + step] = np.sum(w * morse(r, C, l), axis=-1)
+        u, du = morse_with_derivative(r, C, l)
+        value[a : a + step] = np.sum(w * u, axis=-1)
         cos = np.where(r > 0, dx / np.where(r > 0, r, 1.0), 0.0)
-        slope[a : a + step] = np.sum(w * morse_derivative(r, C, l) * cos, axis=-1)
+        slope[a : a + step] = np.sum(w * du * cos, axis=-1)
     return value.reshape(d.shape), slope.reshape(d.shape)
 
 

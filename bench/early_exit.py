@@ -59,8 +59,10 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: search's rounds at ``launch.lanes_per_agent`` while rounds ran one lane, timed on 2026-12-24
 #: under the two-wave rule since dropped, is "_ratio" now that rounds take the engine's choice.)
 #: "_tiles" is "_ratio" with pair_loop "tiles" in every block-loop batch (Newton's third law in warp
-#: tiles, kernels/tiles.py). The fourth field forces the lanes per agent of every batch (None: the
-#: engine's choice), the fifth the pair loop (None: the campaign's).
+#: tiles, kernels/tiles.py), "_tiles72" the same at 72 registers a thread (a W = 7 block of 224
+#: threads keeps four blocks an SM up to 72). The fourth field forces the lanes per agent of every
+#: batch (None: the engine's choice), the fifth the pair loop (None: the campaign's), a sixth where
+#: given the register cap (None: the build's, kernels/collide.py ``CUDA_MAX_REGISTERS``).
 VARIANTS = {
     "": (True, (200, 1, 224), True, 1, None),
     "_ratio": (False, None, True, None, None),
@@ -69,9 +71,11 @@ VARIANTS = {
     "_ratio_l1": (False, None, True, 1, None),
     "_ratio_l2": (False, None, True, 2, None),
     "_tiles": (False, None, True, None, "tiles"),
+    "_tiles72": (False, None, True, None, "tiles", 72),
 }
 VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip",
-                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2", "tiles": "_tiles"}  # fmt: skip
+                 "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2", "tiles": "_tiles",
+                 "tiles72": "_tiles72"}  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -81,18 +85,20 @@ def engine_as(
     skip: bool = True,
     lanes: int | None = None,
     pair_loop: str | None = None,
+    registers: int | None = None,
 ):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
     systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
     system exits, and/or ``lanes`` lanes per agent in every batch, and/or ``pair_loop`` instead of
-    "all" in every block-loop batch. Benchmark switches only."""
+    "all" in every block-loop batch, and/or ``registers`` per thread as those launches' cap.
+    Benchmark switches only."""
     from sweepengine import engine
     from sweepengine.kernels import collide
     from sweepengine.kernels import exit as exit_rules
 
     integrate = collide.integrate
-    if lanes is not None or pair_loop is not None:
+    if lanes is not None or pair_loop is not None or registers is not None:
 
         def forced(*args, **kw):  # every block-loop launch of the engine, whatever its batch asks
             if kw.get("pair_loop", "all") == "all":
@@ -100,6 +106,8 @@ def engine_as(
                     kw["pair_loop"] = pair_loop
                 if lanes is not None:
                     kw["lanes"] = lanes
+                if registers is not None:
+                    kw["max_registers"] = registers
             return integrate(*args, **kw)
 
         collide.integrate = forced
@@ -132,11 +140,12 @@ def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all"
 
     t0 = time.time()
     # the one- and two-lane kernels (``ratio_l2`` runs two in every batch), and the tiles'
-    for ee, two, lanes, loop in [*itertools.product((False, True), (False, True), (1, 2), (None,)),
-                                 (False, False, None, "tiles"), (True, False, None, "tiles")]:  # fmt: skip
+    tiles = [(ee, False, None, "tiles", cap) for ee in (False, True) for cap in (None, 72)]
+    for ee, two, lanes, loop, cap in [*itertools.product((False, True), (False, True), (1, 2), (None,), (None,)),
+                                      *tiles]:  # fmt: skip
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        with engine_as(two_exponentials=two, lanes=lanes, pair_loop=loop):
+        with engine_as(two_exponentials=two, lanes=lanes, pair_loop=loop, registers=cap):
             simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 

@@ -143,10 +143,13 @@ def relax(
     max_iter: int,
     device: str = "cpu",
     fast_math: bool = False,
+    block_dim: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Relaxed, centred flock shapes for swarms of n[k] agents (FIRE to max|F| < tolerance).
 
-    ``fast_math`` selects the fast-math build (``relax_flocks_fast``).
+    ``fast_math`` selects the fast-math build (``relax_flocks_fast``). One block relaxes one swarm,
+    so a swarm's result depends on its own inputs and the block size only: ``block_dim`` (default
+    ``block_size(max n)``) fixes it, so that a subset of a batch relaxes bit for bit as in the batch.
     Returns shapes [K, max n, 2], the residual max_i |F_i| [K] and the FIRE iterations used [K]
     (max_iter + 1 where the residual is still above the tolerance).
     """
@@ -176,6 +179,6 @@ def relax(
                 int(max_iter),
             ],
             outputs=[x_out, residual, iterations],
-            block_dim=block_size(M, device),
+            block_dim=block_size(M, device) if block_dim is None else int(block_dim),
         )
         return x_out.numpy(), residual.numpy(), iterations.numpy()

@@ -18,6 +18,7 @@ Batches with a delay or noise run in one launch per history chunk.
 
 from __future__ import annotations
 
+import collections
 import functools
 import time
 from collections.abc import Callable
@@ -139,6 +140,11 @@ class BatchResult:
 RELAX_TOLERANCE = 1e-4
 
 
+#: relaxed flocks kept per process (``relax_flocks``): swarms, least recently used dropped first
+FLOCK_MEMO_SIZE = 8192
+_flock_memo: collections.OrderedDict[tuple, tuple[np.ndarray, float, int]] = collections.OrderedDict()
+
+
 def relax_flocks(
     n: np.ndarray,
     C: np.ndarray,
@@ -152,20 +158,45 @@ def relax_flocks(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Relaxed centred flock shapes [K, max n, 2] of K swarms, their residual max|F| [K] and the FIRE
     iterations each used [K] (``iterations`` is the cap; iterations + 1 means not converged).
-    ``fast_math``: the relaxation's fast-math build (``kernels/relax.py``), as the batch's integrator."""
-    _kernels()
-    from sweepengine.kernels.relax import relax
+    ``fast_math``: the relaxation's fast-math build (``kernels/relax.py``), as the batch's integrator.
 
-    return relax(
-        np.asarray(n),
-        np.asarray(C),
-        np.asarray(l),
-        np.asarray(seed),
-        tolerance=float(tolerance),
-        max_iter=int(iterations),
-        device=resolve_device(device),
-        fast_math=bool(fast_math),
-    )
+    A swarm's flock depends only on (n, C, l, seed), the build, the device and the kernel's block
+    size, so each distinct one is relaxed once: repeats within the call share it, and the last
+    ``FLOCK_MEMO_SIZE`` relaxed are kept for later calls (a search's rounds run every replica's
+    flocks again at each lam). The shapes are those of relaxing the whole call at once, bit for bit.
+    """
+    _kernels()
+    from sweepengine.kernels.relax import block_size, relax
+
+    device = resolve_device(device)
+    n = np.asarray(n, dtype=np.int32)
+    C32 = np.asarray(C, dtype=np.float32)
+    l32 = np.asarray(l, dtype=np.float32)
+    seed = np.asarray(seed, dtype=np.int32)
+    M = int(n.max())
+    build = (float(tolerance), int(iterations), device, bool(fast_math), block_size(M, device))
+    keys = [(int(a), float(b), float(c), int(d), *build) for a, b, c, d in zip(n, C32, l32, seed, strict=True)]
+    first: dict[tuple, int] = {}
+    for j, k in enumerate(keys):
+        if k not in _flock_memo:
+            first.setdefault(k, j)
+    todo, rows = list(first), list(first.values())
+    if todo:
+        shapes, residual, used = relax(n[rows], C32[rows], l32[rows], seed[rows], tolerance=float(tolerance),
+                                       max_iter=int(iterations), device=device, fast_math=bool(fast_math),
+                                       block_dim=build[-1])  # fmt: skip
+        for j, k in enumerate(todo):
+            _flock_memo[k] = (shapes[j, : k[0]].copy(), float(residual[j]), int(used[j]))
+    out = np.zeros((len(keys), M, 2), dtype=np.float32)
+    residual = np.empty(len(keys), dtype=np.float32)
+    used = np.empty(len(keys), dtype=np.int32)
+    for j, k in enumerate(keys):
+        shape, residual[j], used[j] = _flock_memo[k]
+        out[j, : k[0]] = shape
+        _flock_memo.move_to_end(k)
+    while len(_flock_memo) > max(FLOCK_MEMO_SIZE, len(set(keys))):
+        _flock_memo.popitem(last=False)
+    return out, residual, used
 
 
 def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -116,3 +116,39 @@ def test_engine_relaxes_with_the_batchs_fast_math_build(device):
         np.testing.assert_array_equal(residual, np.stack([expect[:2], expect[2:]], axis=1))
         assert np.all(residual < RELAX_TOLERANCE)
     assert not np.array_equal(got[True][0], got[False][0])  # different builds, different round-off
+
+
+def test_each_distinct_flock_is_relaxed_once_and_bit_for_bit_as_in_its_batch(monkeypatch):
+    """relax_flocks relaxes each distinct (n, C, l, seed) once: repeats within a call and in later
+    calls (a search's rounds) reuse it, and every shape, residual and iteration count equals the
+    kernel's relaxation of the whole call at once, bit for bit (same block size)."""
+    from sweepengine import engine
+    from sweepengine.kernels import relax as relax_module
+
+    n = np.array([40, 40, 24, 40, 24])
+    C, l = np.full(5, 10 / 9), np.full(5, 0.75)
+    seed = np.array([11, 12, 13, 11, 13])  # rows 3 and 4 repeat rows 0 and 2
+    kw = dict(tolerance=RELAX_TOLERANCE, max_iter=3000, device="cpu")
+    whole = relax_module.relax(n.astype(np.int32), C.astype(np.float32), l.astype(np.float32),
+                               seed.astype(np.int32), **kw)  # fmt: skip
+    monkeypatch.setattr(engine, "_flock_memo", type(engine._flock_memo)())
+    relaxed = []
+    real = relax_module.relax
+
+    def counting(n_, *args, **kwargs):
+        relaxed.append(len(n_))
+        return real(n_, *args, **kwargs)
+
+    monkeypatch.setattr(relax_module, "relax", counting)
+    first = relax_flocks(n, C, l, seed, iterations=3000, device="cpu")
+    again = relax_flocks(n[[4, 1]], C[:2], l[:2], seed[[4, 1]], iterations=3000, device="cpu")
+    other = relax_flocks(n[:1], C[:1], l[:1], np.array([14]), iterations=3000, device="cpu")
+    assert relaxed == [3, 1]  # three distinct flocks, none again, then the new seed
+    for got, want in zip(first, whole, strict=True):
+        np.testing.assert_array_equal(got, want)
+    for got, want in zip(again, whole, strict=True):
+        np.testing.assert_array_equal(got, want[[4, 1]])
+    assert other[2][0] <= 3000 and np.isfinite(other[0]).all()
+    monkeypatch.setattr(engine, "FLOCK_MEMO_SIZE", 2)
+    relax_flocks(n[:3], C[:3], l[:3], seed[:3], iterations=3000, device="cpu")
+    assert len(engine._flock_memo) == 3  # at most the memo's size, or one call's distinct flocks
