@@ -41,7 +41,8 @@ for stage in "$@"; do
     fig4)
       keys='dense_no_early_exit_seconds|dense_early_exit[a-z0-9_]*seconds|dense_speedup[a-z0-9_]*|dense_outcomes_agree[a-z0-9_]*|dense_exited_fraction[a-z0-9_]*|search_seconds[a-z0-9_]*|search_collisions[a-z0-9_]*|search_rounds[a-z0-9_]*'
       SWEEPENGINE_SRC=/tmp/se-ee EARLY_S=${EARLY_S:-540} EARLY_ARGS="--variants ${VARIANTS:-prior ratio} --dense-variants ${DENSE_VARIANTS:-prior ratio} ${FIG4_ARGS:-}" \
-        bash "$here/gpu_check.sh" early_exit > /dev/null 2>&1
+        bash "$here/gpu_check.sh" early_exit > "$OUT/early-exit.log" 2>&1
+      [ -f "$OUT/early-exit-gpu.json" ] || tail -20 "$OUT/early-exit.log"
       grep -hE "\"($keys)\"" "$OUT/early-exit-gpu.json"
       grep -E '"search_round_log|"Round|^ *[0-9.]+,$' "$OUT/early-exit-gpu.json" | tr -d '\n ' | cut -c1-1500; echo ;;
     shapes)
