@@ -247,8 +247,8 @@ def fig4(
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
-    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop")
-    out["variants"] = {tag or "_prior": dict(zip(fields, VARIANTS[tag], strict=True))
+    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop", "registers")
+    out["variants"] = {tag or "_prior": dict(zip(fields, (*VARIANTS[tag], None)[:6], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]
