@@ -17,7 +17,10 @@ forces, x += eps f), fast math at the engine's 64-register cap, the exponent-rat
 l = 0.75 (u = 2^{-|d|}, e^{-r} = u^3, e^{-r/l} = u^4; kernels/forces.py). "tiles" is the engine's
 tile function itself, "direct" a copy of the engine's default loop (each agent sums all of its
 pairs, eight per iteration, two positions per shared load, as kernels/collide.py), at the
-engine's default block packing. Pairs are counted M (M - 1) per system
+engine's default block packing. "slots" (at most 32 agents) is a candidate for small systems that
+is not in the engine: each pair once without warp shuffles, the systems packed as densely as
+"direct" packs them, the reactions through one shared tile a stage (``make_slots``). Pairs are
+counted M (M - 1) per system
 and stage for both, so the pairs the tiled kernel no longer computes count as done. Before timing,
 both kernels' forces are checked against a float64 NumPy reference. CUDA only (the tiles use warp
 shuffles; on a CPU, kernels/serial.py already applies the third law per thread).
@@ -43,7 +46,13 @@ wp.config.enable_cpu_blocks = True  # cooperative CPU blocks for the emulated ti
 
 C, L = 10.0 / 9.0, 0.75  # the Fig.-4 cell; 1/l = 4/3: p = 4, q = 3
 SCALE = LOG2E / 3.0  # positions are gathered scaled by log2(e)/q, as the engine's ratio form does
-KINDS = ("direct", "tiles")  # the engine's loops: pair_loop "all" and "tiles"
+KINDS = ("direct", "tiles", "slots")  # the engine's loops "all" and "tiles"; a candidate for small systems
+SLOTS_MAX = 32  # "slots" keeps (M - 1) // 2 reactions in registers: small systems only
+
+
+def kinds_for(M: int) -> tuple[str, ...]:
+    """The kernels timed at M agents per system ("slots" only up to SLOTS_MAX)."""
+    return tuple(k for k in KINDS if k != "slots" or M <= SLOTS_MAX)
 
 
 #: the engine's exponent-ratio Morse force at p/q = 4/3 on scaled d (kernels/collide.py)
@@ -99,6 +108,73 @@ def make_direct():
 
     return wp.kernel(direct, name="newton_tiles_direct", enable_backward=False, cuda_max_registers=64, module="unique",
                      module_options={"fast_math": True})  # fmt: skip
+
+
+def make_slots(M: int):
+    """Newton's third law for small systems without warp shuffles (a candidate, not in the engine):
+    systems of slot M packed per block as "direct" packs them. Agent i of a system of n evaluates
+    its pairs with agents (i + s) mod n for s = 1 .. (n - 1) // 2, and with (i + n/2) mod n for
+    even n (once per direction, no reaction); it keeps each reaction in a register vector, and
+    the vectors are published once per stage through one shared tile (one barrier),
+    from which agent j adds the reaction of offset s from agent (j - s) mod n, in offset order.
+    Per unordered pair: the pair force, one shared load, and the reaction's store and load."""
+    HM = max((M - 1) // 2, 1)
+    reactions = wp.types.vector(length=2 * HM, dtype=float)
+
+    def slots(
+        xs: wp.array2d(dtype=wp.vec2),
+        n_agents: wp.array(dtype=int),
+        slot: int,
+        systems_per_block: int,
+        n_systems: int,
+        reps: int,
+        eps: float,
+        C_over_l: float,
+        f_out: wp.array2d(dtype=wp.vec2),
+    ):
+        b, lane = wp.tid()
+        g = lane / slot
+        i = lane - g * slot
+        s = b * systems_per_block + g
+        valid = g < systems_per_block and s < n_systems
+        sr = wp.where(valid, s, 0)
+        n = int(0)
+        if valid:
+            n = n_agents[sr]
+        x = wp.vec2(0.0, 0.0)
+        H = int(0)
+        if i < n:
+            x = xs[sr, i]
+            H = (n - 1) / 2
+        base = g * slot
+        f = wp.vec2(0.0, 0.0)
+        for _rep in range(reps):
+            xt = wp.tile(x, preserve_type=True)
+            f = wp.vec2(0.0, 0.0)
+            r = reactions()
+            j = i
+            for st in range(wp.static(HM)):
+                j = wp.where(j + 1 < n, j + 1, 0)  # (i + st + 1) mod n
+                fp = wp.where(st < H, 1.0, 0.0) * pair_force(wp.tile_extract(xt, base + j) - x, C_over_l)
+                f += fp
+                r[2 * st] = -fp[0]
+                r[2 * st + 1] = -fp[1]
+            if n % 2 == 0 and i < n:
+                jh = wp.where(i + n / 2 < n, i + n / 2, i - n / 2)
+                f += pair_force(wp.tile_extract(xt, base + jh) - x, C_over_l)
+            published = wp.tile(r, preserve_type=True)  # [block] of vectors: one base address a lane
+            src = i
+            for st in range(wp.static(HM)):
+                src = wp.where(src > 0, src - 1, wp.max(n - 1, 0))  # (i - st - 1) mod n (the writer's H is mine)
+                f += wp.vec2(wp.tile_extract(published, base + src, 2 * st),
+                             wp.tile_extract(published, base + src, 2 * st + 1))  # fmt: skip
+            if i < n:
+                x = x + eps * f
+        if i < n:
+            f_out[sr, i] = f
+
+    return wp.kernel(slots, name=f"newton_tiles_slots{M}", enable_backward=False, cuda_max_registers=64,
+                     module="unique", module_options={"fast_math": True})  # fmt: skip
 
 
 def make_tiles(W: int, emulate: bool = False):
@@ -165,10 +241,10 @@ class Case:
     def __init__(self, kind: str, M: int, S: int, device: str, rng: np.random.Generator, emulate: bool = False):
         self.kind, self.M, self.S = kind, M, S
         W = -(-M // 32)
-        if kind == "direct":
+        if kind in ("direct", "slots"):
             spb, B = cuda_launch_shape(M, 64)
             slot = M
-            self.kernel = make_direct()
+            self.kernel = make_direct() if kind == "direct" else make_slots(M)
         else:
             spb = max(1, 256 // (32 * W))
             B, slot = spb * 32 * W, 32 * W
@@ -184,7 +260,7 @@ class Case:
         self.device = device
 
     def launch(self, reps: int, eps: float) -> None:
-        head = [self.x, self.n] + ([self.slot] if self.kind == "direct" else [])
+        head = [self.x, self.n] + ([self.slot] if self.kind in ("direct", "slots") else [])
         wp.launch_tiled(self.kernel, dim=[-(-self.S // self.spb)], block_dim=self.block_dim, device=self.device,
                         inputs=[*head, self.spb, self.S, reps, eps, C / L], outputs=[self.f])  # fmt: skip
 
@@ -236,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(7)
     rows = []
     for M in a.agents:
-        for kind in KINDS:
+        kinds = kinds_for(M)
+        for kind in kinds:
             case = Case(kind, M, a.systems, a.device, rng)
             err = case.error(a.check)
             r = case.time(a.seconds)
@@ -245,8 +322,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             print(f"M={M:4d} {kind:6s} {case.spb}x{case.block_dim}: {r['pairs_per_s']:.3e} pairs/s "
                   f"(M(M-1) a system and stage), error {err:.1e}", flush=True)  # fmt: skip
-        d = rows[-len(KINDS)]["pairs_per_s"]
-        for row in rows[-len(KINDS) + 1 :]:
+        d = rows[-len(kinds)]["pairs_per_s"]
+        for row in rows[-len(kinds) + 1 :]:
             print(f"M={M:4d} {row['kernel']} / direct = {row['pairs_per_s'] / d:.3f}", flush=True)
     write_results(a.out, "newton_tiles", rows, a.device)
     return 0
