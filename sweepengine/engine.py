@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import collections
 import functools
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -143,6 +144,7 @@ RELAX_TOLERANCE = 1e-4
 #: relaxed flocks kept per process (``relax_flocks``): swarms, least recently used dropped first
 FLOCK_MEMO_SIZE = 8192
 _flock_memo: collections.OrderedDict[tuple, tuple[np.ndarray, float, int]] = collections.OrderedDict()
+_flock_memo_lock = threading.Lock()  # engine batches may run on several threads (Dask workers)
 
 
 def relax_flocks(
@@ -176,27 +178,26 @@ def relax_flocks(
     M = int(n.max())
     build = (float(tolerance), int(iterations), device, bool(fast_math), block_size(M, device))
     keys = [(int(a), float(b), float(c), int(d), *build) for a, b, c, d in zip(n, C32, l32, seed, strict=True)]
-    first: dict[tuple, int] = {}
-    for j, k in enumerate(keys):
-        if k not in _flock_memo:
-            first.setdefault(k, j)
+    with _flock_memo_lock:  # the flocks already relaxed, taken out once
+        known = {k: _flock_memo[k] for k in dict.fromkeys(keys) if k in _flock_memo}
+    first = {k: j for j, k in reversed(list(enumerate(keys))) if k not in known}  # each one's first row
     todo, rows = list(first), list(first.values())
-    if todo:
+    if todo:  # outside the lock: two threads relaxing one flock get the same bits
         shapes, residual, used = relax(n[rows], C32[rows], l32[rows], seed[rows], tolerance=float(tolerance),
                                        max_iter=int(iterations), device=device, fast_math=bool(fast_math),
                                        block_dim=build[-1])  # fmt: skip
-        for j, k in enumerate(todo):
-            _flock_memo[k] = (shapes[j, : k[0]].copy(), float(residual[j]), int(used[j]))
+        known |= {k: (shapes[j, : k[0]].copy(), float(residual[j]), int(used[j])) for j, k in enumerate(todo)}
+    with _flock_memo_lock:
+        for k, entry in known.items():
+            _flock_memo[k] = entry
+            _flock_memo.move_to_end(k)
+        while len(_flock_memo) > max(FLOCK_MEMO_SIZE, len(known)):
+            _flock_memo.popitem(last=False)
     out = np.zeros((len(keys), M, 2), dtype=np.float32)
-    residual = np.empty(len(keys), dtype=np.float32)
-    used = np.empty(len(keys), dtype=np.int32)
     for j, k in enumerate(keys):
-        shape, residual[j], used[j] = _flock_memo[k]
-        out[j, : k[0]] = shape
-        _flock_memo.move_to_end(k)
-    while len(_flock_memo) > max(FLOCK_MEMO_SIZE, len(set(keys))):
-        _flock_memo.popitem(last=False)
-    return out, residual, used
+        out[j, : k[0]] = known[k][0]
+    residual = np.array([known[k][1] for k in keys], dtype=np.float32)
+    return out, residual, np.array([known[k][2] for k in keys], dtype=np.int32)
 
 
 def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

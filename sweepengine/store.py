@@ -81,6 +81,8 @@ UNIT_VARIABLES: tuple[str, ...] = (
 LATER_VARIABLES: tuple[str, ...] = ("flock_radius", "exit_time", "exit_kind")
 
 _MODEL = "dimensionless model units (docs/physics.md §1)"
+#: collisions a chunk of a search round's per-collision arrays (``write_search_round``)
+ROUND_RUN_CHUNK = 128
 #: CF ``long_name`` and ``units`` (and a comment where useful) of every variable and coordinate of
 #: the root group, the one table: ``create_campaign`` writes it, ``open_campaign`` fills it into
 #: stores made before it existed. The model is dimensionless, hence units "1" throughout; a new
@@ -498,7 +500,12 @@ def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     staging = path.parent / f".{path.name}.round-{index:04d}.creating"
     shutil.rmtree(staging, ignore_errors=True)
     ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
-    ds.to_zarr(staging, zarr_format=3, consolidated=False)
+    # the series in chunks of ROUND_RUN_CHUNK collisions, which zarr compresses and writes
+    # concurrently (a 512-collision round: 0.049 s against 0.059 s as one chunk on 2 CPU cores,
+    # bench/results/round-write-cpu.json; more cores, more chunks at once)
+    encoding = {k: {"chunks": (min(ROUND_RUN_CHUNK, v.shape[0]), *v.shape[1:])}
+                for k, v in ds.data_vars.items() if v.ndim >= 2 and v.dims[0] == "run" and v.shape[0] > 0}  # fmt: skip
+    ds.to_zarr(staging, zarr_format=3, consolidated=False, encoding=encoding)
     os.rename(staging, target)
     if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
         zarr.consolidate_metadata(path)  # analyze consolidated it: keep the listing whole
