@@ -7,10 +7,8 @@
 #     U(r)  = C exp(-r / l) - exp(-r)
 #
 # with classical RK4. A thread per agent; on CUDA several small systems share a block
-# (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block. A
-# batch may give each agent 2 or 4 lanes instead (``lanes``; ``launch.lanes_per_agent`` chooses for
-# a batch too small to fill the device), each summing one part of the agent's pairs, the parts
-# added through one more gather per RK4 stage.
+# (``launch_shape``: e.g. 8 systems of 20 agents in 160 threads), on CPU one system per block; or
+# 2 or 4 lanes an agent (``lanes``, ``launch.lanes_per_agent``), each summing a part of its pairs.
 # At every RK4 stage the block's stage positions are gathered into shared memory (one barrier)
 # and each thread sums its system's pairs from there; the whole time loop runs inside one launch,
 # and the per-system feature record (centres of mass, polarizations, angular momentum, speeds,
@@ -38,8 +36,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from sweepengine.kernels import exit as exit_rules
 from sweepengine.kernels import launch as launch_rules
+from sweepengine.kernels import tiles
 from sweepengine.kernels.buffers import (
     FEATURE_NAMES,
     N_FEATURES,
@@ -50,13 +48,12 @@ from sweepengine.kernels.buffers import (
     record_buffers,
 )
 from sweepengine.kernels.exit import (
-    EARLY_EXIT_OFF,
-    EARLY_EXIT_ONLY,
     EARLY_EXIT_SKIP,
     EXIT_NONE,
     SETTLE_TOLERANCE,
     agent_spread,
     continuation_velocity,
+    early_exit_mode,
     exit_decision,
     rigid_translation,
     swarms_out_of_reach,
@@ -67,11 +64,11 @@ from sweepengine.kernels.forces import (
     rk4_coefficients,
     self_propulsion,
 )
-from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape
+from sweepengine.kernels.launch import MAX_BLOCK, cuda_launch_shape, launch_shape, run_launch
 from sweepengine.kernels.options import LANES, PAIR_LOOPS
 from sweepengine.kernels.options import exponent_ratio as ratio_of
 from sweepengine.kernels.record import record_features
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, TILE_SKIP, make_newton_forces, make_pair_force, warps_of
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_OWN, TILE_SKIP, make_pair_force, warps_of
 
 __all__ = ["FEATURE_NAMES", "LANES", "MAX_BLOCK", "N_FEATURES", "PAIR_LOOPS", "bytes_per_system", "cuda_launch_shape",
            "device_array", "device_vec2", "integrate", "integrate_kernel", "launch_shape", "leading_inputs",
@@ -85,7 +82,12 @@ wp.config.log_level = wp.LOG_WARNING  # no per-module load lines on stdout
 
 
 def _make_integrate(
-    fast: bool, ratio: tuple[int, int] | None = None, lanes: int = 1, warps: int = 0, emulate: bool = False
+    fast: bool,
+    ratio: tuple[int, int] | None = None,
+    lanes: int = 1,
+    warps: int = 0,
+    emulate: bool = False,
+    slot: int = 0,
 ):
     """The integrator's source; ``fast`` selects the approximate-arithmetic pair loop (fast_math),
     ``ratio`` = (p, q) (fast only, which ``integrate_kernel`` checks; kernels/options.py
@@ -93,14 +95,18 @@ def _make_integrate(
     exp2, e^{-r} = u^q and e^{-r/l} = u^p by max(p, q) - 1 multiplications, two special-function
     ops per pair instead of three. ``lanes`` (``LANES``): lanes per agent, each summing one
     contiguous part of the agent's pairs; the parts' forces are added in lane order through one
-    more block-wide gather per stage, and every lane of an agent steps the same state. ``warps`` > 0:
-    pair_loop "tiles" (kernels/tiles.py) for slots of 32 warps lanes, ``emulate`` its CPU build."""
+    more block-wide gather per stage, and every lane of an agent steps the same state. ``warps`` > 1:
+    pair_loop "tiles" (kernels/tiles.py) for slots of 32 warps lanes, ``emulate`` its CPU build;
+    ``warps`` = 1: its dense loop for systems of ``slot`` <= 32 agents (``make_slot_forces``)."""
     p_rep, q_att = ratio if ratio is not None else (1, 1)
     # the build's pair force f(d, pp) (kernels/tiles.py ``make_pair_force``), for both pair loops
     pair_force = make_pair_force(fast, make_morse_force_ratio(p_rep, q_att) if ratio is not None else None)
     tiled = warps > 0
     if tiled:
-        newton_forces = make_newton_forces(warps, pair_force, emulate)
+        if warps > 1:
+            newton_forces = tiles.make_newton_forces(warps, pair_force, emulate)
+        else:
+            newton_forces = tiles.make_slot_forces(slot, pair_force)
 
     def _integrate_collisions(
         x0: wp.array2d(dtype=wp.vec2),
@@ -265,7 +271,9 @@ def _make_integrate(
                         if wp.static(ratio is not None):
                             xs = xk * wp.static(LOG2E / float(q_att))
                         f = wp.vec2(0.0, 0.0)
-                        if wp.static(tiled):  # each pair once (kernels/tiles.py); padded lanes sit far away
+                        if wp.static(tiled and warps == 1):  # each pair once, systems packed (kernels/tiles.py)
+                            f = newton_forces(xs, i, base, n, na, tile_mode, pp)
+                        elif wp.static(tiled):  # each pair once in warp tiles; padded lanes sit far away
                             xf = wp.where(i < n, xs, wp.vec2(wp.static(FAR), wp.static(FAR)))
                             f = newton_forces(xf, i & 31, i / 32, base, n, na, tile_mode, pp)
                         else:
@@ -359,11 +367,9 @@ def _make_integrate(
     return _integrate_collisions
 
 
-# The same source compiled twice: accurate (default) and fast_math: CUDA --use_fast_math
-# (approximate exp/division) and rsqrtf for 1/r, i.e. three special-function ops per pair (rsqrt,
-# 2 ex2) and no division, or two in the exponent-ratio variants (``integrate_kernel``'s
-# exponent_ratio: rsqrt, 1 ex2, max(p, q) - 1 multiplications); on CPU only the rearranged
-# arithmetic (1/sqrt, 1/l hoisted, the powers) applies.
+# The same source compiled twice: accurate (default) and fast_math: CUDA --use_fast_math and rsqrtf,
+# three special-function ops a pair (rsqrt, 2 ex2), two in the exponent-ratio variants (rsqrt, 1
+# ex2, max(p, q) - 1 multiplications); on CPU only the rearranged arithmetic applies.
 # Registers per thread on CUDA: ptxas gives the uncapped kernel 85-90 (sm_90); capping at 72
 # (accurate) / 64 (fast math) buys resident warps for a few spilled bytes and was the fastest of
 # {launch-bounds 512, 64, 72} at every size in the H100 occupancy sweep of 2026-12-14 (accurate
@@ -405,13 +411,15 @@ def integrate_kernel(
     lanes: int = 1,
     warps: int | None = None,
     emulate: bool = False,
+    slot: int = 0,
 ) -> wp.Kernel:
     """The integrator kernel: accurate or fast-math, capped at max_registers per thread on CUDA
     (None: ``CUDA_MAX_REGISTERS`` of the build; other caps are a benchmark tuning knob), with the
     pair loop ``pair_loop`` (``PAIR_LOOPS``); ``exponent_ratio`` (p, q) selects the fast build's
     one-exponential pair force, for systems whose 1/l is p/q (kernels/options.py); ``lanes``
     (``LANES``) lanes per agent; ``warps``: pair_loop "tiles" only, warps per system (kernels/tiles.py
-    ``warps_of``), ``emulate`` its CPU build (lane exchanges through shared memory)."""
+    ``warps_of``), ``emulate`` its CPU build (lane exchanges through shared memory), ``slot`` the
+    agents a system of one warp is packed in (its dense loop)."""
     if lanes not in LANES:
         raise ValueError(f"lanes={lanes!r} is not one of {', '.join(map(str, LANES))}")
     if pair_loop not in PAIR_LOOPS:
@@ -433,13 +441,13 @@ def integrate_kernel(
     key = (fast, max_registers) if ratio is None else (fast, max_registers, ratio)
     key += () if lanes == 1 else (("lanes", lanes),)
     tiled = int(warps) if pair_loop == "tiles" else 0
-    key += () if not tiled else (("tiles", tiled, bool(emulate)),)
+    key += () if not tiled else (("tiles", tiled, bool(emulate), int(slot) if tiled == 1 else 0),)
     if key not in _VARIANTS:
         cap = register_cap(fast, max_registers)
         tag = ("" if ratio is None else f"_p{ratio[0]}q{ratio[1]}") + ("" if lanes == 1 else f"_l{lanes}")
-        tag += "" if not tiled else f"_tiles{tiled}{'e' if emulate else ''}"
+        tag += "" if not tiled else f"_tiles{tiled}{'e' if emulate else ''}" + (f"s{slot}" if tiled == 1 else "")
         _VARIANTS[key] = wp.kernel(
-            _make_integrate(fast, ratio, lanes, tiled, bool(emulate)),
+            _make_integrate(fast, ratio, lanes, tiled, bool(emulate), int(slot)),
             name=f"integrate_collisions_f{int(fast)}_r{cap}{tag}",
             enable_backward=False,
             cuda_max_registers=cap,
@@ -447,21 +455,6 @@ def integrate_kernel(
             module_options={"fast_math": fast},
         )
     return _VARIANTS[key]
-
-
-def early_exit_mode(on: bool) -> int:
-    """The kernels' early_exit argument: off, or on with out-of-range pairs left out unless
-    ``exit.SKIP_OUT_OF_RANGE`` is False (a benchmark switch: exits only)."""
-    if not on:
-        return EARLY_EXIT_OFF
-    return EARLY_EXIT_SKIP if exit_rules.SKIP_OUT_OF_RANGE else EARLY_EXIT_ONLY
-
-
-def run_launch(launch: dict) -> None:
-    """Launch ``integrate``'s keyword arguments (``arrays=True``'s ``"launch"``) again: tiled, or a
-    plain launch of one thread per system for pair_loop "serial"."""
-    kw = dict(launch)
-    (wp.launch_tiled if kw.pop("tiled", True) else wp.launch)(**kw)
 
 
 def integrate(
@@ -545,12 +538,12 @@ def integrate(
             lanes = 1 if forced else launch_rules.lanes_per_agent(S, M, device, cap)
         if lanes * M > MAX_BLOCK:
             raise ValueError(f"lanes={lanes} x M={M} agents exceeds the kernel's block limit {MAX_BLOCK}")
-        if pair_loop == "tiles":  # systems in whole warps, blocks of whole systems (kernels/tiles.py)
+        if pair_loop == "tiles":  # systems in whole warps, or packed up to 32 agents (kernels/tiles.py)
             W = warps_of(M)
             cuda = wp.get_device(device).is_cuda
-            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes, W, not cuda)
-            spb, B = launch_shape(32 * W, device, systems_per_block, block_dim, registers=cap)
-            B = spb * 32 * W
+            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes, W, not cuda, M)
+            spb, B = launch_shape(32 * W if W > 1 else M, device, systems_per_block, block_dim, registers=cap)
+            B = spb * 32 * W if W > 1 else B
         else:
             kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes)
             spb, B = launch_shape(lanes * M, device, systems_per_block, block_dim, registers=cap)
@@ -572,7 +565,7 @@ def integrate(
         cutoff = np.zeros(S) if exit_distance is None else np.minimum(exit_distance, np.finfo(np.float32).max)
         first = leading_inputs(x0, v0, alpha, lam, n_a, n_b, beta, C, l, speed_limit,
                                dt, n_saves, save_every, snapshot_slot, snapshot_stride)  # fmt: skip
-        if pair_loop == "tiles":
+        if pair_loop == "tiles" and W > 1:
             first[-1] = 32 * W  # the kernel's slot: whole warps (the arrays stay [S, M])
         launch = dict(
             kernel=kernel,

@@ -202,3 +202,11 @@ def agent_spread(x: wp.vec2, v: wp.vec2, com_own: wp.vec2, in_a: bool, alpha: fl
 def rigid_translation(x_exit: wp.vec2, velocity: wp.vec2, elapsed: float):
     """The continuation: position of an agent whose swarm translates rigidly at ``velocity``."""
     return x_exit + elapsed * velocity
+
+
+def early_exit_mode(on: bool) -> int:
+    """The kernels' early_exit argument: off, or on with out-of-range pairs left out unless
+    ``SKIP_OUT_OF_RANGE`` is False (a benchmark switch: exits only)."""
+    if not on:
+        return EARLY_EXIT_OFF
+    return EARLY_EXIT_SKIP if SKIP_OUT_OF_RANGE else EARLY_EXIT_ONLY

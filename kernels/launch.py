@@ -125,3 +125,10 @@ def cuda_lanes(S: int, M: int, sm_count: int, registers: int) -> int:
         if L * M <= MAX_BLOCK and S <= resident_systems(L * M, sm_count, registers):
             best = L
     return best
+
+
+def run_launch(launch: dict) -> None:
+    """Launch ``integrate``'s keyword arguments (``arrays=True``'s ``"launch"``) again: tiled, or a
+    plain launch of one thread per system for pair_loop "serial"."""
+    kw = dict(launch)
+    (wp.launch_tiled if kw.pop("tiled", True) else wp.launch)(**kw)

@@ -13,9 +13,9 @@ __all__ = ["LANES", "MAX_RATIO_TERM", "PAIR_LOOPS", "exponent_ratio", "history_b
 
 #: the integrator's pair loop (kernels/collide.py): "all", every ordered pair i != j summed by its
 #: receiving agent; "serial", the CPU path: a thread per system, Newton's third law
-#: (kernels/serial.py, CPU only); "tiles", Newton's third law in warp tiles: each unordered pair
-#: once, systems in whole warps (kernels/tiles.py; on a CPU emulated, for checking only). A block
-#: "newton" loop with atomics was measured slower on the GPU and removed.
+#: (kernels/serial.py, CPU only); "tiles", Newton's third law: each unordered pair once, systems
+#: in whole warps, or packed up to 32 agents (kernels/tiles.py; warp tiles on a CPU emulated, for
+#: checking only). A block "newton" loop with atomics was measured slower on the GPU and removed.
 PAIR_LOOPS: tuple[str, ...] = ("all", "serial", "tiles")
 
 #: lanes per agent the block integrator is built for (kernels/collide.py ``integrate_kernel``;

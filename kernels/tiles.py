@@ -11,7 +11,9 @@
 #     w < W / 2 when W is even,
 #
 # so that every unordered pair is evaluated exactly once (offset c / 2: once per direction, as
-# the plain loop does). In a tile, lane l holds its own agent's force and a guest accumulator for
+# the plain loop does). A last warp of at most 16 agents takes part in its off-diagonal tiles in
+# replicas (lane l: agent l % q, q the least power of two >= its count): q steps a tile, not 32.
+# In a tile, lane l holds its own agent's force and a guest accumulator for
 # the other warp's agent (l + s) % 32 at step s; accumulator and guest position move one lane down
 # after every step (warp shuffles), so a tile needs no shared memory and no atomics, and the sums
 # keep one fixed order. The guest sums of the off-diagonal tiles are published once per stage
@@ -26,12 +28,17 @@
 # schedule with every lane exchange through shared memory, for a CPU: there a block's lanes run
 # as one cooperative block, so nothing may branch per warp, and the masks stand in for branches.
 #
+# Systems of at most 32 agents (one warp) are instead packed as the default loop packs them and
+# take ``make_slot_forces``: each agent evaluates its pairs at offsets 1 .. (n - 1) // 2 on the
+# circle of its system's n agents, and the reactions go through one shared tile a stage.
+#
 # Reference publications
 #   L. Nyland, M. Harris, J. Prins, "Fast N-body simulation with CUDA", GPU Gems 3, ch. 31 (2007).
 #   J. Hindes, V. Edwards, M. A. Hsieh, I. B. Schwartz,
 #   "Critical transition for colliding swarms", Phys. Rev. E 103, 062602 (2021).
 ###########################################################################
-"""Warp-tile pair sums with Newton's third law for the block integrator (kernels/collide.py)."""
+"""Pair sums with Newton's third law for the block integrator (kernels/collide.py): warp tiles, and
+a packed loop for systems of one warp."""
 
 from __future__ import annotations
 
@@ -41,6 +48,7 @@ from sweepengine.kernels.forces import morse_force, morse_force_fast
 from sweepengine.kernels.launch import MAX_BLOCK
 
 __all__ = ["FAR", "MAX_WARPS", "TILE_ALL", "TILE_OWN", "TILE_SKIP", "make_newton_forces", "make_pair_force",
+           "make_slot_forces",
            "tile_plan", "warps_of"]  # fmt: skip
 
 FAR = 1.0e18  # position of a lane past a system's agents: its pair forces are exactly 0
@@ -315,3 +323,57 @@ def make_newton_forces(W: int, pair_force, emulate: bool = False):
         return wp.where(l < c, f, wp.vec2(0.0, 0.0))  # a replica's sums are not a padded lane's
 
     return newton_forces
+
+
+def make_slot_forces(M: int, pair_force):
+    """Newton's third law for systems of at most 32 agents packed as densely as the default loop
+    packs them (slot M, several systems a warp), without warp shuffles, as a Warp function
+    ``slot_forces(xs, i, base, n, na, mode, pp) -> f`` (arguments as ``newton_forces``'s, i the
+    agent's index in its system; xs of a lane past the system's agents is not read).
+
+    Agent i evaluates its pairs with agents (i + s) mod n for s = 1 .. (n - 1) // 2 and keeps
+    each reaction in a register vector, and with (i + n/2) mod n for even n once in each
+    direction; the vectors are published once a stage through one shared tile of vectors (one
+    barrier), and agent j adds the reaction of offset s from agent (j - s) mod n, in offset order.
+    One vector a lane keeps one base address, two components come per 64-bit load, and a stride
+    of (M - 1) // 2 * 2 words has no bank conflicts at M = 20 (offline sm_90: 26.5 instructions a
+    pair; bench/README.md "A candidate for small systems"). Every lane of the block must call it."""
+    if M > 32:
+        raise ValueError(f"slot_forces keeps (M - 1) // 2 reactions a lane: at most 32 agents, not {M}")
+    HM = max((M - 1) // 2, 1)
+    reactions = wp.types.vector(length=2 * HM, dtype=float)
+
+    @wp.func
+    def slot_forces(xs: wp.vec2, i: int, base: int, n: int, na: int, mode: int, pp: wp.vec3):
+        xt = wp.tile(xs, preserve_type=True)
+        active = i < n and mode != TILE_SKIP
+        H = int(0)
+        if active:
+            H = (n - 1) / 2
+        own_a = i < na
+        own_only = mode == TILE_OWN
+        f = wp.vec2(0.0, 0.0)
+        r = reactions()
+        if H > 0:
+            j = i
+            for st in range(wp.static(HM)):
+                j = wp.where(j + 1 < n, j + 1, 0)  # (i + st + 1) mod n
+                keep = wp.where(st < H and not (own_only and (j < na) != own_a), 1.0, 0.0)
+                fp = keep * pair_force(wp.tile_extract(xt, base + j) - xs, pp)
+                f += fp
+                r[2 * st] = -fp[0]
+                r[2 * st + 1] = -fp[1]
+        if active and n % 2 == 0:  # offset n / 2: once in each direction, no reaction
+            jh = wp.where(i + n / 2 < n, i + n / 2, i - n / 2)
+            if not (own_only and (jh < na) != own_a):
+                f += pair_force(wp.tile_extract(xt, base + jh) - xs, pp)
+        published = wp.tile(r, preserve_type=True)
+        if H > 0:  # the reactions addressed to agent i; past a writer's H they are 0
+            src = i
+            for st in range(wp.static(HM)):
+                src = wp.where(src > 0, src - 1, n - 1)  # (i - st - 1) mod n
+                f += wp.vec2(wp.tile_extract(published, base + src, 2 * st),
+                             wp.tile_extract(published, base + src, 2 * st + 1))  # fmt: skip
+        return f
+
+    return slot_forces

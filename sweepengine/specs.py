@@ -121,7 +121,8 @@ class CollisionBatch:
     engine.RELAX_TOLERANCE (measured: at most ~1500 at N = 400). pair_loop: "all" (default: every
     ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
     pair once, the default's results bit for bit; kernels/serial.py) or "tiles" (each pair once in
-    warp tiles, kernels/tiles.py: for CUDA; a CPU runs it emulated, for checking); systems with a
+    warp tiles, or packed for at most 32 agents, kernels/tiles.py: for CUDA; a CPU runs the warp
+    tiles emulated, for checking); systems with a
     delay or noise always use "all". lanes: lanes per agent on CUDA, each summing a part of its agent's pairs
     (kernels/launch.py): 1 (the default: a system's records are its own whatever batch it is in),
     2 or 4 (2 x M or 4 x M at most MAX_BLOCK threads), or None: as many as the batch's size leaves

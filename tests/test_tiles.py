@@ -27,8 +27,10 @@ from sweepengine.kernels.tiles import (
     FAR,
     TILE_ALL,
     TILE_OWN,
+    TILE_SKIP,
     make_newton_forces,
     make_pair_force,
+    make_slot_forces,
     remainder_lanes,
     tile_plan,
     warps_of,
@@ -153,17 +155,87 @@ def test_tile_forces_match_the_reference_for_all_pairs_and_own_swarms(device, M)
                 assert err < tol, (ratio, mode, s, n[s], na[s], err)
 
 
+@functools.cache
+def slot_kernel(M: int, ratio: bool):
+    """``slot_forces`` of systems of slot M packed per block, one call per lane, its force written per agent."""
+    pair_force = make_pair_force(True, make_morse_force_ratio(4, 3) if ratio else None)
+    slot_forces = make_slot_forces(M, pair_force)
+
+    def forces(xs: wp.array2d(dtype=wp.vec2), n_agents: wp.array(dtype=int), n_a: wp.array(dtype=int),
+               spb: int, S: int, mode: int, pp: wp.vec3, f_out: wp.array2d(dtype=wp.vec2)):  # fmt: skip
+        b, lane = wp.tid()
+        g = lane / wp.static(M)
+        i = lane - g * wp.static(M)
+        s = b * spb + g
+        sr = wp.where(s < S and g < spb, s, 0)
+        n = int(0)
+        na = int(0)
+        if s < S and g < spb:
+            n = n_agents[sr]
+            na = n_a[sr]
+        x = wp.vec2(0.0, 0.0)
+        if i < n:
+            x = xs[sr, i]
+        f = slot_forces(x, i, g * wp.static(M), n, na, mode, pp)
+        if i < n:
+            f_out[sr, i] = f
+
+    name = f"slot_forces_m{M}_r{int(ratio)}"
+    return wp.kernel(forces, name=name, module="unique", module_options={"fast_math": True})
+
+
 @pytest.mark.parametrize("device", DEVICES)
-def test_tiles_integrator_matches_the_numpy_reference_and_conserves_momentum(device):
-    """2 x 20 agents with N_A != N_B and alpha_A != alpha_B, 500 steps: positions as the float64
+@pytest.mark.parametrize("M", [2, 20, 31, 32])
+def test_packed_forces_match_the_reference_for_all_pairs_and_own_swarms(device, M):
+    """pair_loop "tiles" for systems of at most 32 agents (``make_slot_forces``: packed as the
+    default loop packs them, each pair once, the reactions through one shared tile): forces on every
+    agent of 7 systems of M - 7 to M agents (odd and even counts; a block's last slot empty)
+    against the float64 reference, of all pairs and of each swarm's own, in the exponent-ratio and
+    two-exponential fast forms; a stopped system (TILE_SKIP) gets none."""
+    rng = np.random.default_rng(M)
+    tol = 1e-6 if device == "cpu" else 2e-5
+    S, spb = 7, max(1, 160 // M)
+    n = rng.integers(max(1, M - 7), M + 1, S)
+    n[0] = M
+    na = np.maximum(1, (n * rng.uniform(0.2, 0.8, S)).astype(int))
+    r = 0.55 * np.sqrt(M) * np.sqrt(rng.random((S, M)))
+    phi = 2 * np.pi * rng.random((S, M))
+    x = np.stack([r * np.cos(phi), r * np.sin(phi)], -1)
+    for ratio in (True, False):
+        scale = LOG2E / 3 if ratio else 1.0
+        xs = (x * scale).astype(np.float32)
+        pp = wp.vec3(C / L, 0.0, 0.0) if ratio else wp.vec3(C / L, -LOG2E, -LOG2E / L)
+        for mode in (TILE_ALL, TILE_OWN, TILE_SKIP):
+            out = wp.zeros((S, M), dtype=wp.vec2, device=device)
+            arrays = [wp.array(a, device=device) for a in (n.astype(np.int32), na.astype(np.int32))]
+            wp.launch_tiled(slot_kernel(M, ratio), dim=[-(-S // spb)], block_dim=-(-spb * M // 32) * 32,
+                            device=device, inputs=[wp.array(xs, dtype=wp.vec2, device=device), *arrays, spb, S,
+                                                   mode, pp], outputs=[out])  # fmt: skip
+            f = out.numpy()
+            for s in range(S):
+                xx = xs[s, : n[s]].astype(np.float64) / scale
+                if mode == TILE_SKIP:
+                    assert not f[s, : n[s]].any()
+                    continue
+                groups = [(0, n[s])] if mode == TILE_ALL else [(0, na[s]), (na[s], n[s])]
+                ref = np.concatenate([interaction_forces(xx[None, a:b], np.ones((1, b - a), bool), C, L)[0]
+                                      for a, b in groups])  # fmt: skip
+                err = np.abs(f[s, : n[s]] - ref).max() / max(np.abs(ref).max(), 1e-30)
+                assert err < tol, (ratio, mode, s, n[s], na[s], err)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("N", [20, 10])
+def test_tiles_integrator_matches_the_numpy_reference_and_conserves_momentum(device, N):
+    """2 x N agents with N_A != N_B and alpha_A != alpha_B, 500 steps: positions as the float64
     reference RK4 to float32 tolerance (the default loop's test, tests/test_engine.py), in the
     accurate and fast builds; with alpha = beta = 0 and one coupling the total momentum stays at its
-    start."""
+    start. N = 20: warp tiles (two warps a system); N = 10: the packed loop of one-warp systems."""
     rng = np.random.default_rng(7)
-    pairs = [(20, 20), (20, 13), (9, 20)]
-    x0, v0, alpha, lam, n_a, n_b, beta, C_, l_ = random_systems(rng, pairs, M=40)
+    pairs = [(N, N), (N, N - 7), (N // 2 - 1, N)]
+    x0, v0, alpha, lam, n_a, n_b, beta, C_, l_ = random_systems(rng, pairs, M=2 * N)
     x_ref, v_ref = integrate_reference(x0, v0, alpha, lam, n_a, n_b, beta, C_, l_, dt=0.01, n_steps=500)
-    mask = agent_mask(n_a, n_b, 40)
+    mask = agent_mask(n_a, n_b, 2 * N)
     for fast in (False, True):
         r = integrate(x0, v0, alpha, lam, n_a, n_b, beta, C_, l_, dt=0.01, n_steps=500, save_every=100,
                       device=device, pair_loop="tiles", fast_math=fast)  # fmt: skip
