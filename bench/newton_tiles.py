@@ -17,9 +17,10 @@ forces, x += eps f), fast math at the engine's 64-register cap, the exponent-rat
 l = 0.75 (u = 2^{-|d|}, e^{-r} = u^3, e^{-r/l} = u^4; kernels/forces.py). "tiles" is the engine's
 tile function itself, "direct" a copy of the engine's default loop (each agent sums all of its
 pairs, eight per iteration, two positions per shared load, as kernels/collide.py), at the
-engine's default block packing. "slots" (at most 32 agents) is a candidate for small systems that
-is not in the engine: each pair once without warp shuffles, the systems packed as densely as
-"direct" packs them, the reactions through one shared tile a stage (``make_slots``). Pairs are
+engine's default block packing. "slots" (at most 32 agents) is the engine's pair_loop "tiles" for
+systems of one warp since 2026-12-24 (kernels/tiles.py ``make_slot_forces``): each pair once
+without warp shuffles, the systems packed as densely as "direct" packs them, the reactions through
+one shared tile a stage; "tiles" at 20 agents is the one-warp warp tile it replaced. Pairs are
 counted M (M - 1) per system
 and stage for both, so the pairs the tiled kernel no longer computes count as done. Before timing,
 both kernels' forces are checked against a float64 NumPy reference. CUDA only (the tiles use warp
@@ -40,13 +41,13 @@ from sweepengine.bench import write_results
 from sweepengine.kernels.forces import LOG2E, make_morse_force_ratio
 from sweepengine.kernels.launch import cuda_launch_shape
 from sweepengine.kernels.reference import interaction_forces
-from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_SKIP, make_newton_forces, make_pair_force
+from sweepengine.kernels.tiles import FAR, TILE_ALL, TILE_SKIP, make_newton_forces, make_pair_force, make_slot_forces
 
 wp.config.enable_cpu_blocks = True  # cooperative CPU blocks for the emulated tiles (kernels/collide.py)
 
 C, L = 10.0 / 9.0, 0.75  # the Fig.-4 cell; 1/l = 4/3: p = 4, q = 3
 SCALE = LOG2E / 3.0  # positions are gathered scaled by log2(e)/q, as the engine's ratio form does
-KINDS = ("direct", "tiles", "slots")  # the engine's loops "all" and "tiles"; a candidate for small systems
+KINDS = ("direct", "tiles", "slots")  # the engine's "all"; its "tiles" in warp tiles, and packed (<= 32 agents)
 SLOTS_MAX = 32  # "slots" keeps (M - 1) // 2 reactions in registers: small systems only
 
 
@@ -111,15 +112,11 @@ def make_direct():
 
 
 def make_slots(M: int):
-    """Newton's third law for small systems without warp shuffles (a candidate, not in the engine):
-    systems of slot M packed per block as "direct" packs them. Agent i of a system of n evaluates
-    its pairs with agents (i + s) mod n for s = 1 .. (n - 1) // 2, and with (i + n/2) mod n for
-    even n (once per direction, no reaction); it keeps each reaction in a register vector, and
-    the vectors are published once per stage through one shared tile (one barrier),
-    from which agent j adds the reaction of offset s from agent (j - s) mod n, in offset order.
-    Per unordered pair: the pair force, one shared load, and the reaction's store and load."""
-    HM = max((M - 1) // 2, 1)
-    reactions = wp.types.vector(length=2 * HM, dtype=float)
+    """The engine's packed pair sum for systems of at most 32 agents (kernels/tiles.py
+    ``make_slot_forces``: pair_loop "tiles" of one-warp systems; each pair once without warp
+    shuffles, the reactions through one shared tile a stage) in the harness, systems of slot M
+    packed per block as "direct" packs them."""
+    slot_forces = make_slot_forces(M, make_pair_force(True, pair_force))
 
     def slots(
         xs: wp.array2d(dtype=wp.vec2),
@@ -142,32 +139,13 @@ def make_slots(M: int):
         if valid:
             n = n_agents[sr]
         x = wp.vec2(0.0, 0.0)
-        H = int(0)
         if i < n:
             x = xs[sr, i]
-            H = (n - 1) / 2
-        base = g * slot
+        pp = wp.vec3(C_over_l, 0.0, 0.0)
+        mode = wp.where(n > 0, TILE_ALL, TILE_SKIP)
         f = wp.vec2(0.0, 0.0)
         for _rep in range(reps):
-            xt = wp.tile(x, preserve_type=True)
-            f = wp.vec2(0.0, 0.0)
-            r = reactions()
-            j = i
-            for st in range(wp.static(HM)):
-                j = wp.where(j + 1 < n, j + 1, 0)  # (i + st + 1) mod n
-                fp = wp.where(st < H, 1.0, 0.0) * pair_force(wp.tile_extract(xt, base + j) - x, C_over_l)
-                f += fp
-                r[2 * st] = -fp[0]
-                r[2 * st + 1] = -fp[1]
-            if n % 2 == 0 and i < n:
-                jh = wp.where(i + n / 2 < n, i + n / 2, i - n / 2)
-                f += pair_force(wp.tile_extract(xt, base + jh) - x, C_over_l)
-            published = wp.tile(r, preserve_type=True)  # [block] of vectors: one base address a lane
-            src = i
-            for st in range(wp.static(HM)):
-                src = wp.where(src > 0, src - 1, wp.max(n - 1, 0))  # (i - st - 1) mod n (the writer's H is mine)
-                f += wp.vec2(wp.tile_extract(published, base + src, 2 * st),
-                             wp.tile_extract(published, base + src, 2 * st + 1))  # fmt: skip
+            f = slot_forces(x, i, g * slot, n, n, mode, pp)
             if i < n:
                 x = x + eps * f
         if i < n:
