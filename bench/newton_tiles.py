@@ -60,6 +60,25 @@ def kinds_for(M: int) -> tuple[str, ...]:
 pair_force = make_morse_force_ratio(4, 3)
 
 
+@wp.func
+def packed_lane(b: int, lane: int, slot: int, systems_per_block: int, n_systems: int,
+                n_agents: wp.array(dtype=int), xs: wp.array2d(dtype=wp.vec2)):  # fmt: skip
+    """(system in the block g, agent i, system row sr, its agents n, the agent's position x) of
+    ``lane`` of block b, systems of ``slot`` agents packed per block (n = 0 past the last)."""
+    g = lane / slot
+    i = lane - g * slot
+    s = b * systems_per_block + g
+    valid = g < systems_per_block and s < n_systems
+    sr = wp.where(valid, s, 0)
+    n = int(0)
+    if valid:
+        n = n_agents[sr]
+    x = wp.vec2(0.0, 0.0)
+    if i < n:
+        x = xs[sr, i]
+    return g, i, sr, n, x
+
+
 def make_direct():
     """The engine's pair loop in the harness: a thread per agent, systems of slot M packed per block."""
 
@@ -75,17 +94,7 @@ def make_direct():
         f_out: wp.array2d(dtype=wp.vec2),
     ):
         b, lane = wp.tid()
-        g = lane / slot
-        i = lane - g * slot
-        s = b * systems_per_block + g
-        valid = g < systems_per_block and s < n_systems
-        sr = wp.where(valid, s, 0)
-        n = int(0)
-        if valid:
-            n = n_agents[sr]
-        x = wp.vec2(0.0, 0.0)
-        if i < n:
-            x = xs[sr, i]
+        g, i, sr, n, x = packed_lane(b, lane, slot, systems_per_block, n_systems, n_agents, xs)
         j0 = g * slot
         f = wp.vec2(0.0, 0.0)
         for _rep in range(reps):
@@ -130,17 +139,7 @@ def make_slots(M: int):
         f_out: wp.array2d(dtype=wp.vec2),
     ):
         b, lane = wp.tid()
-        g = lane / slot
-        i = lane - g * slot
-        s = b * systems_per_block + g
-        valid = g < systems_per_block and s < n_systems
-        sr = wp.where(valid, s, 0)
-        n = int(0)
-        if valid:
-            n = n_agents[sr]
-        x = wp.vec2(0.0, 0.0)
-        if i < n:
-            x = xs[sr, i]
+        g, i, sr, n, x = packed_lane(b, lane, slot, systems_per_block, n_systems, n_agents, xs)
         pp = wp.vec3(C_over_l, 0.0, 0.0)
         mode = wp.where(n > 0, TILE_ALL, TILE_SKIP)
         f = wp.vec2(0.0, 0.0)
