@@ -333,11 +333,13 @@ def make_slot_forces(M: int, pair_force):
 
     Agent i evaluates its pairs with agents (i + s) mod n for s = 1 .. (n - 1) // 2 and keeps
     each reaction in a register vector, and with (i + n/2) mod n for even n once in each
-    direction; the vectors are published once a stage through one shared tile of vectors (one
-    barrier), and agent j adds the reaction of offset s from agent (j - s) mod n, in offset order.
-    One vector a lane keeps one base address, two components come per 64-bit load, and a stride
-    of (M - 1) // 2 * 2 words has no bank conflicts at M = 20 (offline sm_90: 26.5 instructions a
-    pair; bench/README.md "A candidate for small systems"). Every lane of the block must call it."""
+    direction (with TILE_OWN the circle is the agent's own swarm, so that it needs no masks). The
+    vectors are published once a stage through one shared tile of vectors (one barrier), and
+    agent j adds the reaction of offset s from agent (j - s) mod n, in offset order. One vector a
+    lane keeps one base address, two components come per 64-bit load, and a stride of
+    2 ((M - 1) // 2) words has no bank conflicts at M = 20 (offline sm_90: the integrator's stage
+    at M = 20 is 357 instructions a lane; bench/README.md "Systems of one warp"). Every lane of
+    the block must call it."""
     if M > 32:
         raise ValueError(f"slot_forces keeps (M - 1) // 2 reactions a lane: at most 32 agents, not {M}")
     HM = max((M - 1) // 2, 1)
@@ -346,34 +348,39 @@ def make_slot_forces(M: int, pair_force):
     @wp.func
     def slot_forces(xs: wp.vec2, i: int, base: int, n: int, na: int, mode: int, pp: wp.vec3):
         xt = wp.tile(xs, preserve_type=True)
+        # the circle: the system's n agents, or with TILE_OWN the agent's own swarm (its first
+        # agent lo, c of them), so that own-swarm sums take no masks
+        lo = int(0)
+        c = n
+        if mode == TILE_OWN:
+            lo = wp.where(i < na, 0, na)
+            c = wp.where(i < na, na, n - na)
+        k = i - lo  # the agent's place on its circle
+        first = base + lo
         active = i < n and mode != TILE_SKIP
         H = int(0)
         if active:
-            H = (n - 1) / 2
-        own_a = i < na
-        own_only = mode == TILE_OWN
+            H = (c - 1) / 2
         f = wp.vec2(0.0, 0.0)
         r = reactions()
         if H > 0:
-            j = i
+            j = k
             for st in range(wp.static(HM)):
-                j = wp.where(j + 1 < n, j + 1, 0)  # (i + st + 1) mod n
-                keep = wp.where(st < H and not (own_only and (j < na) != own_a), 1.0, 0.0)
-                fp = keep * pair_force(wp.tile_extract(xt, base + j) - xs, pp)
+                j = wp.where(j + 1 < c, j + 1, 0)  # (k + st + 1) mod c
+                fp = wp.where(st < H, 1.0, 0.0) * pair_force(wp.tile_extract(xt, first + j) - xs, pp)
                 f += fp
                 r[2 * st] = -fp[0]
                 r[2 * st + 1] = -fp[1]
-        if active and n % 2 == 0:  # offset n / 2: once in each direction, no reaction
-            jh = wp.where(i + n / 2 < n, i + n / 2, i - n / 2)
-            if not (own_only and (jh < na) != own_a):
-                f += pair_force(wp.tile_extract(xt, base + jh) - xs, pp)
+        if active and c % 2 == 0:  # offset c / 2: once in each direction, no reaction
+            jh = wp.where(k + c / 2 < c, k + c / 2, k - c / 2)
+            f += pair_force(wp.tile_extract(xt, first + jh) - xs, pp)
         published = wp.tile(r, preserve_type=True)
         if H > 0:  # the reactions addressed to agent i; past a writer's H they are 0
-            src = i
+            src = k
             for st in range(wp.static(HM)):
-                src = wp.where(src > 0, src - 1, n - 1)  # (i - st - 1) mod n
-                f += wp.vec2(wp.tile_extract(published, base + src, 2 * st),
-                             wp.tile_extract(published, base + src, 2 * st + 1))  # fmt: skip
+                src = wp.where(src > 0, src - 1, c - 1)  # (k - st - 1) mod c
+                f += wp.vec2(wp.tile_extract(published, first + src, 2 * st),
+                             wp.tile_extract(published, first + src, 2 * st + 1))  # fmt: skip
         return f
 
     return slot_forces
