@@ -217,18 +217,11 @@ def _make_offdiagonal(pair_force, masked: bool, emulate: bool):
     return offdiagonal
 
 
-def remainder_lanes(n: int) -> tuple[int, int]:
+@wp.func
+def remainder_segment(n: int):
     """(r, q) of a system of n >= 1 agents: its last warp r holds c = n - 32 r agents, and q is
     the segment they are replicated in for its off-diagonal tiles: the least power of two >= c
     where c <= 16 (32 / q replicas; a tile with it takes q steps), else 32 (no replicas)."""
-    r = (n - 1) // 32
-    c = n - 32 * r
-    return r, (1 << (c - 1).bit_length()) if c <= 16 else 32
-
-
-@wp.func
-def remainder_segment(n: int):
-    """``remainder_lanes`` in a kernel: (r, q) of a system of n agents (n = 0: (0, 32))."""
     r = wp.max(n - 1, 0) / 32
     c = n - 32 * r
     q = int(32)

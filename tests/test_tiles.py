@@ -31,7 +31,7 @@ from sweepengine.kernels.tiles import (
     make_newton_forces,
     make_pair_force,
     make_slot_forces,
-    remainder_lanes,
+    remainder_segment,
     tile_plan,
     warps_of,
 )
@@ -39,6 +39,19 @@ from sweepengine.specs import CollisionBatch
 
 DEVICES = device_params()
 C, L = 10 / 9, 0.75
+
+
+@functools.cache
+def remainder_kernel():
+    """``remainder_segment`` of n = tid, written out: the (r, q) the kernels use."""
+
+    def segments(r_out: wp.array(dtype=int), q_out: wp.array(dtype=int)):
+        n = wp.tid()
+        r, q = remainder_segment(n)
+        r_out[n] = r
+        q_out[n] = q
+
+    return wp.kernel(segments, name="remainder_segments", module="unique")
 
 
 @pytest.mark.parametrize("n", [1, 2, 7, 20, 32, 33, 34, 40, 48, 49, 50, 64, 100, 193, 200, 208, 209, 256, 512])
@@ -53,7 +66,9 @@ def test_tile_schedule_evaluates_every_pair_once(n):
     last = (n - 1) // 32
     c_last = n - 32 * last
     q = 32 if c_last > 16 else int(2 ** np.ceil(np.log2(c_last)))
-    assert remainder_lanes(n) == (last, q)
+    r_out, q_out = wp.zeros(n + 1, dtype=int, device="cpu"), wp.zeros(n + 1, dtype=int, device="cpu")
+    wp.launch(remainder_kernel(), dim=n + 1, outputs=[r_out, q_out], device="cpu")
+    assert (r_out.numpy()[n], q_out.numpy()[n]) == (last, q)  # the kernels' own (r, q)
     count = np.zeros((32 * W, 32 * W), dtype=int)  # count[i, j]: times the force of j on i is added
 
     def agent(warp: int, lane: int, replicated: bool) -> int:
