@@ -133,19 +133,25 @@ def engine_as(
             launch.cuda_launch_shape = default
 
 
-def warm_up(device: str, N: int, fast_math: bool = False, pair_loop: str = "all") -> float:
-    """Compile the relax and integrate kernels for N-agent swarms (one tiny collision)."""
+def warm_up(
+    device: str, N: int, fast_math: bool = False, pair_loop: str = "all", tags: tuple[str, ...] = ("_ratio",)
+) -> float:
+    """Compile the relax and integrate kernels that the engine variants ``tags`` run, for N-agent
+    swarms (one tiny collision each, early exit off and on). A variant that leaves the lanes per
+    agent to the engine is warmed at one and two: a full batch takes one, a small round (and this
+    one collision) two."""
     from sweepengine.engine import simulate
     from sweepengine.specs import CollisionBatch
 
     t0 = time.time()
-    # the one- and two-lane kernels (``ratio_l2`` runs two in every batch), and the tiles'
-    tiles = [(ee, False, None, "tiles", cap) for ee in (False, True) for cap in (None, 72)]
-    for ee, two, lanes, loop, cap in [*itertools.product((False, True), (False, True), (1, 2), (None,), (None,)),
-                                      *tiles]:  # fmt: skip
+    builds = []
+    for tag in dict.fromkeys(tags):
+        two, shape, skip, lanes, loop, *cap = VARIANTS[tag]
+        builds += [(two, shape, skip, k, loop, *cap) for k in ((1, 2) if lanes is None and loop is None else (lanes,))]
+    for ee, build in itertools.product((False, True), builds):
         kw = PAPER | dict(lam_a=0.1, lam_b=0.1, theta=0.1, seed=0, early_exit=ee, fast_math=fast_math,
                           pair_loop=pair_loop)  # fmt: skip
-        with engine_as(two_exponentials=two, lanes=lanes, pair_loop=loop, registers=cap):
+        with engine_as(*build):
             simulate(CollisionBatch(n_a=N, n_b=N, T=0.04, dt=0.02, save_interval=0.02, device=device, **kw))
     return time.time() - t0
 
@@ -242,11 +248,14 @@ def fig4(
 
     work = Path(tempfile.mkdtemp(prefix="early-exit-")) if keep is None else keep
     N = 10 if smoke else 100
-    out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop), "smoke": smoke, "fast_math": fast_math}
-    out["pair_loop"] = pair_loop
     # the runs: the baseline (no early exit; the earlier engine), then early exit in each variant
     tags = [VARIANT_NAMES[v] for v in variants] if fast_math else [""]  # no ratio form without fast math
     dense_tags = [VARIANT_NAMES[v] for v in dense_variants] if fast_math else [""]
+    timed = ([""] if with_dense and baseline else []) + (dense_tags if with_dense else []) + (tags if search else [])
+    if search_points or (with_dense and (segment_seconds or systems_per_batch)):
+        timed.append("_ratio")
+    out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop, tuple(timed) or ("_ratio",))}
+    out |= {"smoke": smoke, "fast_math": fast_math, "pair_loop": pair_loop}
     fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop", "registers")
     out["variants"] = {tag or "_prior": dict(zip(fields, (*VARIANTS[tag], None)[:6], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
