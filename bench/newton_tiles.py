@@ -79,10 +79,16 @@ def packed_lane(b: int, lane: int, slot: int, systems_per_block: int, n_systems:
     return g, i, sr, n, x
 
 
-def make_direct():
-    """The engine's pair loop in the harness: a thread per agent, systems of slot M packed per block."""
+def make_packed(slots_of: int | None = None):
+    """The harness for systems of slot M packed per block at the engine's default packing, a
+    thread per agent: "direct" (None), the engine's default pair loop, each agent summing all of
+    its pairs; or "slots" (M = ``slots_of`` <= 32), the engine's packed pair sum for one-warp systems
+    (kernels/tiles.py ``make_slot_forces``: pair_loop "tiles"; each pair once without warp shuffles,
+    the reactions through one shared tile a stage)."""
+    direct = slots_of is None
+    slot_forces = make_slot_forces(2 if direct else slots_of, make_pair_force(True, pair_force))
 
-    def direct(
+    def packed(
         xs: wp.array2d(dtype=wp.vec2),
         n_agents: wp.array(dtype=int),
         slot: int,
@@ -98,60 +104,31 @@ def make_direct():
         j0 = g * slot
         f = wp.vec2(0.0, 0.0)
         for _rep in range(reps):
-            xt = wp.tile(x, preserve_type=True)
-            f = wp.vec2(0.0, 0.0)
-            odd = j0 % 2
-            if odd == 1 and n > 0:
-                f += pair_force(wp.tile_extract(xt, j0) - x, C_over_l)
-            half = (j0 + odd) / 2
-            ne = wp.max(n - odd, 0)
-            for octet in range(ne / 8):
-                first = 2 * (half + 4 * octet)
-                for step8 in range(8):
-                    f += pair_force(wp.tile_extract(xt, first + step8) - x, C_over_l)
-            for rest in range(ne - ne % 8, ne):
-                f += pair_force(wp.tile_extract(xt, 2 * half + rest) - x, C_over_l)
+            if wp.static(direct):
+                xt = wp.tile(x, preserve_type=True)
+                f = wp.vec2(0.0, 0.0)
+                odd = j0 % 2
+                if odd == 1 and n > 0:
+                    f += pair_force(wp.tile_extract(xt, j0) - x, C_over_l)
+                half = (j0 + odd) / 2
+                ne = wp.max(n - odd, 0)
+                for octet in range(ne / 8):
+                    first = 2 * (half + 4 * octet)
+                    for step8 in range(8):
+                        f += pair_force(wp.tile_extract(xt, first + step8) - x, C_over_l)
+                for rest in range(ne - ne % 8, ne):
+                    f += pair_force(wp.tile_extract(xt, 2 * half + rest) - x, C_over_l)
+            else:
+                mode = wp.where(n > 0, TILE_ALL, TILE_SKIP)
+                f = slot_forces(x, i, j0, n, n, mode, wp.vec3(C_over_l, 0.0, 0.0))
             if i < n:
                 x = x + eps * f
         if i < n:
             f_out[sr, i] = f
 
-    return wp.kernel(direct, name="newton_tiles_direct", enable_backward=False, cuda_max_registers=64, module="unique",
+    name = "newton_tiles_direct" if direct else f"newton_tiles_slots{slots_of}"
+    return wp.kernel(packed, name=name, enable_backward=False, cuda_max_registers=64, module="unique",
                      module_options={"fast_math": True})  # fmt: skip
-
-
-def make_slots(M: int):
-    """The engine's packed pair sum for systems of at most 32 agents (kernels/tiles.py
-    ``make_slot_forces``: pair_loop "tiles" of one-warp systems; each pair once without warp
-    shuffles, the reactions through one shared tile a stage) in the harness, systems of slot M
-    packed per block as "direct" packs them."""
-    slot_forces = make_slot_forces(M, make_pair_force(True, pair_force))
-
-    def slots(
-        xs: wp.array2d(dtype=wp.vec2),
-        n_agents: wp.array(dtype=int),
-        slot: int,
-        systems_per_block: int,
-        n_systems: int,
-        reps: int,
-        eps: float,
-        C_over_l: float,
-        f_out: wp.array2d(dtype=wp.vec2),
-    ):
-        b, lane = wp.tid()
-        g, i, sr, n, x = packed_lane(b, lane, slot, systems_per_block, n_systems, n_agents, xs)
-        pp = wp.vec3(C_over_l, 0.0, 0.0)
-        mode = wp.where(n > 0, TILE_ALL, TILE_SKIP)
-        f = wp.vec2(0.0, 0.0)
-        for _rep in range(reps):
-            f = slot_forces(x, i, g * slot, n, n, mode, pp)
-            if i < n:
-                x = x + eps * f
-        if i < n:
-            f_out[sr, i] = f
-
-    return wp.kernel(slots, name=f"newton_tiles_slots{M}", enable_backward=False, cuda_max_registers=64,
-                     module="unique", module_options={"fast_math": True})  # fmt: skip
 
 
 def make_tiles(W: int, emulate: bool = False):
@@ -221,7 +198,7 @@ class Case:
         if kind in ("direct", "slots"):
             spb, B = cuda_launch_shape(M, 64)
             slot = M
-            self.kernel = make_direct() if kind == "direct" else make_slots(M)
+            self.kernel = make_packed(None if kind == "direct" else M)
         else:
             spb = max(1, 256 // (32 * W))
             B, slot = spb * 32 * W, 32 * W
