@@ -9,7 +9,7 @@ save_interval of the decimated series, optional snapshot_interval); ``[run]`` ho
 (device, systems_per_batch, cells_per_unit, optional fast_math, early_exit = true by default:
 decided collisions stop integrating, kernels/exit.py; pair_loop = "all" by default, "serial": the
 CPU path, a thread per system, the default's results bit for bit, or "tiles": each pair once in
-warp tiles, kernels/tiles.py).
+warp tiles, or packed up to 32 agents, kernels/tiles.py).
 
 Every problem is reported before anything runs as one ``CampaignError`` line naming the key,
 e.g. ``campaign.toml: [grid].lam: empty axis``. ``CampaignSpec.canonical`` is the campaign's

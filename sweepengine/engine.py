@@ -365,8 +365,8 @@ def integrate(
     fast_math selects the kernel's CUDA --use_fast_math build (same results as accurate on CPU).
     early_exit stops decided systems (kernels/exit.py); False gives the plain integration; systems
     with a delay or noise always run to the end. pair_loop: "all", "serial" (CPU only, a thread
-    per system) or "tiles" (Newton's third law in warp tiles; specs.PAIR_LOOPS); systems with a
-    delay or noise always use "all". lanes: lanes per
+    per system) or "tiles" (Newton's third law in warp tiles, or packed up to 32 agents;
+    specs.PAIR_LOOPS); systems with a delay or noise always use "all". lanes: lanes per
     agent of the block loop on CUDA (``CollisionBatch.lanes``; None: the batch's choice,
     ``kernels.launch.lanes_per_agent``; the delay kernel always uses one). tau (delay,
     0 or >= dt), noise (D_xi >= 0) [S] and delay_scope: docs/delay-noise.md; systems with tau = 0 and noise = 0 run in

@@ -122,8 +122,8 @@ class CollisionBatch:
     ordered pair summed by its receiving agent) or "serial" (CPU only: a thread per system, each
     pair once, the default's results bit for bit; kernels/serial.py) or "tiles" (each pair once in
     warp tiles, or packed for at most 32 agents, kernels/tiles.py: for CUDA; a CPU runs the warp
-    tiles emulated, for checking); systems with a
-    delay or noise always use "all". lanes: lanes per agent on CUDA, each summing a part of its agent's pairs
+    tiles emulated, for checking); systems with a delay or noise always use "all". lanes: lanes
+    per agent on CUDA, each summing a part of its agent's pairs
     (kernels/launch.py): 1 (the default: a system's records are its own whatever batch it is in),
     2 or 4 (2 x M or 4 x M at most MAX_BLOCK threads), or None: as many as the batch's size leaves
     room for on the device (``launch.lanes_per_agent``; the λ_min search's rounds), so that the
