@@ -540,8 +540,8 @@ def integrate(
             raise ValueError(f"lanes={lanes} x M={M} agents exceeds the kernel's block limit {MAX_BLOCK}")
         if pair_loop == "tiles":  # systems in whole warps, or packed up to 32 agents (kernels/tiles.py)
             W = warps_of(M)
-            cuda = wp.get_device(device).is_cuda
-            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes, W, not cuda, M)
+            emulate = W > 1 and not wp.get_device(device).is_cuda  # warp tiles on a CPU (the packed loop runs as is)
+            kernel = integrate_kernel(fast_math, max_registers, pair_loop, exponent_ratio, lanes, W, emulate, M)
             spb, B = launch_shape(32 * W if W > 1 else M, device, systems_per_block, block_dim, registers=cap)
             B = spb * 32 * W if W > 1 else B
         else:
