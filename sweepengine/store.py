@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 import zarr
+from zarr.codecs import BloscCodec
 
 from sweepengine.claims import CLAIMS_DIR, store_lock
 from sweepengine.features import FEATURE_ATTRS, FEATURE_NAMES
@@ -83,6 +84,15 @@ LATER_VARIABLES: tuple[str, ...] = ("flock_radius", "exit_time", "exit_kind")
 _MODEL = "dimensionless model units (docs/physics.md §1)"
 #: collisions a chunk of a search round's per-collision arrays (``write_search_round``)
 ROUND_RUN_CHUNK = 128
+#: the compressor of the float32 record arrays (series, snapshots) of grid and search stores:
+#: Blosc's LZ4 after a byte shuffle, the usual choice for float arrays. The records' low mantissa
+#: bytes are noise, which the shuffle sets apart: a 512-collision search round of real records
+#: is written in 0.080 s against 0.134 s with zarr's default Zstandard, and stored 3 % smaller
+#: (2 CPU cores, bench/results/round-write-cpu.json). Stores written before it keep their codec
+#: (it is each array's metadata); readers need nothing.
+RECORD_CODECS = (BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),)
+#: the store variables that take ``RECORD_CODECS``
+RECORD_VARIABLES = ("series", "snapshot_x", "snapshot_v")
 #: CF ``long_name`` and ``units`` (and a comment where useful) of every variable and coordinate of
 #: the root group, the one table: ``create_campaign`` writes it, ``open_campaign`` fills it into
 #: stores made before it existed. The model is dimensionless, hence units "1" throughout; a new
@@ -254,6 +264,9 @@ def create_campaign(
     encoding = {
         name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
     }
+    for name in RECORD_VARIABLES:
+        if name in encoding:
+            encoding[name]["compressors"] = RECORD_CODECS
     encoding["cell_seed"] = {"chunks": chunks}
     encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
     _remove_dead_staging(path)
@@ -505,6 +518,8 @@ def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     # bench/results/round-write-cpu.json; more cores, more chunks at once)
     encoding = {k: {"chunks": (min(ROUND_RUN_CHUNK, v.shape[0]), *v.shape[1:])}
                 for k, v in ds.data_vars.items() if v.ndim >= 2 and v.dims[0] == "run" and v.shape[0] > 0}  # fmt: skip
+    for name in set(RECORD_VARIABLES) & set(encoding):
+        encoding[name]["compressors"] = RECORD_CODECS
     ds.to_zarr(staging, zarr_format=3, consolidated=False, encoding=encoding)
     os.rename(staging, target)
     if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
