@@ -5,14 +5,10 @@ place the two flocks with the collision geometry (``geometry.place_swarms``), in
 system in one kernel launch (``integrate``) and return NumPy arrays. Warp is imported lazily, so
 that importing ``sweepengine`` (and the analysis layer above it) never needs Warp.
 
-Segments: given ``on_segment``, ``integrate`` runs the time loop as several launches of the same
-kernel, each resuming from the previous one's final state (``x_out``/``v_out``) and covering a run
-of save points, so that a caller hears about progress (and can abandon the batch by raising from
-the callback) every ``segment_seconds`` or so. A launch starts with the feature record of its
-initial state, which is the previous launch's last record recomputed from the same float32 state,
-so it is dropped; a diverged system is frozen and its record says so again at every launch start.
-The segmented result equals the single launch's bit for bit, early exit included (the kernel
-resumes its exit state and merged-flock streak; tests/test_progress.py, tests/test_early_exit.py).
+Launches: ``integrate`` may run the time loop as several launches, each resuming the previous
+one bit for bit: in segments with a progress callback (``on_segment``), or, for a one-wave CUDA
+batch with early exit, rebalanced so that the systems still integrating spread over the SMs
+(``sweepengine.launches``).
 Batches with a delay or noise run in one launch per history chunk.
 """
 
@@ -22,14 +18,15 @@ import collections
 import functools
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from sweepengine import launches
 from sweepengine.features import FEATURE_NAMES, INDEX, flock_radius
 from sweepengine.geometry import place_swarms
 from sweepengine.kernels.options import exponent_ratio
+from sweepengine.launches import SegmentCallback
 from sweepengine.seeds import noise_seeds, swarm_seeds
 from sweepengine.specs import (
     PAIR_LOOPS,
@@ -228,11 +225,6 @@ def per_agent(value_a: np.ndarray, value_b: np.ndarray, n_a: np.ndarray, M: int)
     return np.where(np.arange(M)[None, :] < n_a[:, None], value_a[:, None], value_b[:, None])
 
 
-#: a segment callback: (save intervals done, save intervals in all) after each launch; raising
-#: from it abandons the batch
-SegmentCallback = Callable[[int, int], None]
-
-
 def simulate(
     batch: CollisionBatch, *, on_segment: SegmentCallback | None = None, segment_seconds: float = 1.0
 ) -> BatchResult:
@@ -277,55 +269,6 @@ def simulate(
     seconds = {"flocks": flocks, **result.seconds}
     extra = {"relax_residual": residual, "flock_radius": radius.astype(np.float32), "seconds": seconds}
     return BatchResult(**{**result.__dict__, **extra})
-
-
-def _segmented(args: tuple, launch: dict, on_segment: SegmentCallback, segment_seconds: float) -> dict:
-    """The kernel's outputs for ``launch["n_saves"]`` save points, as several resuming launches.
-
-    ``args``: the kernel's positional arguments (x0, v0 first). A segment spans a whole number of
-    snapshot strides (so that every launch starts on a snapshot save point and the kernel's local
-    snapshot index maps onto the global one); its length adapts to the measured wall time per save
-    interval, starting at one stride. A later launch resumes the early-exit state too (the
-    kernel's ``resume``), so the result is the single launch's bit for bit.
-    """
-    stride = int(launch["snapshot_stride"])
-    n_saves = int(launch["n_saves"])
-    total = n_saves - 1  # save intervals to integrate
-    x, v = args[0], args[1]
-    # the records go straight into arrays of the whole run's length (features: a record per save
-    # point; snapshots: one per stride, every segment but the last spanning whole strides), so that
-    # the host holds one copy of the run's records and one segment's, not every segment's and then
-    # their concatenation (bench/README.md "Segmenting the time loop")
-    lengths = {"features": total + 1, "snap_x": total // stride + 1, "snap_v": total // stride + 1}
-    records: dict[str, np.ndarray] = {}
-    filled = dict.fromkeys(lengths, 0)
-    out = None
-    done, length = 0, stride
-    while done < total:
-        m = min(length, total - done)
-        t0 = time.perf_counter()
-        out = _kernels().integrate(x, v, *args[2:], **(launch | {"n_saves": m + 1}), resume=out, k_start=done)
-        elapsed = time.perf_counter() - t0
-        first = 0 if done == 0 else 1  # later launches repeat the previous last record / snapshot
-        for key, n in lengths.items():
-            part = out[key][:, first:]
-            if key not in records:
-                records[key] = np.empty((part.shape[0], n, *part.shape[2:]), part.dtype)
-            records[key][:, filled[key] : filled[key] + part.shape[1]] = part
-            filled[key] += part.shape[1]
-        x, v = out["x"], out["v"]
-        done += m
-        per_interval = max(elapsed / m, 1e-9)
-        length = max(stride, int(segment_seconds / per_interval) // stride * stride)
-        on_segment(done, total)
-    assert filled == lengths, (filled, lengths)
-    return {
-        **records,
-        "x": x,
-        "v": v,
-        "exit_index": out["exit_index"],
-        "exit_kind": out["exit_kind"],
-    }
 
 
 def integrate(
@@ -446,7 +389,9 @@ def integrate(
     if plain.all() and len(groups) == 1:
         launch["exponent_ratio"] = groups[0][0]
         if on_segment is not None and n_saves > 1:
-            out = _segmented(args, launch, on_segment, segment_seconds)
+            out = launches.segmented(_kernels().integrate, args, launch, on_segment, segment_seconds)
+        elif launches.rebalances(launch, S, M, exit_distance is not None, slot):
+            out = launches.rebalanced(_kernels().integrate, args, launch, launches.REBALANCE_LAUNCHES)
         else:
             out = _kernels().integrate(*args, **launch)
     else:
@@ -461,7 +406,7 @@ def integrate(
                 def progress(done: int, total: int, g: int = g, total_g: int = total_g) -> None:
                     on_segment(g * total + done, total_g)
 
-                part = _segmented(sub, launch | cut, progress, segment_seconds)
+                part = launches.segmented(_kernels().integrate, sub, launch | cut, progress, segment_seconds)
             else:
                 part = _kernels().integrate(*sub, **(launch | cut))
             parts.append((rows, part))
