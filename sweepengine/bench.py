@@ -158,6 +158,9 @@ FUSED = {
     # what campaigns with fast_math use there; "warp_fused_fastmath" is its two-exponential form
     "warp_fused_fastmath_ratio": {"fast_math": True, "exponent_ratio": (4, 3)},
     "warp_fused_serial": {"pair_loop": "serial"},  # CPU only: a thread per system (kernels/serial.py)
+    # the same with pair_loop "tiles" (Newton's third law: warp tiles, or the packed loop up to 32
+    # agents, kernels/tiles.py); its pairs/s count all M(M-1) directed pairs, half of them reactions
+    "warp_fused_fastmath_tiles_ratio": {"fast_math": True, "exponent_ratio": (4, 3), "pair_loop": "tiles"},
 }
 
 
