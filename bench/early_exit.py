@@ -60,13 +60,12 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: under the two-wave rule since dropped, is "_ratio" now that rounds take the engine's choice.)
 #: "_tiles" is "_ratio" with pair_loop "tiles" in every block-loop batch (Newton's third law in warp
 #: tiles, kernels/tiles.py), "_tiles72" the same at 72 registers a thread (a W = 7 block of 224
-#: threads keeps four blocks an SM up to 72). "_ratio_one" and "_tiles_one" are "_ratio" and "_tiles"
-#: with every batch in one launch (``launches.REBALANCE_LAUNCHES`` = 1: the engine before a
-#: one-wave batch's later launches put its systems still integrating first, 2026-12-24 15:20).
-#: The fourth field forces the lanes per agent of every batch (None: the engine's choice), the
-#: fifth the pair loop (None: the campaign's), a sixth where given the register cap (None: the
-#: build's, kernels/collide.py ``CUDA_MAX_REGISTERS``), a seventh the launches of a rebalanced
-#: batch (None: the engine's).
+#: threads keeps four blocks an SM up to 72). (Variants "_ratio_one" and "_tiles_one", timed on
+#: 2026-12-24 at 14:55, were "_ratio" and "_tiles" with every batch in one launch while one-wave
+#: batches were rebalanced over four; rebalancing bought nothing and is gone, so they are "_ratio"
+#: and "_tiles" now.) The fourth field forces the lanes per agent of every batch (None: the
+#: engine's choice), the fifth the pair loop (None: the campaign's), a sixth where given the
+#: register cap (None: the build's, kernels/collide.py ``CUDA_MAX_REGISTERS``).
 VARIANTS = {
     "": (True, (200, 1, 224), True, 1, None),
     "_ratio": (False, None, True, None, None),
@@ -76,12 +75,10 @@ VARIANTS = {
     "_ratio_l2": (False, None, True, 2, None),
     "_tiles": (False, None, True, None, "tiles"),
     "_tiles72": (False, None, True, None, "tiles", 72),
-    "_ratio_one": (False, None, True, None, None, None, 1),
-    "_tiles_one": (False, None, True, None, "tiles", None, 1),
 }
 VARIANT_NAMES = {"prior": "", "ratio": "_ratio", "ratio_b224": "_ratio_b224", "ratio_noskip": "_ratio_noskip",
                  "ratio_l1": "_ratio_l1", "ratio_l2": "_ratio_l2", "tiles": "_tiles",
-                 "tiles72": "_tiles72", "ratio_one": "_ratio_one", "tiles_one": "_tiles_one"}  # fmt: skip
+                 "tiles72": "_tiles72"}  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -92,14 +89,13 @@ def engine_as(
     lanes: int | None = None,
     pair_loop: str | None = None,
     registers: int | None = None,
-    rebalance_launches: int | None = None,
 ):
     """The engine with the two-exponential pair force for every system (its ratio lookup patched
     to find none), and/or, for systems of shape[0] agents, the CUDA launch shape (shape[1]
     systems per shape[2]-thread block), and/or (``skip`` False) every pair integrated until a
     system exits, and/or ``lanes`` lanes per agent in every batch, and/or ``pair_loop`` instead of
-    "all" in every block-loop batch, and/or ``registers`` per thread as those launches' cap, and/or
-    ``rebalance_launches`` launches of a rebalanced batch (1: one launch). Benchmark switches only."""
+    "all" in every block-loop batch, and/or ``registers`` per thread as those launches' cap.
+    Benchmark switches only."""
     from sweepengine import engine
     from sweepengine.kernels import collide
     from sweepengine.kernels import exit as exit_rules
@@ -121,11 +117,6 @@ def engine_as(
 
     skipping = exit_rules.SKIP_OUT_OF_RANGE
     exit_rules.SKIP_OUT_OF_RANGE = skip
-    from sweepengine import launches as relaunch
-
-    launches = relaunch.REBALANCE_LAUNCHES
-    if rebalance_launches is not None:
-        relaunch.REBALANCE_LAUNCHES = rebalance_launches
     found = engine.exponent_ratio
     launch = None
     if shape is not None:
@@ -139,7 +130,6 @@ def engine_as(
         yield
     finally:
         engine.exponent_ratio = found
-        relaunch.REBALANCE_LAUNCHES = launches
         exit_rules.SKIP_OUT_OF_RANGE = skipping
         collide.integrate = integrate
         if launch is not None:
@@ -269,8 +259,8 @@ def fig4(
         timed.append("_ratio")
     out: dict = {"compile_seconds": warm_up(device, N, fast_math, pair_loop, tuple(timed) or ("_ratio",))}
     out |= {"smoke": smoke, "fast_math": fast_math, "pair_loop": pair_loop}
-    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop", "registers", "launches")
-    out["variants"] = {tag or "_prior": dict(zip(fields, (*VARIANTS[tag], None, None)[:7], strict=True))
+    fields = ("two_exponentials", "shape", "skip_out_of_range", "lanes", "pair_loop", "registers")
+    out["variants"] = {tag or "_prior": dict(zip(fields, (*VARIANTS[tag], None)[:6], strict=True))
                        for tag in dict.fromkeys(tags + dense_tags)}  # fmt: skip
     out["variants_dense"] = [t or "_prior" for t in dense_tags]
     out["variants_search"] = [t or "_prior" for t in tags]

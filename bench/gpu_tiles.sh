@@ -17,7 +17,7 @@ for stage in "$@"; do
   case $stage in
     tests)
       PYTEST_K=${PYTEST_K:-cuda} TESTS_S=${TESTS_S:-240} SWEEPENGINE_SRC=/tmp/se-tests \
-        TESTS=${TESTS:-"tests/test_tiles.py tests/test_newton_tiles.py tests/test_engine.py tests/test_early_exit.py tests/test_rebalance.py"} \
+        TESTS=${TESTS:-"tests/test_tiles.py tests/test_newton_tiles.py tests/test_engine.py tests/test_early_exit.py"} \
         bash "$here/gpu_check.sh" tests 2>&1 | tail -8 ;;
     pairs)
       ( export SWEEPENGINE_SRC=/tmp/se-newton; source "$here/gpu_env.sh"

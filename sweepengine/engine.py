@@ -5,10 +5,8 @@ place the two flocks with the collision geometry (``geometry.place_swarms``), in
 system in one kernel launch (``integrate``) and return NumPy arrays. Warp is imported lazily, so
 that importing ``sweepengine`` (and the analysis layer above it) never needs Warp.
 
-Launches: ``integrate`` may run the time loop as several launches, each resuming the previous
-one bit for bit: in segments with a progress callback (``on_segment``), or, for a one-wave CUDA
-batch with early exit, rebalanced so that the systems still integrating spread over the SMs
-(``sweepengine.launches``).
+Segments: given ``on_segment``, ``integrate`` runs the time loop as several launches, each
+resuming the previous one bit for bit, with a progress callback after each (``sweepengine.launches``).
 Batches with a delay or noise run in one launch per history chunk.
 """
 
@@ -390,8 +388,6 @@ def integrate(
         launch["exponent_ratio"] = groups[0][0]
         if on_segment is not None and n_saves > 1:
             out = launches.segmented(_kernels().integrate, args, launch, on_segment, segment_seconds)
-        elif launches.rebalances(launch, S, M, exit_distance is not None, slot):
-            out = launches.rebalanced(_kernels().integrate, args, launch, launches.REBALANCE_LAUNCHES)
         else:
             out = _kernels().integrate(*args, **launch)
     else:
