@@ -360,7 +360,8 @@ def make_slot_forces(M: int, pair_force):
             j = k
             for st in range(wp.static(HM)):
                 j = wp.where(j + 1 < c, j + 1, 0)  # (k + st + 1) mod c
-                fp = wp.where(st < H, 1.0, 0.0) * pair_force(wp.tile_extract(xt, first + j) - xs, pp)
+                # past H the partner is the agent itself: d = 0 exactly, so the pair adds 0
+                fp = pair_force(wp.tile_extract(xt, first + wp.where(st < H, j, k)) - xs, pp)
                 f += fp
                 r[2 * st] = -fp[0]
                 r[2 * st + 1] = -fp[1]
