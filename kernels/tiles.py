@@ -331,8 +331,9 @@ def make_slot_forces(M: int, pair_force):
     agent j adds the reaction of offset s from agent (j - s) mod n, in offset order. One vector a
     lane keeps one base address, two components come per 64-bit load, and a stride of
     2 ((M - 1) // 2) words has no bank conflicts at M = 20 (offline sm_90: the integrator's stage
-    at M = 20 is 357 instructions a lane; bench/README.md "Systems of one warp"). Every lane of
-    the block must call it."""
+    at M = 20 is 325 instructions a lane; 1.016x the default loop's pairs/s on an H200,
+    bench/README.md "Blosc store, rebalancing, the packed loop measured"). Every lane of the
+    block must call it."""
     if M > 32:
         raise ValueError(f"slot_forces keeps (M - 1) // 2 reactions a lane: at most 32 agents, not {M}")
     HM = max((M - 1) // 2, 1)
