@@ -61,7 +61,7 @@ PAPER = dict(alpha_a=1.0, alpha_b=1.0, beta=5.0, C=10 / 9, l=0.75, D=25.0)
 #: "_tiles" is "_ratio" with pair_loop "tiles" in every block-loop batch (Newton's third law in warp
 #: tiles, kernels/tiles.py), "_tiles72" the same at 72 registers a thread (a W = 7 block of 224
 #: threads keeps four blocks an SM up to 72). (Variants "_ratio_one" and "_tiles_one", timed on
-#: 2026-12-24 at 14:55, were "_ratio" and "_tiles" with every batch in one launch while one-wave
+#: 2026-12-24 at 14:53, were "_ratio" and "_tiles" with every batch in one launch while one-wave
 #: batches were rebalanced over four; rebalancing bought nothing and is gone, so they are "_ratio"
 #: and "_tiles" now.) The fourth field forces the lanes per agent of every batch (None: the
 #: engine's choice), the fifth the pair loop (None: the campaign's), a sixth where given the

@@ -14,7 +14,8 @@ tests/test_early_exit.py).
 (A one-wave CUDA batch with early exit was also run as four launches that put the systems still
 integrating first, to spread a λ_min search round's mills over the SMs once its scattered
 collisions had exited. The rounds integrated no faster: 1.13 s against 1.11 s in one launch,
-H200, 2026-12-24 14:55; bench/README.md "Rebalancing a round's launches". It was removed.)
+H200, 2026-12-24 14:53; bench/README.md "Blosc store, rebalancing, the packed loop measured".
+It was removed.)
 """
 
 from __future__ import annotations

@@ -264,9 +264,7 @@ def create_campaign(
     encoding = {
         name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
     }
-    for name in RECORD_VARIABLES:
-        if name in encoding:
-            encoding[name]["compressors"] = RECORD_CODECS
+    _record_codecs(encoding)
     encoding["cell_seed"] = {"chunks": chunks}
     encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
     _remove_dead_staging(path)
@@ -503,6 +501,13 @@ def write_search_round(
         _write_round(Path(path), index, data, attrs)
 
 
+def _record_codecs(encoding: dict[str, dict]) -> None:
+    """Set ``RECORD_CODECS`` in the to_zarr ``encoding`` of every ``RECORD_VARIABLES`` entry it has."""
+    for name in RECORD_VARIABLES:
+        if name in encoding:
+            encoding[name]["compressors"] = RECORD_CODECS
+
+
 def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     """``write_search_round`` under the caller's warning filters (``RoundWriter`` sets them once)."""
     rounds = path / "rounds"
@@ -514,12 +519,12 @@ def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     shutil.rmtree(staging, ignore_errors=True)
     ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
     # the series in chunks of ROUND_RUN_CHUNK collisions, which zarr compresses and writes
-    # concurrently (a 512-collision round: 0.049 s against 0.059 s as one chunk on 2 CPU cores,
-    # bench/results/round-write-cpu.json; more cores, more chunks at once)
+    # concurrently (a 512-collision round of real records with zarr's default codec: 0.134 s
+    # against 0.189 s as one chunk on 2 CPU cores, bench/results/round-write-cpu.json; more cores,
+    # more chunks at once)
     encoding = {k: {"chunks": (min(ROUND_RUN_CHUNK, v.shape[0]), *v.shape[1:])}
                 for k, v in ds.data_vars.items() if v.ndim >= 2 and v.dims[0] == "run" and v.shape[0] > 0}  # fmt: skip
-    for name in set(RECORD_VARIABLES) & set(encoding):
-        encoding[name]["compressors"] = RECORD_CODECS
+    _record_codecs(encoding)
     ds.to_zarr(staging, zarr_format=3, consolidated=False, encoding=encoding)
     os.rename(staging, target)
     if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
