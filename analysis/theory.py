@@ -24,6 +24,7 @@ passes the radius (or shape) of the flocks that were actually simulated. Pure Nu
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -77,9 +78,11 @@ def _offsets(r1: float, r2: float) -> tuple[np.ndarray, np.ndarray]:
         density = np.where(s < smax, 1.0 / (np.pi * smax**2), 0.0)
     else:
         density = disk_overlap(s, r1, r2) / (np.pi * r1**2 * np.pi * r2**2)
-    phi = (np.arange(_N_PHI) + 0.5) * 2 * np.pi / _N_PHI
+    # the midpoint rule's nodes in (0, pi) only, at twice the weight: its nodes phi and 2 pi - phi
+    # give the same |d e + z| and (d + z_x) / r, so this is the whole rule at half the cost
+    phi = (np.arange(_N_PHI // 2) + 0.5) * 2 * np.pi / _N_PHI
     z = np.stack([s[:, None] * np.cos(phi), s[:, None] * np.sin(phi)], -1).reshape(-1, 2)
-    w = (ws * density * s)[:, None] * np.full(_N_PHI, 2 * np.pi / _N_PHI)
+    w = (ws * density * s)[:, None] * np.full(_N_PHI // 2, 4 * np.pi / _N_PHI)
     w = w.reshape(-1)
     return z, w / w.sum()
 
@@ -165,18 +168,34 @@ def h_curve(d: np.ndarray, C: float, l: float, R: float) -> np.ndarray:
     return 0.5 * d * disk_potential_derivative(d, C, l, R)
 
 
-def _maximise(fn, lo: float = 1e-3, hi: float = 30.0) -> tuple[float, float]:
-    d = np.linspace(lo, hi, 600)
+def _maximise(fn, lo: float = 1e-3, hi: float = 30.0, coarse: int = 120, xtol: float = 1e-7) -> tuple[float, float]:
+    """(d*, h(d*)) of the largest of ``coarse`` grid values of h = ``fn`` on [lo, hi], refined by
+    golden-section search between that point's grid neighbours to a bracket of ``xtol``: ~155
+    evaluations of h, each a quadrature over ``_offsets``."""
+    d = np.linspace(lo, hi, coarse)
     h = fn(d)
     k = int(np.argmax(h))
-    a, b = d[max(k - 1, 0)], d[min(k + 1, len(d) - 1)]
-    for _ in range(3):
-        dd = np.linspace(a, b, 41)
-        hh = fn(dd)
-        k = int(np.argmax(hh))
-        a, b = dd[max(k - 1, 0)], dd[min(k + 1, 40)]
-    d_star = 0.5 * (a + b)
-    return float(d_star), float(fn(np.array([d_star]))[0])
+    a, b = float(d[max(k - 1, 0)]), float(d[min(k + 1, coarse - 1)])
+
+    def h_at(x: float) -> float:
+        return float(fn(np.array([x]))[0])
+
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = b - g * (b - a), a + g * (b - a)
+    h1, h2 = h_at(x1), h_at(x2)
+    while b - a > xtol:
+        if h1 >= h2:
+            b, x2, h2 = x2, x1, h1
+            x1 = b - g * (b - a)
+            h1 = h_at(x1)
+        else:
+            a, x1, h1 = x1, x2, h2
+            x2 = a + g * (b - a)
+            h2 = h_at(x2)
+    d_star, h_star = (x1, h1) if h1 >= h2 else (x2, h2)
+    if h_star < h[k]:  # h peaks at an end of [lo, hi]: the grid's end point
+        return float(d[k]), float(h[k])
+    return d_star, h_star
 
 
 def symmetric_threshold(
@@ -195,10 +214,10 @@ def symmetric_threshold(
             return 0.5 * d * flock_potential(d, C, l, shape, shape)[1]
 
     else:
-        radius = float(R)
+        offsets = _offsets(float(R), float(R))  # once: the maximiser evaluates h ~155 times
 
         def fn(d):
-            return h_curve(d, C, l, radius)
+            return 0.5 * d * _average(d, *offsets, C, l)[1]  # h_curve
 
     d_star, h_max = _maximise(fn)
     if h_max <= 0:

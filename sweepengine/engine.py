@@ -138,7 +138,7 @@ RELAX_TOLERANCE = 1e-4
 
 #: relaxed flocks kept per process (``relax_flocks``): swarms, least recently used dropped first
 FLOCK_MEMO_SIZE = 8192
-_flock_memo: collections.OrderedDict[tuple, tuple[np.ndarray, float, int]] = collections.OrderedDict()
+_flock_memo: collections.OrderedDict[tuple, tuple[np.ndarray, float, int, float]] = collections.OrderedDict()
 _flock_memo_lock = threading.Lock()  # engine batches may run on several threads (Dask workers)
 
 
@@ -162,6 +162,24 @@ def relax_flocks(
     ``FLOCK_MEMO_SIZE`` relaxed are kept for later calls (a search's rounds run every replica's
     flocks again at each lam). The shapes are those of relaxing the whole call at once, bit for bit.
     """
+    shapes, residual, used, _ = _relaxed(n, C, l, seed, iterations=iterations, device=device,
+                                         tolerance=tolerance, fast_math=fast_math)  # fmt: skip
+    return shapes, residual, used
+
+
+def _relaxed(
+    n: np.ndarray,
+    C: np.ndarray,
+    l: np.ndarray,  # noqa: E741
+    seed: np.ndarray,
+    *,
+    iterations: int,
+    device: str,
+    tolerance: float,
+    fast_math: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``relax_flocks`` and each flock's equivalent disk radius [K] (``features.flock_radius`` of its
+    n agents), memoised with the flock."""
     _kernels()
     from sweepengine.kernels.relax import block_size, relax
 
@@ -181,7 +199,13 @@ def relax_flocks(
         shapes, residual, used = relax(n[rows], C32[rows], l32[rows], seed[rows], tolerance=float(tolerance),
                                        max_iter=int(iterations), device=device, fast_math=bool(fast_math),
                                        block_dim=build[-1])  # fmt: skip
-        known |= {k: (shapes[j, : k[0]].copy(), float(residual[j]), int(used[j])) for j, k in enumerate(todo)}
+        radius = np.empty(len(todo))
+        sizes = n[rows]
+        for size in np.unique(sizes):  # each flock's radius over its own n agents, whatever the padding
+            same = np.flatnonzero(sizes == size)
+            radius[same] = flock_radius(shapes[same, :size], int(size))
+        known |= {k: (shapes[j, : k[0]].copy(), float(residual[j]), int(used[j]), float(radius[j]))
+                  for j, k in enumerate(todo)}  # fmt: skip
     with _flock_memo_lock:
         for k, entry in known.items():
             _flock_memo[k] = entry
@@ -191,8 +215,10 @@ def relax_flocks(
     out = np.zeros((len(keys), M, 2), dtype=np.float32)
     for j, k in enumerate(keys):
         out[j, : k[0]] = known[k][0]
-    residual = np.array([known[k][1] for k in keys], dtype=np.float32)
-    return out, residual, np.array([known[k][2] for k in keys], dtype=np.int32)
+    entries = [known[k] for k in keys]
+    residual = np.array([e[1] for e in entries], dtype=np.float32)
+    used = np.array([e[2] for e in entries], dtype=np.int32)
+    return out, residual, used, np.array([e[3] for e in entries])
 
 
 def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -201,16 +227,16 @@ def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray
     S = batch.size
     seed_a, seed_b = swarm_seeds(batch.seed)
     n = np.concatenate([batch.n_a, batch.n_b])
-    shapes, residual, _ = relax_flocks(
+    shapes, residual, _, radius = _relaxed(
         n,
         np.concatenate([batch.C, batch.C]),
         np.concatenate([batch.l, batch.l]),
         np.concatenate([seed_a, seed_b]),
         iterations=batch.relax_iterations,
         device=batch.device,
+        tolerance=RELAX_TOLERANCE,
         fast_math=batch.fast_math,
     )
-    radius = flock_radius(shapes, n)
     M = int((batch.n_a + batch.n_b).max())
     x, v = place_swarms(
         shapes[:S], shapes[S:], batch.n_a, batch.n_b, batch.theta, batch.D, batch.flock_speed_a, batch.flock_speed_b, M

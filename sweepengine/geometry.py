@@ -33,12 +33,22 @@ def place_swarms(
     Agents 0..n_a-1 are swarm A, n_a..n_a+n_b-1 swarm B, the remaining slots zero padding.
     """
     S = len(n_a)
-    slot = np.arange(M)[None, :]
-    in_a = slot < n_a[:, None]
-    in_b = (slot >= n_a[:, None]) & (slot < (n_a + n_b)[:, None])
     heading_b = np.stack([np.cos(theta), np.sin(theta)], axis=-1)  # [S, 2]
     start_a = np.stack([-D / 2, np.zeros(S)], axis=-1)
     start_b = (D / 2)[:, None] * heading_b
+    v_a = np.stack([speed_a, np.zeros(S)], axis=-1)
+    v_b = -speed_b[:, None] * heading_b
+    if S and np.all(n_a == n_a[0]) and np.all(n_b == n_b[0]):  # one swarm size each (a search round): slices
+        a, b = int(n_a[0]), int(n_b[0])
+        x, v = np.zeros((S, M, 2)), np.zeros((S, M, 2))
+        x[:, :a] = shape_a[:, :a] + start_a[:, None]
+        x[:, a : a + b] = shape_b[:, :b] + start_b[:, None]
+        v[:, :a] = v_a[:, None]
+        v[:, a : a + b] = v_b[:, None]
+        return x, v
+    slot = np.arange(M)[None, :]
+    in_a = slot < n_a[:, None]
+    in_b = (slot >= n_a[:, None]) & (slot < (n_a + n_b)[:, None])
     # gather swarm B's shape so that its agent k sits in slot n_a + k
     idx_b = np.clip(slot - n_a[:, None], 0, shape_b.shape[1] - 1)
     body_b = np.take_along_axis(shape_b, idx_b[..., None], axis=1)
@@ -46,8 +56,6 @@ def place_swarms(
     body_a[:, : min(M, shape_a.shape[1])] = shape_a[:, :M]
     x = np.where(in_a[..., None], body_a + start_a[:, None], 0.0)
     x = np.where(in_b[..., None], body_b + start_b[:, None], x)
-    v_a = np.stack([speed_a, np.zeros(S)], axis=-1)
-    v_b = -speed_b[:, None] * heading_b
     v = np.where(in_a[..., None], v_a[:, None], 0.0)
     v = np.where(in_b[..., None], v_b[:, None], v)
     return x, v

@@ -183,9 +183,9 @@ class SearchReport:
     bound_at_lo: np.ndarray | None = None  # >= 1/2 bound at lam_lo: capture may set in lower (docs/search.md)
 
 
-def cell_states(spec: SearchSpec, rounds: list) -> list[CellState]:
-    """Every cell's evaluated points, from the stored rounds."""
-    states = [CellState() for _ in range(spec.n_cells)]
+def cell_states(spec: SearchSpec, rounds: list, states: list[CellState] | None = None) -> list[CellState]:
+    """Every cell's evaluated points, from the stored rounds (added to ``states`` where given)."""
+    states = [CellState() for _ in range(spec.n_cells)] if states is None else states
     for ds in rounds:
         mills, counted = lam_min_counts(ds["outcome"].values)  # the grid analysis' rule, per run
         bound = ds["outcome"].values == int(Outcome.BOUND)
@@ -203,15 +203,19 @@ def first_bracket(spec: SearchSpec, cell: int, seed_bracket=None) -> tuple[float
     return spec.low, spec.high
 
 
-def plan_round(spec: SearchSpec, states: list[CellState], k: int, seed_bracket) -> list[tuple[int, float]]:
+def plan_round(
+    spec: SearchSpec, states: list[CellState], k: int, seed_bracket, brackets: list | None = None
+) -> list[tuple[int, float]]:
     """(cell, lam) pairs of the next round (each to run with every replica); [] when all are closed.
 
     Round 0 runs k interior points of each cell's ``first_bracket``, not its ends: with a theory
     seed the crossing is mostly inside, and an end is run only where it is not (``bracket``).
-    ``seed_bracket`` is needed in every round, as these ends are not stored."""
+    ``seed_bracket`` is needed in every round, as these ends are not stored. ``brackets``: every
+    cell's ``bracket`` where the caller has them."""
+    if brackets is None:
+        brackets = [bracket(st, spec, first_bracket(spec, c, seed_bracket)) for c, st in enumerate(states)]
     plan = []
-    for c, st in enumerate(states):
-        status, lo, hi, more = bracket(st, spec, first_bracket(spec, c, seed_bracket))
+    for c, (status, lo, hi, more) in enumerate(brackets):
         if status == "open":
             plan += [(c, x) for x in more + interior(lo, hi, k)]
     return plan
@@ -226,7 +230,7 @@ def next_round(
     open_cells = sum(1 for b in brackets if b[0] == "open")
     widest = max((b[2] / b[1] for b in brackets if b[0] == "open"), default=1.0)
     k = choose_points(spec, device, spec.replicas * max(open_cells, 1), widest, resident)
-    return k, open_cells, plan_round(spec, states, k, seed_bracket)
+    return k, open_cells, plan_round(spec, states, k, seed_bracket, brackets)
 
 
 def run_round(
@@ -278,7 +282,7 @@ def run_round(
         "exit_kind": (("run",), result.exit_kind.astype(np.int8)),
         "flock_radius": (("run", "swarm"), result.flock_radius.astype(np.float32)),  # the theory's R
         "relax_residual": (("run", "swarm"), result.relax_residual.astype(np.float32)),
-        "series": (("run", "time", "feature"), result.features.astype(np.float32)),
+        "series": (("run", "time", "feature"), result.features.astype(np.float32, copy=False)),  # 14 MB a round
         "time": (("time",), result.times),
     }
     attrs = {"round": index, "started": started, "finished": time.time()}
@@ -350,12 +354,12 @@ def run_search(
         create_search_store(store, attrs)
     seed_rule = attrs.get("engine_seed")
     rounds = read_search_rounds(store, STATE_VARIABLES)  # what the brackets need, not the series
+    states = cell_states(spec, rounds)  # and each round run adds its own
     stored = len(rounds)
     new = overlapping = collisions = 0
     # round r is written while round r + 1 integrates; its log line comes once it is stored
     with RoundWriter(store) as writer:
         while len(rounds) < spec.max_rounds and (max_new_rounds is None or new < max_new_rounds):
-            states = cell_states(spec, rounds)
             k, open_cells, plan = next_round(spec, states, spec.base.device, seed_bracket)
             if not plan:
                 break
@@ -368,6 +372,7 @@ def run_search(
                     f"k = {k} (seconds: {phases}")  # fmt: skip
             writer.submit(len(rounds), out["data"], a, lambda seconds, line=line: log(f"{line}, store {seconds:.2f})"))
             rounds.append(xr.Dataset({k: out["data"][k] for k in STATE_VARIABLES}, attrs=a))
+            cell_states(spec, rounds[-1:], states)
             new += 1
             series, radius = out["data"]["series"][1], out["data"]["flock_radius"][1]
             overlapping += int(overlapping_start(series[:, 0, INDEX["separation"]], radius).sum())

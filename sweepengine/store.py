@@ -39,6 +39,7 @@ the drivers' unit claims and the writes log (``sweepengine.claims``). Every vari
 
 from __future__ import annotations
 
+import base64
 import glob
 import json
 import os
@@ -262,9 +263,10 @@ def create_campaign(
     )
     with_cf_attrs(ds)
     encoding = {
-        name: {"chunks": var.data.chunksize} for name, var in ds.data_vars.items() if hasattr(var.data, "chunksize")
+        name: {"chunks": var.data.chunksize} | ({"compressors": RECORD_CODECS} if name in RECORD_VARIABLES else {})
+        for name, var in ds.data_vars.items()
+        if hasattr(var.data, "chunksize")
     }
-    _record_codecs(encoding)
     encoding["cell_seed"] = {"chunks": chunks}
     encoding["unit_cells"] = {"chunks": (min(n_units, 4096),)}
     _remove_dead_staging(path)
@@ -479,9 +481,8 @@ def create_search_store(path: str | os.PathLike, attrs: Mapping[str, object]) ->
     staging = path.with_name(f".{path.name}.creating")
     shutil.rmtree(staging, ignore_errors=True)
     with _quiet():
-        group = zarr.open_group(staging, mode="w", zarr_format=3)
-        group.attrs.update(dict(attrs) | {"kind": "search"})
-        group.create_group("rounds")
+        group = zarr.open_group(staging, mode="w", zarr_format=3, attributes=dict(attrs) | {"kind": "search"})
+        group.create_group("rounds")  # (the attributes in one write: an update writes once per key)
     os.rename(staging, path)
 
 
@@ -501,13 +502,6 @@ def write_search_round(
         _write_round(Path(path), index, data, attrs)
 
 
-def _record_codecs(encoding: dict[str, dict]) -> None:
-    """Set ``RECORD_CODECS`` in the to_zarr ``encoding`` of every ``RECORD_VARIABLES`` entry it has."""
-    for name in RECORD_VARIABLES:
-        if name in encoding:
-            encoding[name]["compressors"] = RECORD_CODECS
-
-
 def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     """``write_search_round`` under the caller's warning filters (``RoundWriter`` sets them once)."""
     rounds = path / "rounds"
@@ -517,18 +511,38 @@ def _write_round(path: Path, index: int, data: Mapping, attrs: Mapping) -> None:
     shutil.rmtree(rounds / f".{index:04d}.creating", ignore_errors=True)  # where older versions staged it
     staging = path.parent / f".{path.name}.round-{index:04d}.creating"
     shutil.rmtree(staging, ignore_errors=True)
-    ds = xr.Dataset({k: (dims, np.asarray(v)) for k, (dims, v) in data.items()}, attrs=dict(attrs))
-    # the series in chunks of ROUND_RUN_CHUNK collisions, which zarr compresses and writes
-    # concurrently (a 512-collision round of real records with zarr's default codec: 0.134 s
-    # against 0.189 s as one chunk on 2 CPU cores, bench/results/round-write-cpu.json; more cores,
-    # more chunks at once)
-    encoding = {k: {"chunks": (min(ROUND_RUN_CHUNK, v.shape[0]), *v.shape[1:])}
-                for k, v in ds.data_vars.items() if v.ndim >= 2 and v.dims[0] == "run" and v.shape[0] > 0}  # fmt: skip
-    _record_codecs(encoding)
-    ds.to_zarr(staging, zarr_format=3, consolidated=False, encoding=encoding)
+    for key, blob in _round_files(data, attrs).items():
+        (staging / key).parent.mkdir(parents=True, exist_ok=True)
+        (staging / key).write_bytes(blob)
     os.rename(staging, target)
     if json.loads((path / "zarr.json").read_text()).get("consolidated_metadata") is not None:
         zarr.consolidate_metadata(path)  # analyze consolidated it: keep the listing whole
+
+
+#: a float variable's ``_FillValue`` as ``Dataset.to_zarr`` writes it for Zarr v3 (NaN, float64, base64)
+_NAN_FILL = base64.b64encode(np.float64(np.nan).tobytes()).decode()
+
+
+def _round_files(data: Mapping, attrs: Mapping) -> dict[str, bytes]:
+    """The files (key -> bytes) of the Zarr v3 group of one round, encoded by zarr in memory: the
+    group ``Dataset(data, attrs).to_zarr`` writes, metadata and all (dimension names, NaN fill and
+    ``_FillValue`` of floats; tests/test_store.py holds them equal). ``to_zarr`` itself makes
+    ~40 blocking zarr calls on the files for a round: 0.12 s against 0.07 s here (512 collisions,
+    2 CPU cores, bench/README.md "Host costs of the search").
+    The series in chunks of ROUND_RUN_CHUNK collisions, which zarr compresses concurrently."""
+    files: dict = {}
+    group = zarr.open_group(store=zarr.storage.MemoryStore(files), mode="w", zarr_format=3, attributes=dict(attrs))
+    for name, (dims, value) in data.items():
+        value = np.asarray(value)
+        runs = value.ndim >= 2 and dims[0] == "run" and value.shape[0] > 0
+        chunks = (min(ROUND_RUN_CHUNK, value.shape[0]), *value.shape[1:]) if runs else value.shape
+        real = value.dtype.kind == "f"
+        array = group.create_array(name, shape=value.shape, dtype=value.dtype, chunks=chunks,
+                                   compressors=RECORD_CODECS if name in RECORD_VARIABLES else "auto",
+                                   fill_value=np.nan if real else None, dimension_names=tuple(dims),
+                                   attributes={"_FillValue": _NAN_FILL} if real else {})  # fmt: skip
+        array[...] = value
+    return {key: buffer.to_bytes() for key, buffer in files.items()}
 
 
 class RoundWriter:

@@ -236,3 +236,47 @@ def test_code_version_of_an_install_inside_another_repository(tmp_path):
     head = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True)
     if head.returncode == 0:  # this checkout (CI's clone) reports its own HEAD
         assert code_version().split("+")[0] == head.stdout.strip()
+
+
+def test_a_search_round_is_the_group_xarray_to_zarr_writes(tmp_path):
+    """``write_search_round`` encodes the round with zarr in memory and writes its files; the
+    reference is xarray's own ``Dataset.to_zarr`` of the same arrays, with the store's chunks and
+    record codec: the same metadata file for file (dimension names, fill values, codecs, chunks),
+    and ``xr.open_zarr`` reads both as identical datasets, dtypes, attributes and NaN included."""
+    import json
+
+    rng = np.random.default_rng(5)
+    S, K, F = 300, 41, len(FEATURE_NAMES)  # 300: chunks of ROUND_RUN_CHUNK with a partial last one
+    series = rng.standard_normal((S, K, F)).astype(np.float32)
+    series[7, 3:] = np.nan  # a diverged record
+    data = {
+        "cell": (("run",), rng.integers(0, 64, S)),
+        "lam": (("run",), rng.random(S)),
+        "seed": (("run",), rng.integers(0, 2**63, S, dtype=np.uint64)),
+        "outcome": (("run",), rng.integers(0, 5, S).astype(np.int8)),
+        "diverged": (("run",), rng.random(S) < 0.1),
+        "exit_time": (("run",), np.where(rng.random(S) < 0.5, np.nan, 80.0).astype(np.float32)),
+        "flock_radius": (("run", "swarm"), rng.random((S, 2)).astype(np.float32)),
+        "series": (("run", "time", "feature"), series),
+        "time": (("time",), np.arange(K) * 1.0),
+    }
+    attrs = {"round": 3, "started": 1.5, "integrate_seconds": 0.25}
+    path = tmp_path / "s.zarr"
+    st.create_search_store(path, {"campaign": "x"})
+    st.write_search_round(path, 0, data, attrs)
+    ours = path / "rounds" / "0000"
+    reference = tmp_path / "reference.zarr"
+    ds = xr.Dataset({k: (dims, v) for k, (dims, v) in data.items()}, attrs=attrs)
+    chunk = min(st.ROUND_RUN_CHUNK, S)
+    encoding = {k: {"chunks": (chunk, *v.shape[1:])} for k, v in ds.data_vars.items() if v.ndim >= 2}
+    encoding["series"]["compressors"] = st.RECORD_CODECS
+    ds.to_zarr(reference, zarr_format=3, consolidated=False, encoding=encoding)
+    files = sorted(p.relative_to(reference) for p in reference.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(ours) for p in ours.rglob("*") if p.is_file())
+    for f in files:
+        if f.name == "zarr.json":
+            assert json.loads((ours / f).read_text()) == json.loads((reference / f).read_text()), f
+    a, b = xr.open_zarr(ours, consolidated=False).load(), xr.open_zarr(reference, consolidated=False).load()
+    xr.testing.assert_identical(a, b)
+    assert all(a[k].dtype == b[k].dtype == np.asarray(data[k][1]).dtype for k in data)
+    assert np.isnan(a["series"].values[7, 3:]).all() and a.attrs == attrs

@@ -97,3 +97,18 @@ def test_asymmetric_solver_reduces_to_the_closed_form():
     numeric = asymmetric_threshold(10, 10, 1.0, 1.0, 5.0, C, L, R1=1.07, R2=1.07)
     assert numeric.lam_min == pytest.approx(closed.lam_min, rel=0.01)
     assert numeric.d_star == pytest.approx(closed.d_star, rel=0.05)
+
+
+def test_the_maximiser_finds_the_disk_curves_peak_of_a_fine_grid():
+    """``symmetric_threshold`` refines a coarse grid by golden-section search; the reference is h(d)
+    (``h_curve``) on a grid 100x finer than the coarse one, over where disks of these radii peak."""
+    from sweepengine.analysis.theory import h_curve
+
+    d = np.linspace(0.5, 8.0, 3001)  # spacing 0.0025
+    for R, CC, LL in ((1.07, C, L), (1.6, C, L), (1.6, 1.5, 0.5), (2.5, 0.9, 0.75)):
+        h = h_curve(d, CC, LL, R)
+        t = symmetric_threshold(100, 1.0, 5.0, CC, LL, R=R)
+        assert t.h_max >= h.max() * (1 - 1e-12)  # no grid point beats it
+        assert t.h_max == pytest.approx(float(h_curve(np.array([t.d_star]), CC, LL, R)[0]), rel=1e-12)
+        assert t.d_star == pytest.approx(d[np.argmax(h)], abs=0.0025)
+        assert t.lam_min == pytest.approx(0.2 / (100 * h.max()), rel=1e-5)
