@@ -467,6 +467,7 @@ def theory_seeds(spec: SearchSpec, threshold: Callable) -> Callable[[int], float
         except (ValueError, RuntimeError):
             return None
 
+    @functools.cache  # asked for every open cell in every round
     def seed(cell: int) -> float | None:
         p = {a: coords[a][i] for a, i in zip(spec.cell_axes, np.unravel_index(cell, spec.cell_shape), strict=True)}
         if p.get("N_B", p["N"]) != p["N"] or p.get("alpha_B", p["alpha"]) != p["alpha"]:
