@@ -11,7 +11,13 @@ into a store on disk, interleaved, and keeps the fastest of ``--repeats`` each:
 - ``zstd_one_chunk``: zarr's default codec (Zstandard, level 3) and the round as one chunk;
 - ``zstd_chunks_of_128``: the same codec in chunks of ``store.ROUND_RUN_CHUNK`` collisions, which
   zarr compresses and writes concurrently (the store of 2026-12-24 13:16);
-- ``blosc_lz4_chunks_of_128``: the store now, ``store.RECORD_CODECS`` (Blosc LZ4 after a byte shuffle).
+- ``blosc_lz4_chunks_of_128``: the store now, ``store.RECORD_CODECS`` (Blosc LZ4 after a byte shuffle);
+- ``blosc_lz4_chunks_of_128_xarray``: the same arrays written by ``xarray.Dataset.to_zarr``, the
+  store's writer until 2026-12-24 17:00; the store now has zarr encode the round in memory and
+  writes its files (``store._round_files``: the same group, file for file).
+
+The first three are written by ``store.write_search_round`` as it is now (they compared codecs
+when it still went through ``to_zarr``: bench/README.md).
 
 The records are real: 64 collisions of two N = 10 swarms near their capture threshold (T = 400,
 the Fig.-4 cell's save points; scatter, flock and mill among them), simulated on the CPU here
@@ -66,6 +72,17 @@ def real_round(S: int) -> dict:
     return {k: (dims, v if dims == ("time",) else repeat(v)) for k, (dims, v) in out.items()}
 
 
+def to_zarr(target: Path, data: dict, attrs: dict) -> None:
+    """A round as the store wrote it until 2026-12-24: ``Dataset.to_zarr`` with the store's chunks and codec."""
+    import xarray as xr
+
+    ds = xr.Dataset({k: (dims, v) for k, (dims, v) in data.items()}, attrs=attrs)
+    encoding = {k: {"chunks": (min(store.ROUND_RUN_CHUNK, v.shape[0]), *v.shape[1:])}
+                for k, v in ds.data_vars.items() if v.ndim >= 2}  # fmt: skip
+    encoding["series"]["compressors"] = store.RECORD_CODECS
+    ds.to_zarr(target, zarr_format=3, consolidated=False, encoding=encoding)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, required=True)
@@ -82,6 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         f"zstd_chunks_of_{chunked}": (chunked, zstd),
         f"blosc_lz4_chunks_of_{chunked}": (chunked, codecs),
     }
+    layouts["blosc_lz4_chunks_of_128_xarray"] = (chunked, codecs)
     best = dict.fromkeys(layouts, np.inf)
     size = {}
     try:
@@ -93,7 +111,10 @@ def main(argv: list[str] | None = None) -> int:
                 for name, (chunk, codec) in layouts.items():
                     store.ROUND_RUN_CHUNK, store.RECORD_CODECS = chunk, codec
                     t = time.perf_counter()
-                    store.write_search_round(path, index, data, {"round": index})
+                    if name.endswith("_xarray"):
+                        to_zarr(path / "rounds" / f"{index:04d}", data, {"round": index})
+                    else:
+                        store.write_search_round(path, index, data, {"round": index})
                     best[name] = min(best[name], time.perf_counter() - t)
                     series = path / "rounds" / f"{index:04d}" / "series"
                     size[name] = sum(f.stat().st_size for f in series.rglob("*") if f.is_file())

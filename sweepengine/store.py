@@ -88,7 +88,7 @@ ROUND_RUN_CHUNK = 128
 #: the compressor of the float32 record arrays (series, snapshots) of grid and search stores:
 #: Blosc's LZ4 after a byte shuffle, the usual choice for float arrays. The records' low mantissa
 #: bytes are noise, which the shuffle sets apart: a 512-collision search round of real records
-#: is written in 0.080 s against 0.134 s with zarr's default Zstandard, and stored 3 % smaller
+#: is written in 0.060 s against 0.132 s with zarr's default Zstandard, and stored 3 % smaller
 #: (2 CPU cores, bench/results/round-write-cpu.json). Stores written before it keep their codec
 #: (it is each array's metadata); readers need nothing.
 RECORD_CODECS = (BloscCodec(cname="lz4", clevel=5, shuffle="shuffle"),)
@@ -527,8 +527,8 @@ def _round_files(data: Mapping, attrs: Mapping) -> dict[str, bytes]:
     """The files (key -> bytes) of the Zarr v3 group of one round, encoded by zarr in memory: the
     group ``Dataset(data, attrs).to_zarr`` writes, metadata and all (dimension names, NaN fill and
     ``_FillValue`` of floats; tests/test_store.py holds them equal). ``to_zarr`` itself makes
-    ~40 blocking zarr calls on the files for a round: 0.12 s against 0.07 s here (512 collisions,
-    2 CPU cores, bench/README.md "Host costs of the search").
+    ~40 blocking zarr calls on the files for a round: 0.105 s against 0.060 s here (512 collisions
+    of real records, 2 CPU cores, bench/results/round-write-cpu.json).
     The series in chunks of ROUND_RUN_CHUNK collisions, which zarr compresses concurrently."""
     files: dict = {}
     group = zarr.open_group(store=zarr.storage.MemoryStore(files), mode="w", zarr_format=3, attributes=dict(attrs))
