@@ -162,34 +162,26 @@ def relax_flocks(
     ``FLOCK_MEMO_SIZE`` relaxed are kept for later calls (a search's rounds run every replica's
     flocks again at each lam). The shapes are those of relaxing the whole call at once, bit for bit.
     """
-    shapes, residual, used, _ = _relaxed(n, C, l, seed, iterations=iterations, device=device,
-                                         tolerance=tolerance, fast_math=fast_math)  # fmt: skip
+    build = (float(tolerance), int(iterations), resolve_device(device), bool(fast_math))
+    shapes, residual, used, _ = _relaxed(n, C, l, seed, build)
     return shapes, residual, used
 
 
 def _relaxed(
-    n: np.ndarray,
-    C: np.ndarray,
-    l: np.ndarray,  # noqa: E741
-    seed: np.ndarray,
-    *,
-    iterations: int,
-    device: str,
-    tolerance: float,
-    fast_math: bool,
+    n: np.ndarray, C: np.ndarray, ell: np.ndarray, seed: np.ndarray, build: tuple[float, int, str, bool]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``relax_flocks`` and each flock's equivalent disk radius [K] (``features.flock_radius`` of its
-    n agents), memoised with the flock."""
+    n agents), memoised with the flock; ``build``: (tolerance, iterations, resolved device, fast_math)."""
     _kernels()
     from sweepengine.kernels.relax import block_size, relax
 
-    device = resolve_device(device)
+    tolerance, iterations, device, fast_math = build
     n = np.asarray(n, dtype=np.int32)
     C32 = np.asarray(C, dtype=np.float32)
-    l32 = np.asarray(l, dtype=np.float32)
+    l32 = np.asarray(ell, dtype=np.float32)
     seed = np.asarray(seed, dtype=np.int32)
     M = int(n.max())
-    build = (float(tolerance), int(iterations), device, bool(fast_math), block_size(M, device))
+    build = (*build, block_size(M, device))
     keys = [(int(a), float(b), float(c), int(d), *build) for a, b, c, d in zip(n, C32, l32, seed, strict=True)]
     with _flock_memo_lock:  # the flocks already relaxed, taken out once
         known = {k: _flock_memo[k] for k in dict.fromkeys(keys) if k in _flock_memo}
@@ -232,10 +224,7 @@ def prepare_initial_state(batch: CollisionBatch) -> tuple[np.ndarray, np.ndarray
         np.concatenate([batch.C, batch.C]),
         np.concatenate([batch.l, batch.l]),
         np.concatenate([seed_a, seed_b]),
-        iterations=batch.relax_iterations,
-        device=batch.device,
-        tolerance=RELAX_TOLERANCE,
-        fast_math=batch.fast_math,
+        (RELAX_TOLERANCE, int(batch.relax_iterations), resolve_device(batch.device), bool(batch.fast_math)),
     )
     M = int((batch.n_a + batch.n_b).max())
     x, v = place_swarms(
