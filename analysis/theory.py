@@ -24,6 +24,7 @@ passes the radius (or shape) of the flocks that were actually simulated. Pure Nu
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from dataclasses import dataclass
@@ -67,7 +68,15 @@ def disk_overlap(s: np.ndarray, r1: float, r2: float) -> np.ndarray:
     return np.where(lens, a1 + a2 - k, out)
 
 
+@functools.lru_cache(maxsize=64)  # a threshold's maximiser asks for the same disks ~155 times
 def _offsets(r1: float, r2: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_offset_rule`` of disks of radii r1, r2, kept per pair of radii (read-only arrays)."""
+    z, w = _offset_rule(float(r1), float(r2))
+    z.flags.writeable = w.flags.writeable = False
+    return z, w
+
+
+def _offset_rule(r1: float, r2: float) -> tuple[np.ndarray, np.ndarray]:
     """Quadrature nodes z [Q, 2] and weights [Q] of the density of y - x (x, y uniform in the disks)."""
     if r1 <= 0 and r2 <= 0:
         return np.zeros((1, 2)), np.ones(1)
@@ -214,10 +223,10 @@ def symmetric_threshold(
             return 0.5 * d * flock_potential(d, C, l, shape, shape)[1]
 
     else:
-        offsets = _offsets(float(R), float(R))  # once: the maximiser evaluates h ~155 times
+        radius = float(R)
 
         def fn(d):
-            return 0.5 * d * _average(d, *offsets, C, l)[1]  # h_curve
+            return h_curve(d, C, l, radius)
 
     d_star, h_max = _maximise(fn)
     if h_max <= 0:

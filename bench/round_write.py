@@ -5,7 +5,7 @@
 A search writes each round (``store.write_search_round``) while the next one integrates, but the
 last round's write is on the clock: 0.17 s of the Fig.-4 search's 5.13 s on an H200
 (bench/README.md, "Newton's third law in warp tiles"). A Fig.-4 round is 512 collisions of 401
-feature records, ~14 MB of float32 series. This script writes the same round in three layouts
+feature records, ~14 MB of float32 series. This script writes the same round in four layouts
 into a store on disk, interleaved, and keeps the fastest of ``--repeats`` each:
 
 - ``zstd_one_chunk``: zarr's default codec (Zstandard, level 3) and the round as one chunk;
